@@ -1,0 +1,39 @@
+"""The package imports, the CLI lists its commands, usage errors exit 2."""
+
+import subprocess
+import sys
+
+import pytest
+
+from usdexpr.cli import main as cli_main
+
+
+def test_import_and_version():
+    import usdexpr
+
+    assert usdexpr.__version__
+    assert issubclass(usdexpr.errors.InputError, usdexpr.UsdExprError)
+
+
+def test_help_in_process(capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli_main.main(["--help"])
+    assert exc.value.code == 0
+    assert "usdexpr" in capsys.readouterr().out
+
+
+def test_help_subprocess():
+    r = subprocess.run([sys.executable, "-m", "usdexpr", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "commands" in r.stdout
+
+
+def test_no_command_exits_2():
+    assert cli_main.main([]) == 2
+
+
+def test_unknown_command_exits_2(capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli_main.main(["no-such-command"])
+    assert exc.value.code == 2
+    assert "invalid choice" in capsys.readouterr().err

@@ -1,0 +1,1 @@
+"""File formats: USD stages, images, feature points. Everything that touches disk."""

@@ -1,0 +1,1 @@
+"""Headless rendering with pyrender (EGL on Mesa llvmpipe or a GPU)."""
