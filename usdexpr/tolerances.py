@@ -22,3 +22,43 @@ PROPAGATION_TOL = 1e-3
 
 #: Default maximum number of motion propagation iterations (paper Fig. 12).
 PROPAGATION_MAX_ITER = 50
+
+#: 3D head pose (sec. 12.1): scale of the robust (soft L1) reprojection loss as
+#: a fraction of the 2D pose points' extent (diagonal of their bounding box).
+#: 2% is about 2 px on a 600x800 face: tracker noise stays in the quadratic
+#: part of the loss, a point off by a centimetre is treated as an outlier.
+POSE_ROBUST_SCALE_FRACTION = 0.02
+
+#: Fewest points a head pose is solved from: 6 unknowns need 3 points, the
+#: linear weak-perspective start needs 4 non-coplanar ones.
+POSE_MIN_POINTS = 4
+
+#: A driving sequence with more than this fraction of its frames lost (or one
+#: point lost in more than this fraction) is refused: interpolation over
+#: gaps longer than the tracked parts invents the performance (issue 6).
+MAX_LOST_FRACTION = 0.5
+
+#: Default per-value failure threshold of `usdexpr compare` / render tests
+#: (idiff's -fail): just above one 8-bit code value (1/255 = 0.00392), so a
+#: pixel off by one code value (rounding, dithering) is not a failing pixel;
+#: two code values is.
+COMPARE_FAIL = 0.004
+
+#: Default share of failing pixels allowed, in percent (idiff's -failpercent):
+#: a few isolated pixels (edge coverage, one-code-value rounding cascades)
+#: may differ; 2% of a 150x200 frame is 600 pixels.
+COMPARE_FAILPERCENT = 2.0
+
+#: Default hard limit (idiff's -hardfail): just above three code values
+#: (3/255 = 0.0118). Any pixel further off fails the comparison however few
+#: they are: a hot pixel, a shifted patch, a wrong texture.
+COMPARE_HARDFAIL = 0.012
+
+#: Default minimum PSNR of `--metric psnr`, dB. RMS error 2.5 code values.
+COMPARE_MIN_PSNR = 40.0
+
+#: Default minimum mean SSIM of `--metric ssim` (Gaussian window, L = 1).
+COMPARE_MIN_SSIM = 0.99
+
+#: Default maximum mean FLIP error of `--metric flip` (LDR, 67 pixels per degree).
+COMPARE_MAX_FLIP = 0.05
