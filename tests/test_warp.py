@@ -1,0 +1,155 @@
+"""Piecewise-affine warps: exact identity, inverse round trip, raster coverage, folds."""
+
+import numpy as np
+import pytest
+from scipy.ndimage import gaussian_filter
+from scipy.spatial import Delaunay
+
+from usdexpr.core.warp import (Warp, barycentric_coordinates, folded_triangles, raster_triangles,
+                               sample_bilinear, source_positions, warp_image)
+
+
+def _grid_geometry(w, h, rng, jitter=0.0):
+    xs = np.linspace(0, w, 6)
+    ys = np.linspace(0, h, 7)
+    pts = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
+    inner = (pts[:, 0] > 0) & (pts[:, 0] < w) & (pts[:, 1] > 0) & (pts[:, 1] < h)
+    pts[inner] += rng.normal(0, jitter, (inner.sum(), 2))
+    return pts
+
+
+def _smooth_image(w, h, rng):
+    img = rng.random((h, w, 3)).astype(np.float32)
+    img = gaussian_filter(img, sigma=(4, 4, 0))
+    return ((img - img.min()) / (img.max() - img.min())).astype(np.float32)
+
+
+def _psnr(a, b):
+    return 10 * np.log10(1.0 / np.mean((a - b) ** 2))
+
+
+def test_identity_warp_is_exact():
+    rng = np.random.default_rng(1)
+    w, h = 50, 40
+    pts = _grid_geometry(w, h, rng, jitter=2.0)
+    tris = Delaunay(pts).simplices
+    img = rng.random((h, w, 3)).astype(np.float32)
+    out, covered = warp_image(img, pts, pts, tris)
+    assert covered.all()
+    # bilinear sampling at the pixel centres themselves: exact up to float32 rounding
+    np.testing.assert_allclose(out, img, atol=1e-6)
+
+
+def test_warp_and_inverse_return_the_input():
+    rng = np.random.default_rng(2)
+    w, h = 120, 140
+    a = _grid_geometry(w, h, rng, jitter=0.0)
+    b = _grid_geometry(w, h, np.random.default_rng(3), jitter=4.0)
+    tris = Delaunay(a).simplices
+    assert len(folded_triangles(b, tris, a)) == 0
+    img = _smooth_image(w, h, rng)
+    fwd, cov1 = warp_image(img, a, b, tris)
+    back, cov2 = warp_image(fwd, b, a, tris)
+    assert cov1.all() and cov2.all()
+    inner = np.zeros((h, w), bool)
+    inner[8:-8, 8:-8] = True
+    p = _psnr(back[inner], img[inner])
+    # two bilinear resamplings of a sigma-4 smooth image: well above 40 dB
+    assert p > 40.0, p
+    # and a clearly different geometry really moved the pixels
+    assert _psnr(fwd[inner], img[inner]) < p - 10
+
+
+def test_raster_matches_brute_force_point_in_triangle():
+    rng = np.random.default_rng(4)
+    w, h = 37, 29
+    pts = rng.uniform([-3, -3], [w + 3, h + 3], (14, 2))
+    tris = Delaunay(pts).simplices
+    tri, bary = raster_triangles(pts, tris, (w, h))
+    yy, xx = np.mgrid[0:h, 0:w] + 0.5
+    q = np.stack([xx.ravel(), yy.ravel()], 1)
+    inside_any = Delaunay(pts).find_simplex(q) >= 0
+    covered = tri.ravel() >= 0
+    # every centre strictly inside the hull is covered; nothing outside is
+    assert np.array_equal(covered, inside_any)
+    # barycentrics reproduce the pixel centre in the assigned triangle, all >= 0
+    t = tri.ravel()[covered]
+    rec = np.einsum("pk,pkd->pd", bary.reshape(-1, 3)[covered].astype(np.float64), pts[tris[t]])
+    np.testing.assert_allclose(rec, q[covered], atol=1e-4)
+    assert bary.reshape(-1, 3)[covered].min() >= -1e-6
+    assert (bary.reshape(-1, 3)[~covered] == 0).all()
+
+
+def test_no_cracks_on_shared_edges_through_pixel_centres():
+    # edges passing exactly through pixel centres: every centre must be covered
+    pts = np.array([[0.5, 0.5], [10.5, 0.5], [0.5, 10.5], [10.5, 10.5], [5.5, 5.5]])
+    tris = np.array([[0, 1, 4], [1, 3, 4], [3, 2, 4], [2, 0, 4]])
+    tri, _ = raster_triangles(pts, tris, (12, 12))
+    assert (tri[0:11, 0:11] >= 0).all()
+    assert (tri[11, :] < 0).all() and (tri[:, 11] < 0).all()
+
+
+def test_barycentric_round_trip():
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(0, 100, (30, 2))
+    tris = Delaunay(pts).simplices
+    tid = rng.integers(0, len(tris), 500)
+    bary = rng.dirichlet(np.ones(3), 500)
+    xy = source_positions(tid, bary, pts, tris)
+    back = barycentric_coordinates(xy, pts, tris, tid)
+    np.testing.assert_allclose(back, bary, atol=1e-8)
+
+
+def test_warp_class_matches_function_and_is_deterministic():
+    rng = np.random.default_rng(6)
+    w, h = 64, 48
+    a = _grid_geometry(w, h, rng, 0.0)
+    b = _grid_geometry(w, h, rng, 3.0)
+    tris = Delaunay(a).simplices
+    img = rng.random((h, w, 3)).astype(np.float32)
+    warp = Warp(b, tris, (w, h))
+    o1, c1 = warp.apply(img, a)
+    o2, c2 = warp_image(img, a, b, tris)
+    assert o1.tobytes() == o2.tobytes() and np.array_equal(c1, c2)
+    o3, _ = warp.apply(img, a)
+    assert o1.tobytes() == o3.tobytes()
+
+
+def test_out_size_and_uncovered_pixels_are_zero():
+    pts = np.array([[2.0, 2.0], [20.0, 2.0], [2.0, 15.0]])
+    tris = np.array([[0, 1, 2]])
+    img = np.ones((30, 30, 3), np.float32)
+    out, cov = warp_image(img, pts, pts, tris, out_size=(25, 18))
+    assert out.shape == (18, 25, 3) and cov.shape == (18, 25)
+    assert (out[~cov] == 0).all() and (out[cov] == 1).all()
+    assert 0 < cov.sum() < 25 * 18
+
+
+def test_sample_bilinear_interpolates_linearly():
+    h, w = 10, 12
+    yy, xx = np.mgrid[0:h, 0:w] + 0.5
+    img = np.stack([2 * xx + 3 * yy, xx, yy], -1).astype(np.float32)
+    q = np.array([[3.25, 4.75], [0.5, 0.5], [11.5, 9.5], [6.0, 2.1]])
+    got = sample_bilinear(img, q)
+    np.testing.assert_allclose(got[:, 0], 2 * q[:, 0] + 3 * q[:, 1], atol=1e-5)
+
+
+def test_folded_triangles():
+    ref = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    tris = np.array([[0, 1, 2], [1, 3, 2]])
+    assert folded_triangles(ref, tris, ref).size == 0
+    bad = ref.copy()
+    bad[3] = [-0.5, -0.5]      # pushes vertex 3 through edge 1-2: triangle 1 flips
+    assert folded_triangles(bad, tris, ref).tolist() == [1]
+    flat = ref.copy()
+    flat[2] = [0.5, 0.0]       # collapses triangle 0 onto a line: counts as folded
+    assert 0 in folded_triangles(flat, tris, ref).tolist()
+
+
+@pytest.mark.parametrize("channels", [1, 4])
+def test_warp_keeps_channel_count(channels):
+    pts = np.array([[0.0, 0.0], [16.0, 0.0], [0.0, 16.0], [16.0, 16.0]])
+    tris = np.array([[0, 1, 2], [1, 3, 2]])
+    img = np.random.default_rng(7).random((16, 16, channels)).astype(np.float32)
+    out, _ = warp_image(img, pts, pts, tris)
+    assert out.shape == (16, 16, channels)

@@ -1,0 +1,424 @@
+"""Piecewise-affine image warps over a layout triangulation (paper sec. 5.2, 7).
+
+A warp maps an image whose feature points are ``src_points`` to the geometry
+``dst_points``: every destination pixel centre inside a triangle of the
+destination geometry is expressed in that triangle's barycentric coordinates,
+the same barycentrics give a position in the source triangle, and the source
+image is sampled there bilinearly.
+
+Conventions (see :mod:`usdexpr.core.model`): points are pixels, x right, y
+down, origin at the top-left pixel's corner, so pixel (row r, column c) has its
+centre at (c + 0.5, r + 0.5). Sizes are ``(width, height)``. Triangulations
+index the layout points followed by the margin points
+(``layout.with_margin(points)``).
+
+Examples
+--------
+>>> import numpy as np
+>>> pts = np.array([[0.0, 0.0], [8.0, 0.0], [0.0, 8.0], [8.0, 8.0]])
+>>> tris = np.array([[0, 1, 2], [1, 3, 2]])
+>>> img = np.random.default_rng(0).random((8, 8, 3)).astype(np.float32)
+>>> out, covered = warp_image(img, pts, pts, tris)
+>>> bool(covered.all()) and bool(np.allclose(out, img))
+True
+"""
+
+import numpy as np
+
+from .. import tolerances
+
+__all__ = ["raster_triangles", "warp_image", "Warp", "folded_triangles", "sample_bilinear",
+           "signed_areas", "source_positions", "barycentric_coordinates", "scatter_rows", "gather_rows"]
+
+#: Barycentric slack so that pixel centres exactly on a shared edge are not lost
+#: to rounding (they then belong to the later triangle, which is harmless:
+#: the map is continuous across the edge).
+_EDGE_EPS = 1e-9
+
+
+def signed_areas(points, triangles):
+    """Signed area of each triangle (positive = counter-clockwise in x-right, y-up terms).
+
+    Parameters
+    ----------
+    points : (N, 2) float64
+    triangles : (t, 3) int
+
+    Returns
+    -------
+    (t,) float64
+    """
+    p = np.asarray(points, dtype=np.float64)[np.asarray(triangles)]
+    e1 = p[:, 1] - p[:, 0]
+    e2 = p[:, 2] - p[:, 0]
+    return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+
+
+def folded_triangles(points, triangles, reference):
+    """Triangles whose orientation in ``points`` differs from their orientation in ``reference``.
+
+    A triangle counts as folded when its signed area, measured in the
+    reference orientation, is at most ``tolerances.FOLD_AREA_FRACTION`` times
+    its reference area (so degenerate triangles count as folded too).
+
+    Parameters
+    ----------
+    points : (N, 2) float64
+    triangles : (t, 3) int
+    reference : (N, 2) float64
+
+    Returns
+    -------
+    (k,) int64
+        Ids of the folded triangles, ascending.
+    """
+    a = signed_areas(points, triangles)
+    r = signed_areas(reference, triangles)
+    s = a * np.sign(r)
+    return np.flatnonzero(s <= tolerances.FOLD_AREA_FRACTION * np.abs(r)).astype(np.int64)
+
+
+def _triangle_coefficients(points, triangles):
+    """Per triangle, the affine map pixel position -> (l1, l2) barycentrics.
+
+    Returns ``coef (t, 2, 3)`` with ``l_k = coef[t, k-1] @ (x, y, 1)`` and a
+    validity flag ``(t,) bool`` (False for degenerate triangles).
+    """
+    p = np.asarray(points, dtype=np.float64)[triangles]
+    p0 = p[:, 0]
+    e1 = p[:, 1] - p0
+    e2 = p[:, 2] - p0
+    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    scale = np.maximum(np.abs(e1).max(axis=1), np.abs(e2).max(axis=1))
+    ok = np.abs(det) > 1e-12 * np.maximum(scale, 1e-300) ** 2
+    inv_det = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    # [l1, l2] = inv([e1 e2]) @ (q - p0);  inv = 1/det [[e2y, -e2x], [-e1y, e1x]]
+    m = np.empty((len(triangles), 2, 2))
+    m[:, 0, 0] = e2[:, 1] * inv_det
+    m[:, 0, 1] = -e2[:, 0] * inv_det
+    m[:, 1, 0] = -e1[:, 1] * inv_det
+    m[:, 1, 1] = e1[:, 0] * inv_det
+    coef = np.empty((len(triangles), 2, 3))
+    coef[:, :, :2] = m
+    coef[:, :, 2] = -np.einsum("tij,tj->ti", m, p0)
+    return coef, ok
+
+
+def _raster_ids(points, triangles, width, height):
+    """Triangle id per pixel ``(H*W,) int32`` (-1 outside) and the coefficient array.
+
+    Scanline rasterisation vectorised over all (triangle, row) pairs: each
+    row's pixel-centre interval inside a triangle comes from the crossings of
+    the row's centre line with the triangle's edges. A shared edge's crossing
+    is computed from the same endpoints in the same order in both triangles, so
+    centres on the edge belong to both (the later triangle wins) and there are
+    no cracks.
+    """
+    tris = np.asarray(triangles, dtype=np.int64)
+    pts = np.asarray(points, dtype=np.float64)
+    coef, ok = _triangle_coefficients(pts, tris)
+    ids = np.full(height * width, -1, dtype=np.int32)
+    p = pts[tris]                                             # (t, 3, 2)
+    r0 = np.clip(np.ceil(p[:, :, 1].min(axis=1) - 0.5), 0, height).astype(np.int64)
+    r1 = np.clip(np.floor(p[:, :, 1].max(axis=1) - 0.5) + 1, 0, height).astype(np.int64)
+    r1 = np.where(ok, np.maximum(r1, r0), r0)
+    nrows = r1 - r0
+    total_rows = int(nrows.sum())
+    if total_rows == 0:
+        return ids, coef
+    tri_of_row = np.repeat(np.arange(len(tris)), nrows)
+    first = np.cumsum(nrows) - nrows
+    rows = np.arange(total_rows) - np.repeat(first - r0, nrows)
+    yc = rows + 0.5
+    xl = np.full(total_rows, np.inf)
+    xr = np.full(total_rows, -np.inf)
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        vi, vj = tris[:, i], tris[:, j]
+        swap = vi > vj                                        # canonical endpoint order
+        lo_v = np.where(swap, vj, vi)
+        hi_v = np.where(swap, vi, vj)
+        e0 = pts[lo_v][tri_of_row]
+        e1 = pts[hi_v][tri_of_row]
+        dy = e1[:, 1] - e0[:, 1]
+        ymin = np.minimum(e0[:, 1], e1[:, 1])
+        ymax = np.maximum(e0[:, 1], e1[:, 1])
+        hit = (dy != 0) & (yc >= ymin) & (yc <= ymax)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = e0[:, 0] + (yc - e0[:, 1]) * ((e1[:, 0] - e0[:, 0]) / dy)
+        x = np.clip(x, np.minimum(e0[:, 0], e1[:, 0]), np.maximum(e0[:, 0], e1[:, 0]))
+        xl = np.where(hit, np.minimum(xl, x), xl)
+        xr = np.where(hit, np.maximum(xr, x), xr)
+    valid = xl <= xr
+    c0 = np.clip(np.ceil(np.where(valid, xl, 0.0) - 0.5), 0, width).astype(np.int64)
+    c1 = np.clip(np.floor(np.where(valid, xr, -1.0) - 0.5) + 1, 0, width).astype(np.int64)
+    run = np.where(valid, np.maximum(c1 - c0, 0), 0)
+    total = int(run.sum())
+    if total == 0:
+        return ids, coef
+    starts = rows * width + c0
+    offs = np.cumsum(run) - run
+    flat = np.arange(total, dtype=np.int64) + np.repeat(starts - offs, run)
+    # ascending triangle order: where runs overlap, the later (higher) id is assigned last and wins
+    ids[flat] = np.repeat(tri_of_row.astype(np.int32), run)
+    return ids, coef
+
+
+def _barycentrics(flat, tri_ids, coef, width):
+    """Barycentrics ``(P, 3) float64`` of the pixel centres ``flat`` in triangles ``tri_ids``."""
+    x = (flat % width).astype(np.float64) + 0.5
+    y = (flat // width).astype(np.float64) + 0.5
+    k = coef[tri_ids]
+    l1 = k[:, 0, 0] * x + k[:, 0, 1] * y + k[:, 0, 2]
+    l2 = k[:, 1, 0] * x + k[:, 1, 1] * y + k[:, 1, 2]
+    return np.stack([1.0 - l1 - l2, l1, l2], axis=1)
+
+
+def barycentric_coordinates(xy, points, triangles, tri_ids):
+    """Barycentric coordinates of positions in given triangles (float64 throughout).
+
+    Parameters
+    ----------
+    xy : (P, 2) float64
+    points : (N, 2) float64
+    triangles : (t, 3) int
+    tri_ids : (P,) int
+
+    Returns
+    -------
+    (P, 3) float64
+        Weights of the triangles' vertices; ``bary @ vertices`` gives back ``xy``.
+    """
+    coef, _ = _triangle_coefficients(points, np.asarray(triangles, dtype=np.int64))
+    k = coef[np.asarray(tri_ids)]
+    x = np.asarray(xy, dtype=np.float64)
+    l1 = k[:, 0, 0] * x[:, 0] + k[:, 0, 1] * x[:, 1] + k[:, 0, 2]
+    l2 = k[:, 1, 0] * x[:, 0] + k[:, 1, 1] * x[:, 1] + k[:, 1, 2]
+    return np.stack([1.0 - l1 - l2, l1, l2], axis=1)
+
+
+def raster_triangles(points, triangles, size):
+    """Rasterise a triangulated geometry at pixel centres.
+
+    Parameters
+    ----------
+    points : (N, 2) float64
+        Vertex positions in pixels.
+    triangles : (t, 3) int
+    size : (int, int)
+        ``(width, height)`` of the raster.
+
+    Returns
+    -------
+    tri : (H, W) int32
+        Triangle id covering each pixel centre, -1 outside every triangle.
+        Where triangles overlap (folded geometry), the highest id wins.
+    bary : (H, W, 3) float32
+        Barycentric coordinates of the pixel centre in its triangle (weights of
+        the triangle's three vertices, in the order of ``triangles``); 0 outside.
+    """
+    width, height = int(size[0]), int(size[1])
+    ids, coef = _raster_ids(points, triangles, width, height)
+    flat = np.flatnonzero(ids >= 0)
+    bary = np.zeros((height * width, 3), dtype=np.float32)
+    bary[flat] = _barycentrics(flat, ids[flat], coef, width)
+    return ids.reshape(height, width), bary.reshape(height, width, 3)
+
+
+def sample_bilinear(image, xy):
+    """Sample an image bilinearly at pixel positions (edge pixels are repeated outside).
+
+    Parameters
+    ----------
+    image : (H, W, C) float32
+    xy : (P, 2) float64
+        Positions in pixel coordinates (corner origin; centres at +0.5).
+
+    Returns
+    -------
+    (P, C) float32
+    """
+    img = np.ascontiguousarray(image, dtype=np.float32)
+    h, w = img.shape[:2]
+    if h < 2 or w < 2:
+        img = np.pad(img, ((0, max(0, 2 - h)), (0, max(0, 2 - w)), (0, 0)), mode="edge")
+        h, w = img.shape[:2]
+    flat_img = img.reshape(h * w, -1)
+    u = xy[:, 0] - 0.5
+    v = xy[:, 1] - 0.5
+    np.clip(u, 0.0, w - 1.0, out=u)
+    np.clip(v, 0.0, h - 1.0, out=v)
+    i0 = u.astype(np.int64)
+    np.minimum(i0, w - 2, out=i0)
+    j0 = v.astype(np.int64)
+    np.minimum(j0, h - 2, out=j0)
+    fu = (u - i0).astype(np.float32)[:, None]
+    fv = (v - j0).astype(np.float32)[:, None]
+    base = j0 * w
+    base += i0
+    a = gather_rows(flat_img, base)
+    b = gather_rows(flat_img, base + 1)
+    base += w
+    c = gather_rows(flat_img, base)
+    d = gather_rows(flat_img, base + 1)
+    b -= a
+    b *= fu
+    a += b
+    d -= c
+    d *= fu
+    c += d
+    c -= a
+    c *= fv
+    a += c
+    return a
+
+
+def scatter_rows(dst, rows, values):
+    """``dst[rows] = values`` for C-contiguous 2D arrays, fast (rows copied as raw bytes).
+
+    Parameters
+    ----------
+    dst : (N, C) array, C-contiguous, modified in place
+    rows : (P,) int64
+    values : (P, C) array of ``dst``'s dtype
+    """
+    vt = np.dtype((np.void, dst.dtype.itemsize * dst.shape[1]))
+    vals = np.ascontiguousarray(values, dtype=dst.dtype)
+    np.put(dst.view(vt).reshape(-1), rows, vals.view(vt).reshape(-1))
+
+
+def gather_rows(src, rows):
+    """``src[rows]`` for a C-contiguous 2D array, fast. Returns ``(P, C)``."""
+    src = np.ascontiguousarray(src)
+    vt = np.dtype((np.void, src.dtype.itemsize * src.shape[1]))
+    return np.take(src.view(vt).reshape(-1), rows).view(src.dtype).reshape(len(rows), src.shape[1])
+
+
+def source_positions(tri_ids, bary, src_points, triangles):
+    """Source positions of destination pixels: barycentric combination of source vertices.
+
+    Parameters
+    ----------
+    tri_ids : (P,) int
+    bary : (P, 3) float64
+    src_points : (N, 2) float64
+    triangles : (t, 3) int
+
+    Returns
+    -------
+    (P, 2) float64
+    """
+    sv = np.asarray(src_points, dtype=np.float64)[np.asarray(triangles)[tri_ids]]  # (P, 3, 2)
+    return np.einsum("pk,pkd->pd", bary, sv)
+
+
+class Warp:
+    """A piecewise-affine warp onto a fixed destination geometry.
+
+    The raster of the destination (triangle id and barycentrics per covered
+    pixel) is computed once; :meth:`apply` then only maps and samples.
+
+    Parameters
+    ----------
+    dst_points : (N, 2) float64
+        Destination geometry (layout points plus margin points).
+    triangles : (t, 3) int
+    size : (int, int)
+        ``(width, height)`` of the destination image.
+
+    Attributes
+    ----------
+    flat : (P,) int64
+        Flat indices (row * W + column) of the covered destination pixels.
+    tri : (P,) int32
+        Triangle id of each covered pixel.
+    covered : (H, W) bool
+    """
+
+    def __init__(self, dst_points, triangles, size):
+        self.size = (int(size[0]), int(size[1]))
+        self.triangles = np.asarray(triangles, dtype=np.int64)
+        w, h = self.size
+        ids, coef = _raster_ids(dst_points, self.triangles, w, h)
+        self.flat = np.flatnonzero(ids >= 0)
+        self.tri = ids[self.flat]
+        self._coef = coef
+        self._x = (self.flat % w).astype(np.float64) + 0.5
+        self._y = (self.flat // w).astype(np.float64) + 0.5
+        self.covered = (ids >= 0).reshape(h, w)
+
+    @property
+    def bary(self):
+        """Barycentrics of each covered pixel, ``(P, 3) float64``."""
+        return _barycentrics(self.flat, self.tri, self._coef, self.size[0])
+
+    def positions(self, src_points):
+        """Source position of each covered destination pixel, ``(P, 2) float64``.
+
+        Composes, per triangle, the destination-pixel -> barycentric map with
+        the barycentric -> source map into one affine map, then evaluates it.
+        """
+        sv = np.asarray(src_points, dtype=np.float64)[self.triangles]          # (t, 3, 2)
+        k = self._coef
+        # bary = [1 - l1 - l2, l1, l2] with l = k @ (x, y, 1)
+        bmat = np.empty((len(k), 3, 3))
+        bmat[:, 1:] = k
+        bmat[:, 0] = -k[:, 0] - k[:, 1]
+        bmat[:, 0, 2] += 1.0
+        aff = np.einsum("tkd,tkj->tdj", sv, bmat)                              # (t, 2, 3)
+        out = np.empty((len(self.flat), 2))
+        for d in range(2):
+            out[:, d] = (np.take(aff[:, d, 0], self.tri) * self._x
+                         + np.take(aff[:, d, 1], self.tri) * self._y
+                         + np.take(aff[:, d, 2], self.tri))
+        return out
+
+    def apply(self, image, src_points, fill=0.0):
+        """Warp ``image`` (geometry ``src_points``) onto the destination geometry.
+
+        Parameters
+        ----------
+        image : (H, W, C) float32
+        src_points : (N, 2) float64
+        fill : float
+            Value of the uncovered destination pixels.
+
+        Returns
+        -------
+        out : (H', W', C) float32
+            ``(H', W')`` is the destination size.
+        covered : (H', W') bool
+        """
+        img = np.asarray(image, dtype=np.float32)
+        squeeze = img.ndim == 2
+        if squeeze:
+            img = img[:, :, None]
+        w, h = self.size
+        out = np.full((h * w, img.shape[2]), fill, dtype=np.float32)
+        scatter_rows(out, self.flat, sample_bilinear(img, self.positions(src_points)))
+        out = out.reshape(h, w, img.shape[2])
+        return (out[:, :, 0] if squeeze else out), self.covered.copy()
+
+
+def warp_image(image, src_points, dst_points, triangles, out_size=None):
+    """Warp ``image`` from geometry ``src_points`` to geometry ``dst_points``.
+
+    Parameters
+    ----------
+    image : (H, W, C) float32
+    src_points, dst_points : (N, 2) float64
+        Layout points plus margin points in the source image and in the output.
+    triangles : (t, 3) int
+    out_size : (int, int) or None
+        ``(width, height)`` of the output; the input's size when None.
+
+    Returns
+    -------
+    out : (H', W', C) float32
+        Geometry ``dst_points``, sampled bilinearly from ``image``; 0 outside the triangulation.
+    covered : (H', W') bool
+        Pixels inside the destination triangulation.
+    """
+    img = np.asarray(image)
+    if out_size is None:
+        out_size = (img.shape[1], img.shape[0])
+    return Warp(dst_points, triangles, out_size).apply(img, src_points)
