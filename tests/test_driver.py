@@ -1,0 +1,108 @@
+"""Driver stages: import, write/read round trip, neutral choice, validation findings, bad input."""
+
+import numpy as np
+import pytest
+
+from usdexpr.core.mapping import auto_neutral_frame
+from usdexpr.core.similarity import apply_similarity
+from usdexpr.errors import InputError, StageError
+from usdexpr.io.driver import check_driver, describe_driver, import_curves, read_driver
+from usdexpr.io.points import write_sequence
+
+from _mapping_fixtures import toy_layout, toy_sequence
+
+
+def test_import_roundtrip_given_neutral(tmp_path):
+    lay, base = toy_layout()
+    seq = toy_sequence(base, 9)
+    seq[4, 7] = np.nan
+    write_sequence(tmp_path / "s.json", seq, layout="toy", fps=30)
+    r = import_curves(tmp_path / "s.json", lay, tmp_path / "d.usda", neutral_frame=2)
+    assert r["lost_points"] == 1 and r["lost_frames"] == 0 and r["neutral_frame"] == 2
+    t = read_driver(tmp_path / "d.usda")
+    assert t.fps == 30 and t.layout == "toy" and t.n_frames == 9
+    np.testing.assert_array_equal(t.frame_numbers, np.arange(1, 10))
+    np.testing.assert_allclose(t.frames[0], seq[0], atol=1e-4)
+    np.testing.assert_allclose(t.neutral_points, seq[1], atol=1e-4)
+    assert t.neutral_frame == 2 and t.filled[4, 7] and t.filled.sum() == 1
+    text = (tmp_path / "d.usda").read_text()
+    assert "timeCodesPerSecond = 30" in text and "startTimeCode = 1" in text and "endTimeCode = 9" in text
+    assert check_driver(tmp_path / "d.usda", lay) == []
+    assert any("neutral: frame 2 (given)" in ln for ln in describe_driver(tmp_path / "d.usda"))
+    # deterministic: same input, same bytes
+    import_curves(tmp_path / "s.json", lay, tmp_path / "d2.usda", neutral_frame=2)
+    assert (tmp_path / "d2.usda").read_bytes() == (tmp_path / "d.usda").read_bytes()
+
+
+def test_auto_neutral_finds_the_rest_frame_under_head_motion():
+    lay, base = toy_layout()
+    rng = np.random.default_rng(3)
+    F = 15
+    frames = np.empty((F, 12, 2))
+    rest = [0, 3, 5, 6, 9, 11, 12, 14]
+    for f in range(F):
+        shape = base.copy()
+        if f not in rest:
+            shape[4:] += rng.normal(0, 3.0, (8, 2))
+        elif f != 9:
+            shape[4:] += rng.normal(0, 0.3, (8, 2))  # near rest
+        ang = rng.uniform(-0.2, 0.2)
+        frames[f] = apply_similarity((1.1 * np.cos(ang), 1.1 * np.sin(ang), f * 3.0, -f), shape)
+    assert auto_neutral_frame(frames, np.arange(4)) == 9
+
+
+def test_auto_neutral_import(tmp_path):
+    lay, base = toy_layout()
+    seq = toy_sequence(base, 12)
+    write_sequence(tmp_path / "s.json", seq, layout="toy")
+    r = import_curves(tmp_path / "s.json", lay, tmp_path / "d.usda")
+    assert r["neutral_choice"] == "auto" and 1 <= r["neutral_frame"] <= 12 and not r["fps_given"]
+    assert read_driver(tmp_path / "d.usda").extra["neutral_choice"] == "auto"
+
+
+def test_bad_input_leaves_nothing(tmp_path):
+    lay, base = toy_layout()
+    seq = toy_sequence(base, 6)
+    write_sequence(tmp_path / "s.json", seq, layout="toy")
+    with pytest.raises(InputError, match="not a frame of the sequence; valid: 1..6"):
+        import_curves(tmp_path / "s.json", lay, tmp_path / "d.usda", neutral_frame=7)
+    seq[2] = np.nan
+    write_sequence(tmp_path / "l.json", seq, layout="toy")
+    with pytest.raises(InputError, match="was lost by the tracker"):
+        import_curves(tmp_path / "l.json", lay, tmp_path / "d.usda", neutral_frame=3)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.json", "s.json"]
+
+
+def test_driver_without_neutral(tmp_path):
+    from pxr import Sdf, Usd, Vt
+
+    stage = Usd.Stage.CreateNew(str(tmp_path / "d.usda"))
+    prim = stage.DefinePrim("/Driver", "Scope")
+    stage.SetDefaultPrim(prim)
+    prim.CreateAttribute("expr:indices", Sdf.ValueTypeNames.IntArray).Set(Vt.IntArray([0, 1, 2]))
+    a = prim.CreateAttribute("expr:points", Sdf.ValueTypeNames.Float2Array)
+    a.Set(Vt.Vec2fArray([(0, 0), (1, 0), (0, 1)]), Usd.TimeCode(1))
+    stage.GetRootLayer().Save()
+    with pytest.raises(StageError, match="no performer neutral"):
+        read_driver(tmp_path / "d.usda")
+    findings = check_driver(tmp_path / "d.usda")
+    assert ("error", f"{tmp_path / 'd.usda'}: no performer neutral (expr:neutralPoints)") in findings
+    with pytest.raises(StageError, match="not a driver stage"):
+        (tmp_path / "e.usda").write_text("#usda 1.0\ndef Scope \"X\" {}\n")
+        read_driver(tmp_path / "e.usda")
+
+
+def test_cli_import_curves(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("usdexpr.io.layouts", reason="ASSET layouts not landed")
+    from usdexpr.cli.main import main
+
+    lay, base = toy_layout()
+    monkeypatch.setattr("usdexpr.io.layouts.load_layout", lambda name: lay)
+    write_sequence(tmp_path / "s.json", toy_sequence(base, 5), layout="toy", fps=24)
+    assert main(["import-curves", str(tmp_path / "s.json"), "--layout", "toy", "--out", str(tmp_path / "d.usda"),
+                 "--neutral-frame", "1"]) == 0
+    assert "5 frames (1-5) of 12 points" in capsys.readouterr().out
+    assert main(["import-curves", str(tmp_path / "s.json"), "--layout", "toy", "--out", str(tmp_path / "x.usda"),
+                 "--neutral-frame", "0"]) == 1
+    assert "not a frame of the sequence" in capsys.readouterr().err
+    assert not (tmp_path / "x.usda").exists()
