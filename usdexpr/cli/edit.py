@@ -1,0 +1,91 @@
+"""Interactive expression editor (paper sec. 13) in the browser.
+
+Serves a page that shows the subject's synthesized expression with its
+feature points as handles. Dragging a point infers all the others by motion
+propagation (sec. 10.1) from the dragged and pinned points, and re-synthesizes
+the image with its expression details while you drag. Undo/redo, reset to
+neutral, per-point pins, a mirror (symmetric) toggle, loading a points file,
+saving the expression (points file + image, into --out only) and keying it
+into a shot stage at a time code (``usdexpr render`` plays the keys back).
+
+The server listens on 127.0.0.1 unless --host says otherwise; it serves only
+its page, its assets and the one subject.
+"""
+
+import ipaddress
+import sys
+import threading
+from pathlib import Path
+
+NAME = "edit"
+HELP = "interactive expression editor in the browser (drag feature points)"
+ORDER = 90
+EXAMPLES = (
+    "usdexpr edit /tmp/s600/subject/subject.usda --open",
+    "usdexpr edit subject.usda --port 9000 --out edits/",
+)
+
+
+def add_arguments(parser):
+    parser.add_argument("subject", help="subject asset (.usda) made by `usdexpr build`")
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="address to listen on (default 127.0.0.1; anything else is reachable by others)")
+    parser.add_argument("--port", type=int, default=8765, help="TCP port (default 8765; 0 picks a free one)")
+    parser.add_argument("--open", action="store_true", help="open the page in the default web browser")
+    parser.add_argument("--out", default="edits",
+                        help="folder for saved expressions and shot stages (default ./edits)")
+    parser.add_argument("--max-sessions", type=int, default=8,
+                        help="browser tabs kept at once; the least recently used is dropped (default 8)")
+
+
+def is_loopback(host):
+    if host in ("localhost",):
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def main(args):
+    from werkzeug.serving import make_server
+
+    from ..editor.engine import SubjectEngine
+    from ..editor.server import create_app
+    from ..io.subject import read_subject
+
+    if not 0 <= args.port <= 65535:
+        args._parser.error(f"--port {args.port} is out of range; valid: 0..65535")
+    if args.max_sessions < 1:
+        args._parser.error(f"--max-sessions {args.max_sessions} must be at least 1")
+    loopback = is_loopback(args.host)
+    if not loopback:
+        print(f"usdexpr edit: warning: listening on {args.host}, not loopback: anyone who can reach this "
+              "machine can use the editor and write into --out", file=sys.stderr)
+    print(f"usdexpr edit: loading {args.subject} ...", file=sys.stderr)
+    subject = read_subject(args.subject)
+    engine = SubjectEngine(subject)
+    app = create_app(engine, Path(args.out), max_sessions=args.max_sessions, loopback_only=loopback,
+                     subject_name=Path(args.subject).stem)
+    try:
+        server = make_server(args.host, args.port, app, threaded=True)
+    except OSError as exc:
+        from ..errors import InputError
+
+        raise InputError(f"cannot listen on {args.host}:{args.port} ({exc.strerror or exc}); "
+                         "choose another --port") from None
+    host = f"[{args.host}]" if ":" in args.host else args.host
+    url = f"http://{host}:{server.server_port}/"
+    print(f"usdexpr edit: serving {args.subject} at {url} (saves into {Path(args.out).resolve()}); "
+          "Ctrl+C stops", file=sys.stderr)
+    if args.open:
+        import webbrowser
+
+        threading.Timer(0.5, webbrowser.open, args=(url,)).start()
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        print("usdexpr edit: stopped", file=sys.stderr)
+    finally:
+        server.server_close()
+    return 0

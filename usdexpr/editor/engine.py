@@ -1,0 +1,167 @@
+"""The editor's view of the method: points in, image, points and weights out.
+
+:class:`EditorEngine` is the small interface the server and the session state
+code against; :class:`SubjectEngine` implements it with the real pipeline of
+the paper's sec. 13: motion propagation (sec. 10.1) from the dragged and
+pinned points, then subregion synthesis (secs. 6-8) at the inferred geometry.
+"""
+
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+
+
+@dataclass
+class Frame:
+    """One synthesized expression.
+
+    Attributes
+    ----------
+    points : (n, 2) float64
+        The geometry it was synthesized at (subject image pixels).
+    image : (H, W, 3) float32
+        [0, 1], the subject's image size.
+    weights : dict str -> (m,) float64
+        Per region, the blend weight of each example (order ``example_names``).
+    """
+
+    points: np.ndarray
+    image: np.ndarray
+    weights: dict
+
+
+def quantize_points(points):
+    """Round points the way :func:`usdexpr.io.points.write_points` does.
+
+    Every geometry the editor holds is quantized, so that saving and
+    re-opening a points file gives back exactly the same doubles (and hence
+    exactly the same synthesized image).
+
+    Parameters
+    ----------
+    points : (n, 2) array_like
+
+    Returns
+    -------
+    (n, 2) float64
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    return np.array([[round(float(v), 6) for v in row] for row in pts], dtype=np.float64).reshape(pts.shape)
+
+
+class EditorEngine:
+    """Interface: what the editor needs from a subject.
+
+    Attributes
+    ----------
+    layout : usdexpr.core.model.Layout
+    size : (int, int)
+        (width, height) of the subject image.
+    neutral_points : (n, 2) float64
+        The geometry of "reset to neutral".
+    example_names : list of str
+        Order of the weight vectors.
+    region_names : list of str
+    """
+
+    layout = None
+    size = None
+    neutral_points = None
+    example_names = ()
+    region_names = ()
+
+    def infer(self, known_idx, known_points):
+        """All points from a subset (sec. 10.1).
+
+        Parameters
+        ----------
+        known_idx : (k,) int64
+        known_points : (k, 2) float64
+
+        Returns
+        -------
+        (n, 2) float64, with ``known_points`` at ``known_idx``.
+        """
+        raise NotImplementedError
+
+    def render(self, points):
+        """Synthesize the expression with geometry ``points``; returns a :class:`Frame`."""
+        raise NotImplementedError
+
+    def check_points(self, points, what="points"):
+        """Raise :class:`InputError` unless ``points`` is a finite (n, 2) array inside the image."""
+        pts = np.asarray(points, dtype=np.float64)
+        n = self.layout.n
+        if pts.ndim != 2 or pts.shape != (n, 2):
+            raise InputError(f"{what}: need {n} points of the {self.layout.name} layout as (x, y), "
+                             f"got shape {pts.shape}")
+        if not np.isfinite(pts).all():
+            raise InputError(f"{what}: every point must be finite")
+        w, h = self.size
+        if (pts[:, 0] < 0).any() or (pts[:, 0] > w).any() or (pts[:, 1] < 0).any() or (pts[:, 1] > h).any():
+            raise InputError(f"{what}: points must lie inside the {w}x{h} image")
+        return pts
+
+
+class SubjectEngine(EditorEngine):
+    """The real engine over a built :class:`~usdexpr.core.model.Subject`.
+
+    Thread-safe: one lock serialises the synthesizer (its work buffers are
+    shared), so several browser tabs may call it at once.
+
+    Parameters
+    ----------
+    subject : usdexpr.core.model.Subject
+    max_iter, tol : propagation stop criteria (defaults from ``usdexpr.tolerances``).
+    """
+
+    def __init__(self, subject, max_iter=None, tol=None):
+        from .. import tolerances
+        from ..core.synthesis import Synthesizer
+
+        self.subject = subject
+        self.layout = subject.layout
+        self.size = tuple(int(v) for v in subject.size)
+        self.neutral_points = quantize_points(subject.example(subject.neutral).points[:, :2])
+        self.example_names = [e.name for e in subject.face_examples()]
+        self.region_names = [r.name for r in subject.layout.regions]
+        self.max_iter = tolerances.PROPAGATION_MAX_ITER if max_iter is None else max_iter
+        self.tol = tolerances.PROPAGATION_TOL if tol is None else tol
+        self._synth = Synthesizer(subject)
+        self._lock = threading.Lock()
+
+    def infer(self, known_idx, known_points):
+        from ..core.propagation import propagate
+
+        idx = np.asarray(known_idx, dtype=np.int64)
+        known = np.asarray(known_points, dtype=np.float64).reshape(len(idx), 2)
+        if len(idx) == 0:
+            return self.neutral_points.copy()
+        ref = self.neutral_points
+        res = propagate(idx, known - ref[idx], self.layout, self.subject.bases,
+                        max_iter=self.max_iter, tol=self.tol)
+        pts = ref + np.asarray(res.disp, dtype=np.float64)
+        pts[idx] = known
+        return pts
+
+    def render(self, points):
+        pts = np.asarray(points, dtype=np.float64)
+        with self._lock:
+            out = self._synth.synthesize(pts)
+        image, weights = _image_and_weights(out)
+        return Frame(points=pts, image=image, weights=weights)
+
+
+def _image_and_weights(out):
+    """Unpack the synthesizer's result: ``(image, {region: weights})``."""
+    image = getattr(out, "image", None)
+    if image is None and isinstance(out, tuple):
+        image = out[0]
+    weights = getattr(out, "weights", None)
+    if weights is None and isinstance(out, tuple) and len(out) > 1:
+        weights = out[1]
+    weights = {str(k): np.asarray(v, dtype=np.float64) for k, v in (weights or {}).items()}
+    return np.asarray(image, dtype=np.float32), weights

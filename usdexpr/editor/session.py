@@ -1,0 +1,210 @@
+"""Per-tab editing state: the geometry history, pins, mirror, render cache.
+
+One :class:`EditorState` per browser tab (session id), each with its own lock;
+:class:`SessionStore` keeps a bounded number of them (least recently used is
+dropped first). The state is a linear history of committed geometries with an
+undo/redo cursor; a drag is a preview that becomes a history entry on release.
+"""
+
+import secrets
+import threading
+from collections import OrderedDict
+
+import numpy as np
+
+from ..errors import InputError
+from .engine import quantize_points
+
+#: History entries kept per session (older ones are dropped from undo).
+MAX_HISTORY = 200
+
+#: Rendered frames cached per session (undo/redo and transitions hit it).
+FRAME_CACHE = 16
+
+#: Intermediate frames of the smooth transition after a release (sec. 13).
+TRANSITION_FRAMES = 6
+
+
+class EditorState:
+    """One tab's editing state over an :class:`~usdexpr.editor.engine.EditorEngine`.
+
+    Use ``with state.lock:`` around every call from a server thread.
+    """
+
+    def __init__(self, engine):
+        self.engine = engine
+        self.lock = threading.Lock()
+        self.history = [engine.neutral_points.copy()]
+        self.pos = 0
+        self.pinned = set()
+        self.mirror = False
+        self.transition = None  # (from_points, to_points)
+        self.shown = self.history[0]  # the geometry the client shows now
+        self._cache = OrderedDict()
+
+    # -- geometry -------------------------------------------------------
+    @property
+    def points(self):
+        """The current committed geometry, (n, 2) float64."""
+        return self.history[self.pos]
+
+    def _index(self, index):
+        n = self.engine.layout.n
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < n:
+            raise InputError(f"point index {index!r} is out of range; valid: 0..{n - 1}")
+        return int(index)
+
+    def _target(self, xy):
+        try:
+            p = np.asarray(xy, dtype=np.float64).reshape(2)
+        except (TypeError, ValueError):
+            raise InputError(f"point position {xy!r} must be [x, y]") from None
+        w, h = self.engine.size
+        if not np.isfinite(p).all():
+            raise InputError(f"point position {xy!r} must be finite")
+        return np.clip(p, [0.0, 0.0], [float(w), float(h)])
+
+    def known_set(self, index, xy):
+        """The known points of a drag: the dragged point, its mirror partner, the pins.
+
+        Returns
+        -------
+        idx : (k,) int64
+        pts : (k, 2) float64
+        """
+        i = self._index(index)
+        target = self._target(xy)
+        cur = self.points
+        known = {j: cur[j] for j in self.pinned}
+        known[i] = target
+        if self.mirror:
+            j = int(self.engine.layout.mirror[i])
+            if j != i:
+                d = target - cur[i]
+                w, h = self.engine.size
+                known[j] = np.clip(cur[j] + np.array([-d[0], d[1]]), [0.0, 0.0], [float(w), float(h)])
+        idx = np.array(sorted(known), dtype=np.int64)
+        return idx, np.array([known[j] for j in idx], dtype=np.float64).reshape(len(idx), 2)
+
+    def drag(self, index, xy):
+        """The geometry a drag of point ``index`` to ``xy`` gives (not committed)."""
+        self.shown = self._infer(index, xy)
+        return self.shown
+
+    def _infer(self, index, xy):
+        idx, pts = self.known_set(index, xy)
+        return quantize_points(self.engine.infer(idx, pts))
+
+    def release(self, index, xy):
+        """Commit a drag; returns the new geometry."""
+        return self.commit(self._infer(index, xy))
+
+    def commit(self, points):
+        """Push ``points`` as a new history entry (drops the redo branch)."""
+        new = quantize_points(self.engine.check_points(points))
+        del self.history[self.pos + 1:]
+        self.history.append(new)
+        if len(self.history) > MAX_HISTORY:
+            del self.history[0]
+        self.pos = len(self.history) - 1
+        self._moved_to(new)
+        return new
+
+    def _moved_to(self, points):
+        self.transition = (self.shown, points)
+        self.shown = points
+
+    def transition_frames(self, frames=TRANSITION_FRAMES):
+        """Frames of the last change's transition: 0 when the geometry did not change."""
+        if self.transition is None or np.array_equal(*self.transition):
+            return 0
+        return frames
+
+    def undo(self):
+        """Step back; returns True if there was something to undo."""
+        if self.pos == 0:
+            return False
+        self.pos -= 1
+        self._moved_to(self.points)
+        return True
+
+    def redo(self):
+        if self.pos >= len(self.history) - 1:
+            return False
+        self.pos += 1
+        self._moved_to(self.points)
+        return True
+
+    def reset(self):
+        """Commit the neutral geometry (undoable)."""
+        return self.commit(self.engine.neutral_points)
+
+    def set_pin(self, index, pinned):
+        i = self._index(index)
+        if pinned:
+            self.pinned.add(i)
+        else:
+            self.pinned.discard(i)
+
+    def transition_points(self, k, frames=TRANSITION_FRAMES):
+        """Geometry of intermediate frame ``k`` (1..frames) of the last change.
+
+        Frame ``frames`` is the new geometry; the frames between interpolate
+        linearly from the geometry shown before the change (the last drag
+        preview, or the previous history entry).
+        """
+        if self.transition is None:
+            raise InputError("no transition: nothing was released, undone or reset yet")
+        if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= frames:
+            raise InputError(f"transition frame {k!r} is out of range; valid: 1..{frames}")
+        a, b = self.transition
+        t = k / frames
+        return quantize_points((1.0 - t) * a + t * b)
+
+    # -- rendering ------------------------------------------------------
+    def render(self, points):
+        """The engine's frame for ``points``, cached by the exact geometry."""
+        key = np.ascontiguousarray(points, dtype=np.float64).tobytes()
+        frame = self._cache.get(key)
+        if frame is None:
+            frame = self.engine.render(points)
+            self._cache[key] = frame
+            if len(self._cache) > FRAME_CACHE:
+                self._cache.popitem(last=False)
+        else:
+            self._cache.move_to_end(key)
+        return frame
+
+
+class SessionStore:
+    """A bounded map session id -> :class:`EditorState` (LRU eviction)."""
+
+    def __init__(self, engine, max_sessions=8):
+        self.engine = engine
+        self.max_sessions = int(max_sessions)
+        self._states = OrderedDict()
+        self._lock = threading.Lock()
+
+    def create(self):
+        """A new session; returns ``(sid, state)``."""
+        sid = secrets.token_urlsafe(16)
+        state = EditorState(self.engine)
+        with self._lock:
+            self._states[sid] = state
+            while len(self._states) > self.max_sessions:
+                self._states.popitem(last=False)
+        return sid, state
+
+    def get(self, sid):
+        """The state of ``sid``, or None when unknown or evicted."""
+        if not isinstance(sid, str):
+            return None
+        with self._lock:
+            state = self._states.get(sid)
+            if state is not None:
+                self._states.move_to_end(sid)
+            return state
+
+    def __len__(self):
+        with self._lock:
+            return len(self._states)
