@@ -96,6 +96,17 @@ class Layout:
     correspondences : dict str -> dict
         Named maps from other layouts into this one, e.g. ``{"ibug68": {"indices": [...]}}``:
         row i of an ibug68 file is point ``indices[i]`` of this layout.
+    reference : (n, 2) float64 or None
+        The layout's reference 2D shape in its 600x800 design frame (the shape
+        the triangulation and regions were designed on; ict134: the ICT neutral
+        with the mouth open, frontal). Useful for synthetic data and debugging.
+    collapsible : (c,) int64
+        Triangle ids that may legitimately degenerate (eye openings, the mouth
+        opening, the lip corners): excluded from fold checks.
+    derived : dict or None
+        For layouts whose trackers give fewer points than the layout has
+        (ibug68): how the missing points are computed from the given ones
+        (see ``usdexpr.io.layouts.complete_points``).
     """
 
     name: str
@@ -113,6 +124,9 @@ class Layout:
     mirror: np.ndarray
     vertex_ids: np.ndarray = None
     correspondences: dict = field(default_factory=dict)
+    reference: np.ndarray = None
+    collapsible: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    derived: dict = None
 
     @property
     def n(self):
