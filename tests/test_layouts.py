@@ -1,0 +1,188 @@
+"""Layouts as data: loading, structure, triangulation quality, regions, hierarchy."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from usdexpr.errors import LayoutError
+from usdexpr.io.layouts import LAYOUT_DIR, available_layouts, complete_points, load_layout, subset_indices
+
+ROOT = Path(__file__).resolve().parent.parent
+ICT_NPZ = ROOT.parent / "shared" / "data" / "ict-facekit" / "ict_facekit.npz"
+MP_OBJ = ROOT.parent / "shared" / "data" / "mediapipe" / "canonical_face_model.obj"
+
+
+def _areas(p, t):
+    q = p[t]
+    e1, e2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
+    return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+
+
+def _poly_area(p):
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * abs(float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
+
+
+def test_unknown_layout_lists_valid_names():
+    with pytest.raises(LayoutError) as exc:
+        load_layout("ict999")
+    msg = str(exc.value)
+    assert "ict999" in msg and "ict134" in msg
+
+
+def test_bad_layout_file(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"name": "bad"}))
+    with pytest.raises(LayoutError, match="bad.json"):
+        load_layout(bad)
+
+
+def test_load_by_path_equals_by_name():
+    a = load_layout("ict134")
+    b = load_layout(LAYOUT_DIR / "ict134.json")
+    assert np.array_equal(a.triangles, b.triangles) and a.point_names == b.point_names
+
+
+def test_ict134_subsets_exact():
+    L = load_layout("ict134")
+    assert L.subsets["track17"].tolist() == [17, 19, 21, 22, 24, 26, 36, 39, 42, 45, 30, 48, 51, 54, 57, 62, 66]
+    assert L.subsets["interior27"].tolist() == [*range(17, 27), 36, 39, 42, 45, 27, 30, 31, 33, 35,
+                                                48, 50, 51, 52, 54, 56, 57, 58]
+    assert L.subsets["track40"].tolist() == [*range(17, 27), *range(36, 48), 30, 31, 33, 35, 48, 50, 51, 52,
+                                             54, 56, 57, 58, 60, 62, 64, 66, 8, 27]
+    assert L.correspondences["ibug68"]["indices"].tolist() == list(range(68))
+    assert subset_indices(L, "track17").tolist() == L.subsets["track17"].tolist()
+    assert subset_indices(L, "1,2,3").tolist() == [1, 2, 3]
+    with pytest.raises(LayoutError, match="track40"):
+        subset_indices(L, "nonsense")
+
+
+def test_ict134_vertex_ids_match_points_file():
+    L = load_layout("ict134")
+    spec = json.loads((LAYOUT_DIR / "ict134_points.json").read_text())["points"]
+    assert L.point_names == [p["name"] for p in spec]
+    assert L.vertex_ids.tolist() == [p["vertex"] for p in spec]
+
+
+@pytest.mark.parametrize("name", ["ict134"])
+def test_triangulation_is_a_proper_tiling(name):
+    """Same orientation everywhere and no overlaps: areas sum to the area of the margin ring polygon."""
+    L = load_layout(name)
+    p = L.with_margin(L.reference)
+    a = _areas(p, L.triangles)
+    assert (a > 0).all() or (a < 0).all()
+    ring = p[L.n:]
+    assert abs(np.abs(a).sum() - _poly_area(ring)) < 1e-6 * _poly_area(ring)
+    # every interior edge is shared by exactly two triangles, boundary edges by one
+    edges = {}
+    for t in L.triangles:
+        for k in range(3):
+            e = tuple(sorted((t[k], t[(k + 1) % 3])))
+            edges[e] = edges.get(e, 0) + 1
+    assert set(edges.values()) <= {1, 2}
+    # no sliver: min angle above 2 degrees
+    q = p[L.triangles]
+    for k in range(3):
+        u = q[:, (k + 1) % 3] - q[:, k]
+        v = q[:, (k + 2) % 3] - q[:, k]
+        cos = (u * v).sum(1) / np.linalg.norm(u, axis=1) / np.linalg.norm(v, axis=1)
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))).min() > 2.0
+
+
+def test_ict134_regions_and_natural_edges():
+    L = load_layout("ict134")
+    names = [r.name for r in L.regions]
+    assert len(names) == 14
+    assert {"forehead", "eye_r", "eye_l", "nose", "mouth", "chin", "teeth"} <= set(names)
+    assert L.teeth_region().name == "teeth"
+    teeth_pts = set(L.subsets["teeth"].tolist())
+    for r in L.regions:
+        # polygon vertices are region points; teeth points drive only the teeth region
+        assert set(r.polygon.tolist()) <= set(r.points.tolist())
+        assert r.teeth == bool(set(r.points.tolist()) & teeth_pts)
+    # natural edges: the eye contours and lip lines
+    nat = {frozenset(p) for p in L.natural_edges}
+    assert frozenset(("eye_r", "undereye_r")) in nat and frozenset(("mouth", "teeth")) in nat
+    assert frozenset(("forehead", "brow_r")) not in nat
+    # regions tile the face: polygon areas add up to the outline's area (within 1%)
+    ref = L.reference
+    total = sum(_poly_area(ref[r.polygon]) for r in L.regions if r.name not in ("mouth",))
+    total += _poly_area(ref[L.region("mouth").polygon]) - _poly_area(ref[L.region("teeth").polygon])
+    assert abs(total - _poly_area(ref[L.outline])) < 0.01 * _poly_area(ref[L.outline])
+
+
+def test_ict134_feature_hierarchy_bridges():
+    L = load_layout("ict134")
+    by_level = {lv: [s for s in L.feature_sets if s.level == lv] for lv in (0, 1, 2)}
+    assert [len(by_level[lv]) for lv in (0, 1, 2)] == [1, 4, 16]
+    for lv in (1, 2):
+        for s in by_level[lv]:
+            assert any(np.intersect1d(s.points, t.points).size for t in by_level[lv - 1]), s.name
+    covered = np.unique(np.concatenate([s.points for s in L.feature_sets]))
+    assert covered.tolist() == list(range(L.n))
+
+
+def test_ict134_mirror_and_names():
+    L = load_layout("ict134")
+    m = L.mirror
+    assert np.array_equal(m[m], np.arange(L.n))
+    ref = L.reference
+    skin = L.subsets["skin"]
+    cx = ref[skin][m[skin] == skin, 0].mean()
+    err = np.abs(ref[m, 0] - (2 * cx - ref[:, 0])) + np.abs(ref[m, 1] - ref[:, 1])
+    assert err[skin].max() < 2.0  # px in the 600x800 frame: the ICT skin is symmetric
+    assert err.max() < 15.0  # the teeth points were picked per side and are less so
+    for i, nm in enumerate(L.point_names):
+        if nm.endswith("_r") and i >= 68:
+            assert L.point_names[m[i]] == nm[:-2] + "_l"
+    assert set(L.pose.tolist()) >= {39, 42} and len(L.pose) == 7
+
+
+@pytest.mark.skipif(not ICT_NPZ.is_file(), reason="ICT-FaceKit data not present")
+def test_ict134_no_folds_for_ict_expressions():
+    """Every single ICT expression at weight 1 (but the unphysical mouthClose), and random mixes
+    with random identities, projected frontally, folds no non-collapsible triangle."""
+    L = load_layout("ict134")
+    d = np.load(ICT_NPZ)
+    vid = L.vertex_ids
+    names = [str(x) for x in d["expression_names"]]
+    base = d["neutral"].astype(np.float64)
+    deltas = d["expression_deltas"][:, vid].astype(np.float64)
+    idd = d["identity_deltas"][:, vid].astype(np.float64)
+    xy0 = (base[vid] + 0.5 * deltas[names.index("jawOpen")])[:, :2]
+    A = np.linalg.lstsq(np.c_[xy0, np.ones(L.n)], L.reference, rcond=None)[0]
+    ref_a = _areas(L.with_margin(L.reference), L.triangles)
+    keep = np.setdiff1d(np.arange(len(L.triangles)), L.collapsible)
+    rng = np.random.default_rng(7)
+    shapes = [base[vid] + deltas[i] for i, nm in enumerate(names) if nm != "mouthClose"]
+    for _ in range(40):
+        w = rng.uniform(0, 0.7, len(names)) * (rng.random(len(names)) < 0.2)
+        w[names.index("mouthClose")] = 0
+        shapes.append(base[vid] + np.tensordot(w, deltas, 1) + np.tensordot(rng.normal(0, 1, 20), idd, 1))
+    for s in shapes:
+        p = np.c_[s[:, :2], np.ones(L.n)] @ A
+        a = _areas(L.with_margin(p), L.triangles) * np.sign(ref_a)
+        assert (a[keep] > 0).all(), np.flatnonzero(a[keep] <= 0)
+
+
+@pytest.mark.skipif(not ICT_NPZ.is_file(), reason="ICT-FaceKit data not present")
+def test_generated_layouts_are_not_stale(tmp_path):
+    """tools/make_layouts.py regenerates the committed files byte for byte."""
+    shipped = [n for n in available_layouts()]
+    args = [sys.executable, str(ROOT / "tools" / "make_layouts.py"), "--out-dir", str(tmp_path)]
+    if not MP_OBJ.is_file():
+        args += ["--only", "ict134", "--only", "ibug68"]
+    subprocess.run(args, check=True, capture_output=True)
+    for name in shipped:
+        if (tmp_path / f"{name}.json").is_file():
+            assert (tmp_path / f"{name}.json").read_bytes() == (LAYOUT_DIR / f"{name}.json").read_bytes(), name
+
+
+def test_complete_points_identity_without_derived():
+    L = load_layout("ict134")
+    p = L.reference
+    assert complete_points(L, p) is not None and np.array_equal(complete_points(L, p), p)

@@ -1,0 +1,518 @@
+#!/usr/bin/env python
+"""Generate the shipped feature point layouts in ``usdexpr/layouts/``.
+
+``ict134``: the 134 points of ``ict134_points.json`` on the ICT-FaceKit mesh.
+Its reference 2D shape is the frontal orthographic projection of the ICT
+neutral with the mouth open (``jawOpen`` = 0.5: the teeth standard, paper
+sec. 5.2), scaled into a 600x800 design frame. On it this script builds
+
+- the warp triangulation: a Delaunay triangulation of the 119 skin points and
+  the margin ring, with every region boundary, eye contour and lip line
+  recovered as a constraint edge by edge flips, then made locally Delaunay
+  again away from the constraints. The 15 teeth/gum/tongue points are left
+  out of the warp: behind closed lips they lie outside the mouth opening,
+  and any triangle over them would fold for every closed-mouth example;
+- the 14 subregions of paper Fig. 2b as polygons over point indices,
+  the natural-edge region pairs (eye contours, lip lines: not blended, sec. 7);
+- the 21 hierarchical feature point sets of Fig. 4, the named subsets,
+  outline, stable and pose points, the mirror map and the ibug68 correspondence.
+
+``ibug68`` and ``mediapipe478`` are built the same way from their own
+reference shapes (see their sections below).
+
+    python tools/make_layouts.py [--model ../shared/data/ict-facekit/ict_facekit.npz] [--debug DIR]
+
+``--debug DIR`` renders a PNG of each layout's triangles and regions.
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import Delaunay
+
+ROOT = Path(__file__).resolve().parent.parent
+LAYOUT_DIR = ROOT / "usdexpr" / "layouts"
+DESIGN_SIZE = (600, 800)
+MARGIN_SCALE = 1.3
+
+ICT_NOTICE = ("Derived from the ICT-FaceKit light face model (USC Institute for Creative Technologies, "
+              "github.com/ICT-VGL/ICT-FaceKit), MIT License, Copyright (c) 2020 USC Institute for "
+              "Creative Technologies. Permission is hereby granted, free of charge, to any person obtaining "
+              "a copy of this software and associated documentation files, to deal in the Software without "
+              "restriction, subject to the following condition: the above copyright notice and this "
+              "permission notice shall be included in all copies or substantial portions of the Software. "
+              "THE SOFTWARE IS PROVIDED \"AS IS\", WITHOUT WARRANTY OF ANY KIND.")
+
+# Named subsets of ict134 (team brief; track40 in exactly this order).
+TRACK17 = [17, 19, 21, 22, 24, 26, 36, 39, 42, 45, 30, 48, 51, 54, 57, 62, 66]
+INTERIOR27 = list(range(17, 27)) + [36, 39, 42, 45, 27, 30, 31, 33, 35, 48, 50, 51, 52, 54, 56, 57, 58]
+TRACK40 = (list(range(17, 27)) + list(range(36, 48)) + [30, 31, 33, 35, 48, 50, 51, 52, 54, 56, 57, 58]
+           + [60, 62, 64, 66, 8, 27])
+
+
+# ---------------------------------------------------------------- geometry helpers
+
+def polygon_area(poly):
+    """Signed area of a polygon ``(p, 2)`` (positive = counter-clockwise in y-down image terms is negative)."""
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def points_in_polygon(pts, poly, eps=1e-6):
+    """Boolean (k,): inside or on the boundary of ``poly`` (p, 2)."""
+    pts = np.asarray(pts, float)
+    inside = np.zeros(len(pts), bool)
+    on = np.zeros(len(pts), bool)
+    p0 = poly
+    p1 = np.roll(poly, -1, axis=0)
+    for a, b in zip(p0, p1):
+        ab = b - a
+        ap = pts - a
+        cross = ab[0] * ap[:, 1] - ab[1] * ap[:, 0]
+        t = (ap @ ab) / max(ab @ ab, 1e-30)
+        on |= (np.abs(cross) <= eps * np.linalg.norm(ab)) & (t >= -eps) & (t <= 1 + eps)
+        cond = (a[1] > pts[:, 1]) != (b[1] > pts[:, 1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xint = a[0] + (pts[:, 1] - a[1]) * (b[0] - a[0]) / (b[1] - a[1])
+        inside ^= cond & (pts[:, 0] < xint)
+    return inside | on
+
+
+def orient(a, b, c):
+    return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+
+def segments_cross(p, q, r, s):
+    """Proper intersection of segments pq and rs (shared endpoints do not count)."""
+    d1, d2 = orient(p, q, r), orient(p, q, s)
+    d3, d4 = orient(r, s, p), orient(r, s, q)
+    return (d1 * d2 < 0) and (d3 * d4 < 0)
+
+
+class Triangulation:
+    """A mutable triangle list with edge flips (for constraint recovery and Lawson flips)."""
+
+    def __init__(self, points, triangles):
+        self.p = np.asarray(points, float)
+        tris = [list(t) for t in triangles]
+        for t in tris:  # counter-clockwise in (x, y) math orientation
+            if orient(self.p[t[0]], self.p[t[1]], self.p[t[2]]) < 0:
+                t[1], t[2] = t[2], t[1]
+        self.tris = tris
+
+    def edge_map(self):
+        m = {}
+        for ti, t in enumerate(self.tris):
+            for k in range(3):
+                e = tuple(sorted((t[k], t[(k + 1) % 3])))
+                m.setdefault(e, []).append(ti)
+        return m
+
+    def has_edge(self, a, b):
+        return tuple(sorted((a, b))) in self.edge_map()
+
+    def flip(self, e, em):
+        """Flip edge ``e`` shared by two triangles if the quad is convex; return the new edge or None."""
+        ts = em.get(e)
+        if ts is None or len(ts) != 2:
+            return None
+        a, b = e
+        t0, t1 = self.tris[ts[0]], self.tris[ts[1]]
+        c = next(v for v in t0 if v not in e)
+        d = next(v for v in t1 if v not in e)
+        P = self.p
+        if not segments_cross(P[a], P[b], P[c], P[d]):
+            return None  # non-convex quad
+        self.tris[ts[0]] = [c, d, a]
+        self.tris[ts[1]] = [d, c, b]
+        for ti in ts:
+            t = self.tris[ti]
+            if orient(P[t[0]], P[t[1]], P[t[2]]) < 0:
+                t[1], t[2] = t[2], t[1]
+        return tuple(sorted((c, d)))
+
+    def recover(self, a, b, max_steps=10000):
+        """Make segment ab an edge by flipping the edges that cross it (Sloan 1993)."""
+        P = self.p
+        for _ in range(max_steps):
+            if self.has_edge(a, b):
+                return
+            em = self.edge_map()
+            crossing = [e for e in em if a not in e and b not in e and segments_cross(P[a], P[b], P[e[0]], P[e[1]])]
+            if not crossing:
+                raise RuntimeError(f"cannot recover constraint edge {a}-{b}: collinear vertex on it?")
+            flipped = False
+            for e in crossing:
+                if self.flip(e, em) is not None:
+                    flipped = True
+                    break
+            if not flipped:
+                raise RuntimeError(f"cannot recover constraint edge {a}-{b}")
+        raise RuntimeError(f"constraint edge {a}-{b}: too many flips")
+
+    def lawson(self, constrained, max_rounds=200):
+        """Flip non-constrained edges that violate the Delaunay empty-circle test."""
+        P = self.p
+        for _ in range(max_rounds):
+            changed = False
+            em = self.edge_map()
+            for e, ts in em.items():
+                if len(ts) != 2 or e in constrained:
+                    continue
+                t0, t1 = self.tris[ts[0]], self.tris[ts[1]]
+                if e[0] not in t0 or e[1] not in t0 or e[0] not in t1 or e[1] not in t1:
+                    continue  # stale after an earlier flip this round
+                d = next(v for v in t1 if v not in e)
+                if in_circle(P[t0[0]], P[t0[1]], P[t0[2]], P[d]) > 1e-9:
+                    if self.flip(e, em) is not None:
+                        changed = True
+                        em = self.edge_map()
+            if not changed:
+                return
+
+
+def in_circle(a, b, c, d):
+    """> 0 when d is inside the circumcircle of the counter-clockwise triangle abc."""
+    m = np.array([[a[0] - d[0], a[1] - d[1], (a[0] - d[0]) ** 2 + (a[1] - d[1]) ** 2],
+                  [b[0] - d[0], b[1] - d[1], (b[0] - d[0]) ** 2 + (b[1] - d[1]) ** 2],
+                  [c[0] - d[0], c[1] - d[1], (c[0] - d[0]) ** 2 + (c[1] - d[1]) ** 2]])
+    return float(np.linalg.det(m))
+
+
+def polygon_edges(poly):
+    return [tuple(sorted((int(poly[k]), int(poly[(k + 1) % len(poly)])))) for k in range(len(poly))]
+
+
+def constrained_triangulation(points, vertices, constraints, clip_polygon):
+    """Triangulate ``points[vertices]`` with constraint edges; keep triangles inside ``clip_polygon``.
+
+    Returns (t, 3) int64 over global point indices, counter-clockwise in
+    image (y-down) terms consistently: every triangle has the same sign.
+    """
+    vertices = np.asarray(vertices)
+    local = {int(v): k for k, v in enumerate(vertices)}
+    sub = points[vertices]
+    tri = Delaunay(sub)
+    T = Triangulation(sub, tri.simplices)
+    cons = set()
+    for a, b in constraints:
+        if a in local and b in local:
+            T.recover(local[a], local[b])
+            cons.add(tuple(sorted((local[a], local[b]))))
+    T.lawson(cons)
+    for a, b in cons:
+        assert T.has_edge(a, b), (vertices[a], vertices[b])
+    tris = vertices[np.array(T.tris)]
+    cent = points[tris].mean(axis=1)
+    keep = points_in_polygon(cent, points[clip_polygon])
+    tris = tris[keep]
+    return tris.astype(np.int64)
+
+
+def signed_areas(points, tris):
+    p = points[tris]
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+
+
+def margin_points(points, outline, scale):
+    ring = points[outline]
+    c = ring.mean(axis=0)
+    return c + scale * (ring - c)
+
+
+def mirror_map(ref, groups=None):
+    """Nearest point to each point's reflection about the midline x = mean of midline points."""
+    cx = np.median(ref[:, 0])
+    refl = ref.copy()
+    refl[:, 0] = 2 * cx - refl[:, 0]
+    n = len(ref)
+    mirror = np.empty(n, np.int64)
+    groups = groups if groups is not None else [np.arange(n)]
+    for g in groups:
+        g = np.asarray(g)
+        d = np.linalg.norm(refl[g][:, None] - ref[g][None], axis=2)
+        mirror[g] = g[np.argmin(d, axis=1)]
+    if not np.array_equal(mirror[mirror], np.arange(n)):
+        bad = np.flatnonzero(mirror[mirror] != np.arange(n))
+        raise RuntimeError(f"mirror map is not an involution at {bad.tolist()}")
+    return mirror
+
+
+def mirror_list(lst, mirror):
+    """Mirror an index list; polygons come back in reversed order so orientation is kept."""
+    return [int(mirror[i]) for i in lst][::-1]
+
+
+def finish_layout(name, point_names, ref, *, skin, outline, region_polys, teeth_points, natural, sets,
+                  subsets, stable, pose, mirror, vertex_ids=None, correspondences=None, notice=None,
+                  extra_constraints=(), derived=None, collapsible_pairs=()):
+    """Triangulate, compute region points and checks; return the JSON dict."""
+    n = len(point_names)
+    marg = margin_points(ref, outline, MARGIN_SCALE)
+    allp = np.concatenate([ref, marg])
+    ring = np.arange(n, n + len(outline))
+    constraints = []
+    for poly in region_polys.values():
+        constraints += polygon_edges(poly)
+    constraints += polygon_edges(outline)
+    constraints += list(extra_constraints)
+    # margin ring edges keep the outer boundary convex-free of crossings
+    constraints += polygon_edges(ring)
+    verts = np.concatenate([np.asarray(skin), ring])
+    tris = constrained_triangulation(allp, verts, sorted(set(constraints)), ring)
+    areas = signed_areas(allp, tris)
+    # make every triangle have the same orientation (positive area in image terms)
+    flip = areas < 0
+    tris[flip] = tris[flip][:, [0, 2, 1]]
+    areas = signed_areas(allp, tris)
+    assert (areas > 0).all()
+    regions = []
+    teeth_name = next(k for k, v in region_polys.items() if k == "teeth")
+    poly_area = {k: abs(polygon_area(ref[v])) for k, v in region_polys.items()}
+    for rname, poly in region_polys.items():
+        inside = points_in_polygon(ref, ref[poly])
+        inside[poly] = True
+        # a point strictly inside a smaller nested polygon belongs to that one, not to this one
+        for other, opoly in region_polys.items():
+            if other == rname or poly_area[other] >= poly_area[rname]:
+                continue
+            inner = points_in_polygon(ref, ref[opoly])
+            inner[opoly] = False
+            inside &= ~inner
+        teeth_mask = np.zeros(n, bool)
+        teeth_mask[teeth_points] = True
+        if rname == teeth_name:
+            inside |= teeth_mask
+        else:
+            inside &= ~teeth_mask
+        regions.append({"name": rname, "polygon": [int(i) for i in poly],
+                        "points": np.flatnonzero(inside).tolist(), "teeth": rname == teeth_name})
+    # collapsible triangles: all vertices on one closed natural contour (eye openings, mouth opening)
+    collapsible = []
+    loops = [set(region_polys[r]) for r in region_polys if r.startswith("eye_")] + [set(region_polys[teeth_name])]
+    for ti, t in enumerate(tris):
+        tset = set(t.tolist())
+        if any(tset <= lp for lp in loops) or any(set(pr) <= tset for pr in collapsible_pairs):
+            collapsible.append(ti)
+    out = {
+        "name": name,
+        "notice": notice,
+        "design_size": list(DESIGN_SIZE),
+        "point_names": list(point_names),
+        "vertex_ids": None if vertex_ids is None else [int(v) for v in vertex_ids],
+        "reference": np.round(ref, 4).tolist(),
+        "triangles": tris.tolist(),
+        "collapsible": collapsible,
+        "margin_outline": [int(i) for i in outline],
+        "margin_scale": MARGIN_SCALE,
+        "regions": regions,
+        "natural_edges": [list(p) for p in natural],
+        "feature_sets": [{"name": k, "level": lv, "points": sorted(set(int(i) for i in pts))}
+                         for k, (lv, pts) in sets.items()],
+        "subsets": {k: [int(i) for i in v] for k, v in subsets.items()},
+        "outline": [int(i) for i in outline],
+        "stable": [int(i) for i in stable],
+        "pose": [int(i) for i in pose],
+        "mirror": [int(i) for i in mirror],
+        "correspondences": correspondences or {},
+    }
+    if derived is not None:
+        out["derived"] = derived
+    check_layout(out, ref)
+    return out
+
+
+def check_layout(d, ref):
+    """Structural checks that make_layouts refuses to ship without."""
+    n = len(d["point_names"])
+    levels = [s["level"] for s in d["feature_sets"]]
+    assert levels.count(0) == 1 and levels.count(1) == 4 and levels.count(2) == 16, levels
+    sets = d["feature_sets"]
+    for s in sets:
+        if s["level"] == 2:
+            assert any(set(s["points"]) & set(t["points"]) for t in sets if t["level"] == 1), s["name"]
+        if s["level"] == 1:
+            assert any(set(s["points"]) & set(t["points"]) for t in sets if t["level"] == 0), s["name"]
+    covered = set().union(*(s["points"] for s in sets))
+    assert covered == set(range(n)), sorted(set(range(n)) - covered)
+    assert len(d["regions"]) >= 2
+    names = {r["name"] for r in d["regions"]}
+    for a, b in d["natural_edges"]:
+        assert a in names and b in names, (a, b)
+    for r in d["regions"]:
+        assert set(r["polygon"]) <= set(r["points"]) or r["teeth"], r["name"]
+
+
+# ---------------------------------------------------------------- ict134
+
+def ict134(model_path):
+    d = np.load(model_path)
+    spec = json.loads((LAYOUT_DIR / "ict134_points.json").read_text())
+    names = [p["name"] for p in spec["points"]]
+    vid = np.array([p["vertex"] for p in spec["points"]])
+    ex = list(d["expression_names"])
+    verts = d["neutral"].astype(np.float64) + 0.5 * d["expression_deltas"][ex.index("jawOpen")]
+    xy = verts[vid, :2]
+    ref = design_frame(xy)
+    n = len(names)
+    idx = {nm: i for i, nm in enumerate(names)}
+    teeth = [i for i, nm in enumerate(names) if nm.startswith(("teeth_", "gum_", "tongue"))]
+    skin = [i for i in range(n) if i not in teeth]
+    # jaw_cheek_r/l lie within a few mm of the jaw line: with the mouth closed the jaw line
+    # passes over them, so they are left out of the warp (they still drive regions and PCA).
+    warp_skin = [i for i in skin if not names[i].startswith("jaw_cheek")]
+    groups = [np.array(skin), np.array(teeth)]
+    mirror = mirror_map(ref, groups)
+
+    def I(*ns):
+        return [idx[x] if isinstance(x, str) else x for x in ns]
+
+    outline = I(*range(17), "temple_l", "hairline_2_l", "hairline_1_l", "hairline_c", "hairline_1_r",
+                "hairline_2_r", "temple_r")
+    # right-side regions (subject's right = image left); the left ones are their mirrors
+    brow_r = I(17, 18, 19, 20, 21, "procerus_r", "nose_bridge_side_r", 39, 38, 37, 36)
+    eye_r = I(36, 37, 38, 39, 40, 41)
+    undereye_r = I(36, 41, 40, 39, "nose_bridge_side_r", "nose_side_r", "cheek_1_r", 1, 0, "temple_r", 17)
+    cheek_r = I(1, "cheek_1_r", "nose_side_r", 31, "philtrum_r", 50, 49, 48, "chin_r", 6, 5, 4, 3, 2)
+    regions = {
+        "forehead": I("temple_r", 17, 18, 19, 20, 21, "glabella", 22, 23, 24, 25, 26, "temple_l",
+                      "hairline_2_l", "hairline_1_l", "hairline_c", "hairline_1_r", "hairline_2_r"),
+        "brow_r": brow_r, "brow_l": mirror_list(brow_r, mirror),
+        "glabella": I(21, "glabella", 22, "procerus_l", "nose_bridge_side_l", 27, "nose_bridge_side_r", "procerus_r"),
+        "eye_r": eye_r, "eye_l": mirror_list(eye_r, mirror),
+        "undereye_r": undereye_r, "undereye_l": mirror_list(undereye_r, mirror),
+        "nose": I("nose_bridge_side_r", 27, "nose_bridge_side_l", "nose_side_l", 35, "philtrum_l", 52, 51, 50,
+                  "philtrum_r", 31, "nose_side_r"),
+        "cheek_r": cheek_r, "cheek_l": mirror_list(cheek_r, mirror),
+        "mouth": list(range(48, 60)),
+        "chin": I(48, 59, 58, 57, 56, 55, 54, "chin_l", 10, 9, 8, 7, 6, "chin_r"),
+        "teeth": list(range(60, 68)),
+    }
+    natural = [("eye_r", "brow_r"), ("eye_r", "undereye_r"), ("eye_l", "brow_l"), ("eye_l", "undereye_l"),
+               ("mouth", "nose"), ("mouth", "cheek_r"), ("mouth", "cheek_l"), ("mouth", "chin"),
+               ("mouth", "teeth")]
+
+    def both(lst):
+        return sorted(set(lst) | {int(mirror[i]) for i in lst})
+
+    eye_region_r = I(17, 18, 19, 20, 21, *range(36, 42), "procerus_r", "nose_bridge_side_r", "crowsfeet_1_r",
+                     "crowsfeet_2_r", "undereye_1_r", "undereye_2_r", "temple_r", 0)
+    lower_lid_r = I(36, 39, 40, 41, "undereye_1_r", "undereye_2_r", "crowsfeet_1_r", "crowsfeet_2_r")
+    nasolabial_r = I("nasolabial_1_r", "nasolabial_2_r", "nasolabial_3_r", "nasolabial_4_r", "cheek_3_r",
+                     "cheek_1_r", "cheek_2_r", 31, 48)
+    sets = {
+        "face": (0, skin),
+        "eye_region_r": (1, eye_region_r),
+        "eye_region_l": (1, [int(mirror[i]) for i in eye_region_r]),
+        "nose_region": (1, I(*range(27, 36), "glabella", "nose_side_r", "nose_side_l", "nose_bridge_side_r",
+                             "nose_bridge_side_l", "nasolabial_1_r", "nasolabial_1_l", "philtrum_r", "philtrum_l")),
+        "mouth_region": (1, I(*range(48, 68), *range(5, 12), *(idx[nm] for nm in names if nm.startswith(
+            ("nasolabial_", "chin", "mentolabial", "jaw_cheek", "philtrum"))))),
+        "forehead": (2, I(*range(17, 27), *(idx[nm] for nm in names if nm.startswith(
+            ("hairline", "forehead", "temple"))), "glabella")),
+        "brow_r": (2, I(17, 18, 19, 20, 21, "procerus_r")),
+        "brow_l": (2, I(22, 23, 24, 25, 26, "procerus_l")),
+        "glabella": (2, I(21, 22, "glabella", "procerus_r", "procerus_l", 27, 28, 29, "nose_bridge_side_r",
+                          "nose_bridge_side_l")),
+        "upper_lid_r": (2, I(36, 37, 38, 39)),
+        "upper_lid_l": (2, I(42, 43, 44, 45)),
+        "lower_lid_r": (2, lower_lid_r),
+        "lower_lid_l": (2, [int(mirror[i]) for i in lower_lid_r]),
+        "nose_wing": (2, I(30, 31, 32, 33, 34, 35, "nose_side_r", "nose_side_l", "nasolabial_1_r", "nasolabial_1_l")),
+        "nasolabial_r": (2, nasolabial_r),
+        "nasolabial_l": (2, [int(mirror[i]) for i in nasolabial_r]),
+        "upper_lip": (2, I(*range(48, 55), 60, 61, 62, 63, 64, "philtrum_r", "philtrum_l")),
+        "lower_lip": (2, I(54, 55, 56, 57, 58, 59, 48, 60, 64, 65, 66, 67, "mentolabial_c", "mentolabial_r",
+                           "mentolabial_l")),
+        "chin": (2, I(*range(5, 12), "chin_c", "chin_r", "chin_l", "mentolabial_c", "mentolabial_r",
+                      "mentolabial_l", "jaw_cheek_r", "jaw_cheek_l", 57)),
+        "teeth": (2, [*range(60, 68), *teeth]),
+        "jaw": (2, I(*range(17), "temple_r", "temple_l", *(idx[nm] for nm in names if nm.startswith("cheek_")),
+                     "jaw_cheek_r", "jaw_cheek_l")),
+    }
+    subsets = {"track17": TRACK17, "interior27": INTERIOR27, "track40": TRACK40,
+               "ibug68": list(range(68)), "skin": skin, "teeth": teeth}
+    stable = I(0, 16, 27, 28, 29, 30, 36, 39, 42, 45, "hairline_c", "hairline_1_r", "hairline_1_l",
+               "hairline_2_r", "hairline_2_l", "temple_r", "temple_l")
+    pose = I("hairline_c", "hairline_1_r", "hairline_1_l", "hairline_2_r", "hairline_2_l", 39, 42)
+    return finish_layout(
+        "ict134", names, ref, skin=warp_skin, outline=outline, region_polys=regions, teeth_points=teeth,
+        natural=natural, sets=sets, subsets=subsets, stable=stable, pose=pose, mirror=mirror,
+        vertex_ids=vid, correspondences={"ibug68": {"indices": list(range(68))}}, notice=ICT_NOTICE,
+        collapsible_pairs=[(48, 60), (54, 64)])
+
+
+def design_frame(xy):
+    """Map model x (right), y (up) into the 600x800 design image, y down, face centred."""
+    w, h = DESIGN_SIZE
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    s = 0.72 * h / (hi[1] - lo[1])
+    c = (lo + hi) / 2
+    return np.stack([w / 2 + s * (xy[:, 0] - c[0]), h / 2 - s * (xy[:, 1] - c[1])], axis=1)
+
+
+# ---------------------------------------------------------------- debug rendering
+
+def render_debug(layout, path):
+    """Triangles (thin grey), region fill colours, natural edges (red) and point ids."""
+    import OpenImageIO as oiio
+    from OpenImageIO import ImageBuf, ImageBufAlgo as A
+
+    w, h = layout["design_size"]
+    ref = np.array(layout["reference"])
+    n = len(ref)
+    outline = layout["margin_outline"]
+    allp = np.concatenate([ref, margin_points(ref, outline, layout["margin_scale"])])
+    buf = ImageBuf(oiio.ImageSpec(w, h, 3, oiio.FLOAT))
+    yy, xx = np.mgrid[0:h, 0:w] + 0.5
+    pix = np.stack([xx.ravel(), yy.ravel()], 1)
+    img = np.full((h * w, 3), 0.12, np.float32)
+    rng = np.random.default_rng(3)
+    order = sorted(layout["regions"], key=lambda r: -abs(polygon_area(ref[r["polygon"]])))
+    for r in order:
+        inside = points_in_polygon(pix, ref[r["polygon"]])
+        img[inside] = rng.uniform(0.3, 0.9, 3)
+    buf.set_pixels(oiio.ROI(0, w, 0, h), img.reshape(h, w, 3))
+    for t in layout["triangles"]:
+        for k in range(3):
+            a, b = allp[t[k]], allp[t[(k + 1) % 3]]
+            A.render_line(buf, int(a[0]), int(a[1]), int(b[0]), int(b[1]), [0.05, 0.05, 0.05])
+    regions = {r["name"]: r for r in layout["regions"]}
+    for na, nb in layout["natural_edges"]:
+        ea, eb = set(polygon_edges(regions[na]["polygon"])), set(polygon_edges(regions[nb]["polygon"]))
+        for a, b in ea & eb:
+            A.render_line(buf, int(allp[a, 0]), int(allp[a, 1]), int(allp[b, 0]), int(allp[b, 1]), [1, 0, 0])
+    for ti in layout["collapsible"]:
+        c = allp[layout["triangles"][ti]].mean(axis=0)
+        A.render_point(buf, int(c[0]), int(c[1]), [0, 0, 1])
+    for i in range(n):
+        A.render_text(buf, int(ref[i, 0]) + 2, int(ref[i, 1]) - 2, str(i), 9, "", [1, 1, 1])
+    buf.write(str(path))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", default=str(ROOT.parent / "shared/data/ict-facekit/ict_facekit.npz"))
+    ap.add_argument("--mediapipe", default=str(ROOT.parent / "shared/data/mediapipe/canonical_face_model.obj"))
+    ap.add_argument("--only", choices=("ict134", "ibug68", "mediapipe478"), action="append")
+    ap.add_argument("--out-dir", default=str(LAYOUT_DIR), help="where to write NAME.json (default: the package)")
+    ap.add_argument("--debug", help="folder for debug PNGs")
+    args = ap.parse_args()
+    builders = {"ict134": lambda: ict134(args.model)}
+    for name in args.only or list(builders):
+        layout = builders[name]()
+        out = Path(args.out_dir) / f"{name}.json"
+        out.write_text(json.dumps(layout, separators=(",", ":")) + "\n")
+        print(f"wrote {out}: {len(layout['point_names'])} points, {len(layout['triangles'])} triangles, "
+              f"{len(layout['regions'])} regions, {len(layout['feature_sets'])} feature sets", file=sys.stderr)
+        if args.debug:
+            Path(args.debug).mkdir(parents=True, exist_ok=True)
+            render_debug(layout, Path(args.debug) / f"{name}.png")
+
+
+if __name__ == "__main__":
+    main()
