@@ -1,0 +1,98 @@
+"""Eq. 2 convex-hull projection: exact KKT, simplex feasibility, one-hot on examples."""
+
+import numpy as np
+import pytest
+
+from usdexpr import tolerances
+from usdexpr.core.qp import ConvexProjector, RegionSolver, convex_weights, kkt_residuals, region_weights
+from usdexpr.errors import SolverError
+
+
+def _cases(seed, count):
+    rng = np.random.default_rng(seed)
+    for trial in range(count):
+        m = int(rng.integers(3, 18))
+        d = 2 * int(rng.integers(1, 12))
+        Gi = rng.normal(0, 1, (m, d)) * rng.uniform(1, 100) + rng.uniform(-500, 500, d)
+        if trial % 5 == 0:
+            Gi[-1] = Gi[0]                           # a repeated example
+        if trial % 7 == 0:
+            Gi[1:3] = Gi[0] + rng.normal(0, 1e-7, (2, d))   # nearly repeated
+        if trial % 3 == 0:
+            G = rng.dirichlet(np.ones(m)) @ Gi       # inside the hull
+        else:
+            G = Gi.mean(0) + rng.normal(0, 1, d) * np.abs(Gi - Gi.mean(0)).max() * rng.uniform(0.1, 3)
+        yield G, Gi
+
+
+def test_kkt_conditions_hold_to_tolerance():
+    worst = 0.0
+    for G, Gi in _cases(0, 300):   # includes m > d + 1 (affinely dependent examples)
+        c = convex_weights(G, Gi)
+        assert (c >= 0).all()
+        assert abs(c.sum() - 1.0) < 1e-12
+        r = kkt_residuals(G, Gi, c)
+        worst = max(worst, max(r.values()))
+    assert worst <= tolerances.KKT_TOL, worst
+
+
+def test_solution_is_the_closest_hull_point():
+    # against random feasible points: none is closer to G than the solution
+    rng = np.random.default_rng(1)
+    for G, Gi in _cases(1, 40):
+        c = convex_weights(G, Gi)
+        best = np.sum((G - c @ Gi) ** 2)
+        others = rng.dirichlet(np.ones(len(Gi)) * 0.3, 200) @ Gi
+        assert (np.sum((G - others) ** 2, axis=1) >= best * (1 - 1e-9) - 1e-9).all()
+
+
+def test_example_geometry_returns_its_one_hot():
+    rng = np.random.default_rng(2)
+    Gi = rng.normal(0, 50, (6, 20))                  # affinely independent
+    for i in range(6):
+        c = convex_weights(Gi[i], Gi)
+        np.testing.assert_allclose(c, np.eye(6)[i], atol=1e-9)
+
+
+def test_hand_solved_triangle():
+    Gi = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    np.testing.assert_allclose(convex_weights(np.array([0.25, 0.25]), Gi), [0.5, 0.25, 0.25], atol=1e-12)
+    np.testing.assert_allclose(convex_weights(np.array([2.0, 2.0]), Gi), [0.0, 0.5, 0.5], atol=1e-12)
+    np.testing.assert_allclose(convex_weights(np.array([-1.0, -3.0]), Gi), [1.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_translation_and_scale_invariance():
+    rng = np.random.default_rng(3)
+    Gi = rng.normal(0, 1, (5, 8))
+    G = rng.normal(0, 1, 8)
+    c1 = convex_weights(G, Gi)
+    c2 = convex_weights(1e3 * G + 77.0, 1e3 * Gi + 77.0)
+    np.testing.assert_allclose(c1, c2, atol=1e-10)
+
+
+def test_region_solver_batches_match_single_solves():
+    rng = np.random.default_rng(4)
+    m, n = 5, 12
+    ex = rng.normal(100, 10, (m, n, 2))
+    regions = [np.arange(0, 6), np.arange(4, 12), np.array([1, 7, 9])]
+    frames = rng.dirichlet(np.ones(m), 4) @ ex.reshape(m, -1)
+    frames = frames.reshape(4, n, 2) + rng.normal(0, 1, (4, n, 2))
+    batch = region_weights(frames, ex, regions)
+    assert batch.shape == (4, 3, m)
+    for f in range(4):
+        for r, p in enumerate(regions):
+            np.testing.assert_allclose(batch[f, r], convex_weights(frames[f][p].ravel(), ex[:, p].reshape(m, -1)),
+                                       atol=1e-12)
+    single = RegionSolver(ex, regions).solve(frames[0])
+    np.testing.assert_array_equal(single, batch[0])
+
+
+def test_degenerate_and_bad_inputs():
+    same = np.ones((4, 6))
+    np.testing.assert_allclose(ConvexProjector(same).weights(np.zeros(6)), np.full(4, 0.25))
+    with pytest.raises(SolverError):
+        ConvexProjector(np.array([[np.nan, 1.0]]))
+    with pytest.raises(SolverError):
+        ConvexProjector(np.eye(3)).weights(np.array([np.nan, 0.0, 0.0]))
+    with pytest.raises(SolverError):
+        RegionSolver(np.zeros((3, 5, 2)), [np.array([0, 9])])
