@@ -1,0 +1,168 @@
+"""Render geometry built from the face model: triangles, UV-split vertices, normals, UV rasters.
+
+pyrender needs one texture coordinate per vertex, so every material group is
+split at its UV seams: a *render vertex* is a unique (ICT vertex, UV) pair and
+``vid`` maps it back to the ICT vertex whose position it takes each frame.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Render groups: name -> (materials, polygon id range or None, UV tile). The eyelash strips
+#: need an alpha texture to look like lashes; they are left out and a lash line is painted instead.
+GROUPS = {
+    "skin": (("M_Face",), None, 0),
+    "head": (("M_BackHead",), (9230, 11144), 1),
+    "mouth_socket": (("M_BackHead",), (11144, 13226), None),
+    "eye_sockets": (("M_BackHead",), (13226, 14034), None),
+    "gums": (("M_GumsTongue",), None, None),
+    "teeth": (("M_Teeth",), None, None),
+    "eyes": (("M_IrisLeft", "M_IrisRight"), None, 0),
+}
+
+
+@dataclass
+class Group:
+    """One material group ready for rendering.
+
+    Attributes
+    ----------
+    name : str
+    vid : (r,) int64           ICT vertex of each render vertex
+    st : (r, 2) float32        texture coordinates (s right, t down; texel row = t * size)
+    faces : (f, 3) int64       triangles over render vertices
+    vfaces : (f, 3) int64      the same triangles over ICT vertices
+    """
+
+    name: str
+    vid: np.ndarray
+    st: np.ndarray
+    faces: np.ndarray
+    vfaces: np.ndarray
+
+
+def triangulate(model, polys):
+    """Fan-triangulate polygons. Returns (t, 3) corner indices into ``model.indices``."""
+    offsets = np.concatenate([[0], np.cumsum(model.counts)])
+    tris = []
+    counts = model.counts[polys]
+    for n in np.unique(counts):
+        sel = polys[counts == n]
+        start = offsets[sel]
+        for k in range(1, n - 1):
+            tris.append(np.stack([start, start + k, start + k + 1], axis=1))
+    tris = np.concatenate(tris, axis=0)
+    return tris[np.argsort(tris[:, 0], kind="stable")]
+
+
+def build_group(model, name):
+    """Build the render :class:`Group` ``name`` of :data:`GROUPS`."""
+    mats, prange, tile = GROUPS[name]
+    polys = model.polygons_of(mats)
+    if prange is not None:
+        polys = polys[(polys >= prange[0]) & (polys < prange[1])]
+    corners = triangulate(model, polys)
+    v = model.indices[corners]
+    u = model.uv_indices[corners]
+    key = v.astype(np.int64) * (len(model.uv) + 1) + u
+    uniq, inv = np.unique(key.ravel(), return_inverse=True)
+    vid = uniq // (len(model.uv) + 1)
+    uvid = uniq % (len(model.uv) + 1)
+    uv = model.uv[uvid].astype(np.float64)
+    if tile is not None:
+        uv[:, 0] -= tile
+    st = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1).astype(np.float32)
+    return Group(name, vid.astype(np.int64), st, inv.reshape(-1, 3).astype(np.int64), v.astype(np.int64))
+
+
+def vertex_normals(positions, vfaces, n_vertices):
+    """Area-weighted vertex normals. positions (V, 3), vfaces (f, 3) -> (V, 3) float32 (zero where unused)."""
+    p = positions.astype(np.float64)
+    a, b, c = p[vfaces[:, 0]], p[vfaces[:, 1]], p[vfaces[:, 2]]
+    fn = np.cross(b - a, c - a)
+    n = np.zeros((n_vertices, 3))
+    for k in range(3):
+        np.add.at(n, vfaces[:, k], fn)
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    return (n / np.maximum(norm, 1e-12)).astype(np.float32)
+
+
+@dataclass
+class UVRaster:
+    """Which triangle covers each texel of a square texture, with barycentrics.
+
+    Attributes
+    ----------
+    size : int
+    tri : (size, size) int32, -1 where no triangle
+    bary : (size, size, 3) float32
+    """
+
+    size: int
+    tri: np.ndarray
+    bary: np.ndarray
+
+    def interpolate(self, values, faces):
+        """Interpolate per-vertex ``values`` (r, c) over the texture -> (size, size, c) float32 (0 outside)."""
+        out = np.zeros((self.size, self.size, values.shape[1]), dtype=np.float32)
+        m = self.tri >= 0
+        f = faces[self.tri[m]]
+        b = self.bary[m]
+        out[m] = (values[f[:, 0]] * b[:, :1] + values[f[:, 1]] * b[:, 1:2] + values[f[:, 2]] * b[:, 2:3])
+        return out
+
+
+def raster_uv(st, faces, size):
+    """Rasterise triangles in texture space (texel centres).
+
+    Parameters
+    ----------
+    st : (r, 2) float   texture coordinates in [0, 1]
+    faces : (f, 3) int64
+    size : int
+
+    Returns
+    -------
+    UVRaster
+    """
+    tri = np.full((size, size), -1, dtype=np.int32)
+    bary = np.zeros((size, size, 3), dtype=np.float32)
+    p = st.astype(np.float64) * size - 0.5  # texel-centre coordinates
+    a, b, c = p[faces[:, 0]], p[faces[:, 1]], p[faces[:, 2]]
+    lo = np.floor(np.minimum(np.minimum(a, b), c)).astype(np.int64)
+    hi = np.ceil(np.maximum(np.maximum(a, b), c)).astype(np.int64)
+    lo = np.clip(lo, 0, size - 1)
+    hi = np.clip(hi, 0, size - 1)
+    det = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
+    for i in np.flatnonzero(np.abs(det) > 1e-12):
+        xs = np.arange(lo[i, 0], hi[i, 0] + 1)
+        ys = np.arange(lo[i, 1], hi[i, 1] + 1)
+        gx, gy = np.meshgrid(xs, ys)
+        dx, dy = gx - a[i, 0], gy - a[i, 1]
+        l1 = (dx * (c[i, 1] - a[i, 1]) - (c[i, 0] - a[i, 0]) * dy) / det[i]
+        l2 = ((b[i, 0] - a[i, 0]) * dy - dx * (b[i, 1] - a[i, 1])) / det[i]
+        l0 = 1.0 - l1 - l2
+        inside = (l0 >= -1e-9) & (l1 >= -1e-9) & (l2 >= -1e-9)
+        if not inside.any():
+            continue
+        yy, xx = gy[inside], gx[inside]
+        tri[yy, xx] = i
+        bary[yy, xx] = np.stack([l0[inside], l1[inside], l2[inside]], axis=1)
+    return UVRaster(size, tri, bary)
+
+
+def dilate_raster(r, iterations=3):
+    """Grow the covered area by ``iterations`` texels (nearest covered texel) so mip-mapping has no seams."""
+    from scipy import ndimage
+
+    tri, bary = r.tri.copy(), r.bary.copy()
+    covered = tri >= 0
+    if not covered.any():
+        return r
+    _, (iy, ix) = ndimage.distance_transform_edt(~covered, return_indices=True)
+    dist = ndimage.distance_transform_edt(~covered)
+    grow = (~covered) & (dist <= iterations)
+    tri[grow] = r.tri[iy[grow], ix[grow]]
+    bary[grow] = r.bary[iy[grow], ix[grow]]
+    return UVRaster(r.size, tri, bary)
