@@ -147,6 +147,10 @@ def create_app(engine, out_dir, max_sessions=8, loopback_only=True, subject_name
     def index():
         return send_from_directory(STATIC_DIR, "index.html", mimetype=ASSETS["index.html"], max_age=0)
 
+    @app.get("/favicon.ico")
+    def favicon():
+        return Response(status=204)
+
     @app.get("/static/<name>")
     def asset(name):
         if name not in ASSETS:
