@@ -106,3 +106,32 @@ def test_cli_import_curves(tmp_path, monkeypatch, capsys):
                  "--neutral-frame", "0"]) == 1
     assert "not a frame of the sequence" in capsys.readouterr().err
     assert not (tmp_path / "x.usda").exists()
+
+
+def test_openface_ibug68_into_ict134(tmp_path, capsys):
+    """An OpenFace CSV (ibug68) imported into ict134 through the layout's named correspondence."""
+    from usdexpr.cli.main import main
+    from usdexpr.io.layouts import load_layout
+
+    from test_trackers import _openface_csv
+
+    lay = load_layout("ict134")
+    ref = np.asarray(lay.reference, dtype=np.float64)[:68] if lay.reference is not None else None
+    rng = np.random.default_rng(2)
+    base = ref if ref is not None else 100 + 300 * rng.random((68, 2))
+    frames = np.array([base + rng.normal(0, 0.5, base.shape) + [f, 0] for f in range(8)])
+    success = np.ones(8, int)
+    success[5] = 0
+    _openface_csv(tmp_path / "of.csv", frames, success, fps=25.0)
+    out = tmp_path / "d.usda"
+    assert main(["import-curves", str(tmp_path / "of.csv"), "--layout", "ict134", "--out", str(out),
+                 "--neutral-frame", "1"]) == 0
+    msg = capsys.readouterr().out
+    assert "(ibug68 -> ict134) at 25 fps" in msg and "filled 1 lost frames, 68 lost point samples" in msg
+    t = read_driver(out)
+    corr = np.asarray(lay.correspondences["ibug68"]["indices"])
+    np.testing.assert_array_equal(t.indices, corr)
+    np.testing.assert_allclose(t.frames[0], frames[0], atol=1e-3)
+    assert t.filled[5].all() and t.filled.sum() == 68
+    assert check_driver(out, lay) == []
+    assert "ExprDriverAPI" in out.read_text()

@@ -4,22 +4,23 @@ Layout of a driver stage (``usdexpr import-curves`` writes it)::
 
     #usda 1.0  (defaultPrim = "Driver", timeCodesPerSecond = fps,
                 startTimeCode = first frame, endTimeCode = last frame)
-    def Scope "Driver"
-        uniform string expr:layout          layout the indices refer to (the subject's)
+    def Scope "Driver" (apiSchemas = ["ExprDriverAPI"])
+        string expr:layoutName              layout the indices refer to (the subject's)
         uniform string expr:sourceLayout    layout of the tracker's own rows
-        uniform int[]  expr:indices         layout index of each tracked row
+        int[]  expr:indices                 layout index of each tracked row
         float2[]       expr:points          time-sampled tracked points (pixels)
         float3[]       expr:points3d        time-sampled, only when the source is 3D
         bool[]         expr:filled          time-sampled: which rows were interpolated
-        uniform float2[] expr:neutralPoints the performer's neutral (same rows)
-        uniform int    expr:neutralFrame    its frame (time code)
+        float2[] expr:neutralPoints         the performer's neutral (same rows)
+        int    expr:neutralFrame            its frame (time code)
+        int    expr:filledFrames            frames with at least one interpolated point
         uniform token  expr:neutralChoice   "given" or "auto" (see core.mapping.auto_neutral_frame)
         uniform int    expr:lostFrames, expr:lostPoints   what fill_lost interpolated
         uniform string expr:source          the file it was imported from
 
 Time codes are the source's frame numbers (1-based when it has none).
-The attributes are namespaced ``expr:``; when the ASSET schema plugin
-defines a driver API schema it is applied to the prim.
+The ExprDriverAPI properties (``schemas/``) are the schema's; the rest are
+custom attributes in the same ``expr:`` namespace.
 """
 
 from pathlib import Path
@@ -31,8 +32,12 @@ from .atomic import atomic_path
 
 PRIM = "/Driver"
 
-#: Applied API schema name for driver prims (schemas/, ASSET); applied when registered.
+#: Applied API schema of driver prims (``schemas/``); applied when the plugin is registered.
 DRIVER_API = "ExprDriverAPI"
+
+#: The properties ExprDriverAPI defines (the rest are custom attributes).
+SCHEMA_PROPERTIES = ("expr:layoutName", "expr:indices", "expr:points", "expr:neutralPoints",
+                     "expr:neutralFrame", "expr:filledFrames")
 
 __all__ = ["write_driver", "read_driver", "import_curves", "describe_driver", "check_driver", "PRIM"]
 
@@ -41,11 +46,10 @@ def _apply_schema(prim):
     from pxr import Usd
 
     reg = Usd.SchemaRegistry()
-    for name in (DRIVER_API, "UsdExprDriverAPI"):
-        if reg.FindAppliedAPIPrimDefinition(name) is not None:
-            prim.ApplyAPI(name)
-            return name
-    return None
+    if reg.FindAppliedAPIPrimDefinition(DRIVER_API) is None:
+        return None
+    prim.ApplyAPI(DRIVER_API)
+    return DRIVER_API
 
 
 def write_driver(path, track, neutral_frame, neutral_choice="given"):
@@ -79,29 +83,33 @@ def write_driver(path, track, neutral_frame, neutral_choice="given"):
         stage.SetEndTimeCode(nums[-1])
         prim = stage.DefinePrim(PRIM, "Scope")
         stage.SetDefaultPrim(prim)
-        _apply_schema(prim)
+        applied = _apply_schema(prim)
         U = Sdf.VariabilityUniform
 
         def attr(name, tname, value=None, uniform=True):
-            a = prim.CreateAttribute(name, tname, custom=True, variability=U if uniform else Sdf.VariabilityVarying)
+            # properties of the ExprDriverAPI schema are created as its (varying, non-custom) properties
+            in_schema = applied is not None and name in SCHEMA_PROPERTIES
+            a = prim.CreateAttribute(name, tname, custom=not in_schema,
+                                     variability=U if uniform and not in_schema else Sdf.VariabilityVarying)
             if value is not None:
                 a.Set(value)
             return a
 
-        attr("expr:layout", Sdf.ValueTypeNames.String, track.layout or "")
+        fill = track.filled if track.filled is not None else np.zeros(track.frames.shape[:2], bool)
+        attr("expr:layoutName", Sdf.ValueTypeNames.String, track.layout or "")
         attr("expr:sourceLayout", Sdf.ValueTypeNames.String, track.source_layout or "")
         attr("expr:indices", Sdf.ValueTypeNames.IntArray, Vt.IntArray([int(i) for i in track.indices]))
         attr("expr:neutralPoints", Sdf.ValueTypeNames.Float2Array,
              Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(track.frames[neutral_frame, :, :2], dtype=np.float32)))
         attr("expr:neutralFrame", Sdf.ValueTypeNames.Int, nums[neutral_frame])
         attr("expr:neutralChoice", Sdf.ValueTypeNames.Token, neutral_choice)
+        attr("expr:filledFrames", Sdf.ValueTypeNames.Int, int(fill.any(axis=1).sum()))
         attr("expr:lostFrames", Sdf.ValueTypeNames.Int, int(track.lost_frames))
         attr("expr:lostPoints", Sdf.ValueTypeNames.Int, int(track.lost_points))
         attr("expr:source", Sdf.ValueTypeNames.String, Path(track.source).name)
         pts = attr("expr:points", Sdf.ValueTypeNames.Float2Array, uniform=False)
         p3 = attr("expr:points3d", Sdf.ValueTypeNames.Float3Array, uniform=False) if track.frames.shape[2] == 3 else None
         filled = attr("expr:filled", Sdf.ValueTypeNames.BoolArray, uniform=False)
-        fill = track.filled if track.filled is not None else np.zeros(track.frames.shape[:2], bool)
         with Sdf.ChangeBlock():
             for f, t in enumerate(nums):
                 pts.Set(Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(track.frames[f, :, :2], dtype=np.float32)),
@@ -190,7 +198,7 @@ def read_driver(path, require_neutral=True):
 
     return Track(frames=frames, indices=indices, fps=float(stage.GetTimeCodesPerSecond()),
                  frame_numbers=np.array(times, dtype=np.int64), source_layout=get("expr:sourceLayout") or None,
-                 layout=get("expr:layout") or None, source=str(path), fps_given=True,
+                 layout=get("expr:layoutName") or get("expr:layout") or None, source=str(path), fps_given=True,
                  lost_frames=int(get("expr:lostFrames", 0)), lost_points=int(get("expr:lostPoints", 0)),
                  filled=fill, neutral_points=neutral,
                  neutral_frame=None if get("expr:neutralFrame") is None else int(get("expr:neutralFrame")),
