@@ -1,0 +1,173 @@
+"""Synthesis (sec. 6-8) on a tiny hand-made subject: exact properties of weights, composite, blend, warp."""
+
+import numpy as np
+import pytest
+
+from _synthetic_subject import GRID, SIZE, tiny_subject
+from usdexpr.core.qp import kkt_residuals
+from usdexpr.core.similarity import apply_similarity
+from usdexpr.core.synthesis import Synthesizer
+from usdexpr.core.warp import warp_image
+from usdexpr.errors import InputError
+
+
+@pytest.fixture(scope="module")
+def teeth_subject():
+    return tiny_subject(teeth=True)
+
+
+def _dense_reference(subject, W, points):
+    """Straightforward eq. 6-7: every example composited at every pixel for every region, then the warp."""
+    tex = np.stack([e.texture for e in subject.examples])                    # (m, H, W, 3)
+    per_region = np.einsum("rm,mhwc->rhwc", W, tex)                          # (R, H, W, 3)
+    a = np.where(subject.blend_a > 0, subject.blend_a, subject.mask).astype(int)
+    b = np.where(subject.blend_b > 0, subject.blend_b, a).astype(int)
+    r = subject.blend_weight[..., None]
+    hh, ww = np.mgrid[0:SIZE, 0:SIZE]
+    ia = per_region[np.maximum(a - 1, 0), hh, ww]
+    ib = per_region[np.maximum(b - 1, 0), hh, ww]
+    std = np.where((a > 0)[..., None], r * ia + (1 - r) * ib, 0)
+    lay = subject.layout
+    neutral_std = subject.example(subject.neutral).texture
+    _, std_cov = warp_image(neutral_std, lay.with_margin(subject.standard), lay.with_margin(subject.standard),
+                            lay.triangles)
+    outside = np.where(std_cov[..., None], neutral_std, subject.neutral_image)
+    std = np.where((a > 0)[..., None], std, outside)
+    out, cov = warp_image(std.astype(np.float32), lay.with_margin(subject.standard), lay.with_margin(points),
+                          lay.triangles)
+    return np.where(cov[..., None], out, subject.neutral_image), cov
+
+
+def test_weights_are_convex_and_kkt(teeth_subject):
+    syn = Synthesizer(teeth_subject)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        pts = GRID + rng.normal(0, 2.0, GRID.shape)
+        res = syn.synthesize(pts)
+        norm, _ = syn._normalise(pts)
+        for k, reg in enumerate(teeth_subject.layout.regions):
+            w = res.weights[reg.name]
+            assert (w >= 0).all() and abs(w.sum() - 1) < 1e-12
+            role = syn._teeth_from if reg.teeth else syn.face_idx
+            other = np.setdiff1d(np.arange(syn.m), role)
+            assert (w[other] == 0).all()              # teeth region only from teeth examples (sec. 8)
+            Gi = syn.normalised_examples[role][:, reg.points].reshape(len(role), -1)
+            r = kkt_residuals(norm[reg.points].ravel(), Gi, w[role])
+            assert max(r.values()) <= 1e-8
+
+
+def test_example_geometry_gives_its_weights_and_image():
+    s = tiny_subject(teeth=False)
+    syn = Synthesizer(s)
+    for i, e in enumerate(s.examples):
+        res = syn.synthesize(e.points, keep_standard=True)
+        for w in res.weights.values():
+            np.testing.assert_allclose(w, np.eye(3)[i], atol=1e-9)
+        face = s.mask > 0
+        np.testing.assert_array_equal(res.standard_image[face], e.texture[face])
+        expect, cov = warp_image(np.where(face[..., None], e.texture, res.standard_image), s.layout.with_margin(
+            s.standard), s.layout.with_margin(e.points), s.layout.triangles)
+        np.testing.assert_allclose(res.image[cov], expect[cov], atol=1e-6)
+
+
+def test_matches_dense_reference(teeth_subject):
+    syn = Synthesizer(teeth_subject)
+    rng = np.random.default_rng(1)
+    pts = GRID + rng.normal(0, 1.5, GRID.shape)
+    res = syn.synthesize(pts)
+    W = np.stack([res.weights[r.name] for r in teeth_subject.layout.regions])
+    W = np.where(W >= 1e-4, W, 0)
+    W /= W.sum(axis=1, keepdims=True)
+    ref, cov = _dense_reference(teeth_subject, W, pts)
+    assert np.array_equal(cov, res.covered)
+    np.testing.assert_allclose(res.image, ref, atol=2e-6)
+
+
+def test_similarity_of_the_input_does_not_change_weights(teeth_subject):
+    syn = Synthesizer(teeth_subject)
+    rng = np.random.default_rng(2)
+    pts = GRID + rng.normal(0, 2.0, GRID.shape)
+    moved = apply_similarity((0.95 * np.cos(0.1), 0.95 * np.sin(0.1), 3.0, -2.0), pts)
+    a = syn.synthesize(pts).weights
+    b = syn.synthesize(moved).weights
+    for k in a:
+        np.testing.assert_allclose(a[k], b[k], atol=1e-9)
+
+
+def _row_profile(subject, w_left, w_right):
+    syn = Synthesizer(subject)
+    W = np.zeros((2, 3))
+    W[0], W[1] = w_left, w_right
+    comp, _ = syn.composite(W)
+    std = syn.standard_image(comp).reshape(SIZE, SIZE, 3)
+    return std[30, 16:45], syn
+
+
+def test_blend_is_continuous_across_blended_boundaries_and_sharp_across_natural_ones():
+    blended, _ = _row_profile(tiny_subject(blend_width=5.0), [0, 1, 0], [0, 0, 1])
+    natural, _ = _row_profile(tiny_subject(natural=True), [0, 1, 0], [0, 0, 1])
+    s = tiny_subject()
+    gap = np.abs(s.examples[1].texture[30, 29:31] - s.examples[2].texture[30, 29:31]).max()
+    assert gap > 0.2
+    step_blended = np.abs(np.diff(blended, axis=0)).max()
+    step_natural = np.abs(np.diff(natural, axis=0)).max()
+    # a 10 px linear fade splits the jump into ~10 steps (plus the textures' own variation)
+    assert step_blended < 0.3 * gap
+    assert step_natural > 0.9 * gap
+    # exactly eq. 7 in the fade zone
+    s5 = tiny_subject(blend_width=5.0)
+    r = s5.blend_weight[30, 16:45, None]
+    by_region = {1: s5.examples[1].texture[30, 16:45], 2: s5.examples[2].texture[30, 16:45]}
+    a, b = s5.blend_a[30, 16:45], s5.blend_b[30, 16:45]
+    ia = np.where((a == 1)[:, None], by_region[1], by_region[2])
+    ib = np.where((b == 1)[:, None], by_region[1], by_region[2])
+    assert (a != b).sum() >= 8
+    expect = r * ia + (1 - r) * ib
+    np.testing.assert_allclose(blended, expect, atol=1e-6)
+
+
+def test_negligible_weights_are_skipped_exactly():
+    s = tiny_subject(natural=True)
+    syn = Synthesizer(s)
+    W = np.array([[1 - 5e-5, 5e-5, 0.0], [0.5, 0.5, 0.0]])
+    comp, _ = syn.composite(W)
+    std = syn.standard_image(comp).reshape(SIZE, SIZE, 3)
+    left = s.mask == 1
+    np.testing.assert_array_equal(std[left], s.examples[0].texture[left])
+
+
+def test_baselines(teeth_subject):
+    syn = Synthesizer(teeth_subject)
+    rng = np.random.default_rng(3)
+    pts = GRID + rng.normal(0, 2.0, GRID.shape)
+    g = syn.synthesize(pts, method="global")
+    first = next(iter(g.weights.values()))
+    assert all(np.array_equal(first, w) for w in g.weights.values())
+    assert first[syn.teeth_idx].sum() == 0
+    wo = syn.synthesize(pts, method="warp_only")
+    n = teeth_subject.example("neutral")
+    lay = teeth_subject.layout
+    expect, cov = warp_image(teeth_subject.neutral_image, lay.with_margin(n.points), lay.with_margin(pts),
+                             lay.triangles)
+    np.testing.assert_allclose(wo.image[cov], expect[cov], atol=1e-6)
+    assert (wo.image[~cov] == teeth_subject.neutral_image[~cov]).all()
+    with pytest.raises(InputError):
+        syn.synthesize(pts, method="nope")
+
+
+def test_labels_and_bad_points(teeth_subject):
+    syn = Synthesizer(teeth_subject)
+    res = syn.synthesize(GRID, labels=True)
+    np.testing.assert_array_equal(res.labels, teeth_subject.mask)
+    with pytest.raises(InputError):
+        syn.synthesize(GRID[:5])
+    bad = GRID.copy()
+    bad[2] = np.nan
+    with pytest.raises(InputError):
+        syn.synthesize(bad)
+
+
+def test_deterministic(teeth_subject):
+    syn = Synthesizer(teeth_subject)
+    pts = GRID + np.random.default_rng(4).normal(0, 2.0, GRID.shape)
+    assert syn.synthesize(pts).image.tobytes() == Synthesizer(teeth_subject).synthesize(pts).image.tobytes()

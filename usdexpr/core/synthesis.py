@@ -1,0 +1,363 @@
+"""Geometry-driven expression synthesis (paper sec. 6-8) and its two baselines.
+
+:class:`Synthesizer` does, once per subject, everything that depends only on
+the subject:
+
+- the examples' points, similarity-normalised to the standard shape on the
+  layout's ``stable`` points (so head position, size and roll never decide
+  weights), and one :class:`~usdexpr.core.qp.RegionSolver` for the face
+  regions over the face examples and one for the teeth region over the teeth
+  examples (sec. 8);
+- the face pixels of the standard image, sorted so that every region's
+  unblended pixels, and every blended pair of regions' pixels, are one
+  contiguous slice;
+- the example textures restricted to those pixels, ``(m, P, 3) float32``;
+- the standard image outside the face (the neutral's aligned texture, the
+  neutral photo beyond the triangulation) and the warp source geometry.
+
+Per frame (:meth:`Synthesizer.synthesize`):
+
+1. remove the 2D similarity between the input and the standard shape (eq. 8-9);
+2. per region, the exact convex weights of eq. 2;
+3. composite each region's slice with its weights (eq. 6), skipping weights
+   below ``tolerances.NEGLIGIBLE_WEIGHT`` (the kept ones renormalised);
+4. blended slices: ``r I^a + (1 - r) I^b`` (eq. 7);
+5. warp the standard-shape image to the input geometry and paste it onto the
+   neutral photo outside the triangulation.
+
+Baselines: ``method="global"`` (one convex combination over all points, the
+same weights at every face pixel: Pighin-style, no subregions, no teeth
+examples) and ``method="warp_only"`` (the neutral photo warped to the input:
+traditional expression mapping).
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import tolerances
+from ..errors import GeometryError, InputError
+from .qp import RegionSolver
+from .similarity import apply_similarity, similarity
+from .warp import Warp, _raster_ids, sample_bilinear, scatter_rows
+
+__all__ = ["Synthesizer", "SynthesisResult", "METHODS"]
+
+#: The synthesis methods :meth:`Synthesizer.synthesize` knows.
+METHODS = ("usdexpr", "global", "warp_only")
+
+
+@dataclass
+class SynthesisResult:
+    """One synthesized frame.
+
+    Attributes
+    ----------
+    image : (H, W, 3) float32
+        At the subject's size, in the input points' pixel coordinates.
+    weights : dict str -> (m,) float64
+        Per region name, the convex weights over ``example_names`` (zeros for
+        the examples of the other role). For ``global`` every region has the
+        one global weight vector; for ``warp_only`` the neutral's one-hot.
+    example_names : list of str
+        The subject's examples, in ``subject.examples`` order.
+    similarity : (a, b, tx, ty)
+        Input -> standard-frame similarity removed before the weights.
+    covered : (H, W) bool
+        Pixels inside the input geometry's triangulation (synthesized).
+    timings : dict str -> float
+        Seconds: ``similarity``, ``weights``, ``composite``, ``blend``, ``warp``, ``total``.
+    standard_image : (H, W, 3) float32 or None
+        The composite in the standard shape, before the warp (when requested).
+    labels : (H, W) int16 or None
+        Region id of each output pixel (the mask carried by the warp, nearest
+        pixel; 0 outside), when requested.
+    """
+
+    image: np.ndarray
+    weights: dict
+    example_names: list
+    similarity: tuple
+    covered: np.ndarray
+    timings: dict = field(default_factory=dict)
+    standard_image: np.ndarray = None
+    labels: np.ndarray = None
+
+
+class Synthesizer:
+    """Per-subject precomputation and per-frame synthesis.
+
+    Parameters
+    ----------
+    subject : Subject
+        With textures loaded (``Example.texture`` aligned to ``subject.standard``).
+
+    Examples
+    --------
+    >>> syn = Synthesizer(subject)                         # doctest: +SKIP
+    >>> res = syn.synthesize(points)                        # doctest: +SKIP
+    >>> res.image.shape, sorted(res.weights)[:2]            # doctest: +SKIP
+    """
+
+    def __init__(self, subject):
+        self.subject = subject
+        lay = subject.layout
+        self.layout = lay
+        self.width, self.height = int(subject.size[0]), int(subject.size[1])
+        w, h = self.width, self.height
+        self.example_names = [e.name for e in subject.examples]
+        face = [i for i, e in enumerate(subject.examples) if e.role == "face"]
+        teeth = [i for i, e in enumerate(subject.examples) if e.role == "teeth"]
+        if not face:
+            raise InputError("subject has no face examples; synthesis needs at least one")
+        for e in subject.examples:
+            if e.texture is None:
+                raise InputError(f"example {e.name!r} has no texture loaded; read the subject with its textures")
+            if e.texture.shape[:2] != (h, w):
+                raise InputError(f"example {e.name!r} texture is {e.texture.shape[1]}x{e.texture.shape[0]}, "
+                                 f"the subject is {w}x{h}")
+        self.face_idx = np.array(face, dtype=np.int64)
+        self.teeth_idx = np.array(teeth, dtype=np.int64)
+        self.m = len(subject.examples)
+        self.stable = np.asarray(lay.stable, dtype=np.int64)
+        self.standard = np.asarray(subject.standard, dtype=np.float64)
+        self.std_m = lay.with_margin(self.standard)
+        self.triangles = np.asarray(lay.triangles, dtype=np.int64)
+        neutral = subject.example(subject.neutral)
+        self.neutral_points = np.asarray(neutral.points, dtype=np.float64)
+        self.neutral_index = self.example_names.index(subject.neutral)
+
+        # examples' points in the standard frame (sec. 12: similarity on the stable points)
+        norm = np.stack([self._normalise(np.asarray(e.points, dtype=np.float64))[0] for e in subject.examples])
+        self.normalised_examples = norm
+        self.regions = list(lay.regions)
+        self.face_regions = [k for k, r in enumerate(self.regions) if not r.teeth]
+        self.teeth_regions = [k for k, r in enumerate(self.regions) if r.teeth]
+        self._teeth_from = self.teeth_idx if len(self.teeth_idx) else self.face_idx
+        self.face_solver = RegionSolver(norm[self.face_idx], [self.regions[k].points for k in self.face_regions])
+        self.teeth_solver = (RegionSolver(norm[self._teeth_from], [self.regions[k].points for k in self.teeth_regions])
+                             if self.teeth_regions else None)
+        self.global_solver = RegionSolver(norm[self.face_idx], [np.arange(lay.n)])
+
+        self._prepare_pixels()
+        # textures restricted to the face pixels, in slice order: (m, P, 3) float32
+        self.textures = np.stack([np.ascontiguousarray(e.texture, dtype=np.float32).reshape(-1, 3)[self.flat]
+                                  for e in subject.examples])
+        # the standard image outside the face: neutral aligned texture, neutral photo beyond the warp's reach
+        ids, _ = _raster_ids(self.std_m, self.triangles, w, h)
+        base = np.ascontiguousarray(subject.neutral_image, dtype=np.float32).reshape(-1, 3).copy()
+        inside = ids >= 0
+        base[inside] = np.ascontiguousarray(neutral.texture, dtype=np.float32).reshape(-1, 3)[inside]
+        self.base = base
+        self.neutral_photo = np.ascontiguousarray(subject.neutral_image, dtype=np.float32)
+        self.mask = np.asarray(subject.mask, dtype=np.int16)
+        self.neutral_texture = np.ascontiguousarray(neutral.texture, dtype=np.float32)
+
+    # ------------------------------------------------------------------ precompute
+    def _prepare_pixels(self):
+        """Sort the face pixels into per-region and per-blend-pair contiguous slices."""
+        s = self.subject
+        mask = np.asarray(s.mask).reshape(-1).astype(np.int64)
+        a = np.asarray(s.blend_a).reshape(-1).astype(np.int64)
+        b = np.asarray(s.blend_b).reshape(-1).astype(np.int64)
+        r = np.asarray(s.blend_weight, dtype=np.float32).reshape(-1)
+        nreg = len(self.regions)
+        for name, arr in (("mask", mask), ("blend_a", a), ("blend_b", b)):
+            if arr.size != self.width * self.height:
+                raise InputError(f"subject {name} has {arr.size} pixels, the subject is {self.width}x{self.height}")
+            if arr.max(initial=0) > nreg or arr.min(initial=0) < 0:
+                raise InputError(f"subject {name} holds region id {int(arr.max())}; valid ids are 0..{nreg}")
+        a = np.where(a > 0, a, mask)
+        b = np.where(b > 0, b, a)
+        face = (a > 0) | (b > 0)
+        pure_a = face & ((a == b) | (r >= 1.0))
+        pure_b = face & ~pure_a & (r <= 0.0)
+        blend = face & ~pure_a & ~pure_b
+        home = np.where(pure_a, a, np.where(pure_b, b, 0))
+        order_pure = np.flatnonzero(pure_a | pure_b)
+        order_pure = order_pure[np.argsort(home[order_pure], kind="stable")]
+        bl = np.flatnonzero(blend)
+        key = a[bl] * (nreg + 1) + b[bl]
+        bl = bl[np.argsort(key, kind="stable")]
+        self.flat = np.concatenate([order_pure, bl]).astype(np.int64)
+        self.n_pure = len(order_pure)
+        # region slices (0-based region index k = id - 1)
+        hp = home[order_pure]
+        self.pure_slices = []
+        for rid in np.unique(hp):
+            lo, hi = np.searchsorted(hp, [rid, rid + 1])
+            self.pure_slices.append((int(rid) - 1, int(lo), int(hi)))
+        self.blend_slices = []
+        kb = a[bl] * (nreg + 1) + b[bl]
+        for k in np.unique(kb):
+            lo, hi = np.searchsorted(kb, [k, k + 1])
+            ra, rb = divmod(int(k), nreg + 1)
+            rr = r[bl[lo:hi]].astype(np.float32)[:, None]
+            self.blend_slices.append((ra - 1, rb - 1, self.n_pure + int(lo), self.n_pure + int(hi), rr))
+
+    # ------------------------------------------------------------------ per frame
+    def _normalise(self, points):
+        """Similarity-normalise ``points`` onto the standard shape (stable points). Returns (pts, params)."""
+        try:
+            t = similarity(points[self.stable], self.standard[self.stable])
+        except GeometryError as exc:
+            raise GeometryError(f"cannot align the input to the standard shape: {exc}") from None
+        return apply_similarity(t, points), t
+
+    def region_weight_matrix(self, points):
+        """Per-region weights over all examples, ``(R, m) float64``, and the similarity.
+
+        Parameters
+        ----------
+        points : (n, 2) float64
+            Input geometry (any head position, scale and roll).
+        """
+        norm, t = self._normalise(points)
+        W = np.zeros((len(self.regions), self.m))
+        if self.face_regions:
+            W[np.ix_(self.face_regions, self.face_idx)] = self.face_solver.solve(norm)
+        if self.teeth_regions:
+            W[np.ix_(self.teeth_regions, self._teeth_from)] = self.teeth_solver.solve(norm)
+        return W, t
+
+    def global_weights(self, points):
+        """One convex combination over all points and the face examples, ``(m,) float64``."""
+        norm, t = self._normalise(points)
+        w = np.zeros(self.m)
+        w[self.face_idx] = self.global_solver.solve(norm)[0]
+        return w, t
+
+    def _combine(self, weights, lo, hi):
+        """``sum_i w_i tex_i[lo:hi]`` over the non-negligible weights (renormalised)."""
+        keep = np.flatnonzero(weights >= tolerances.NEGLIGIBLE_WEIGHT)
+        if len(keep) == 0:
+            keep = np.array([int(np.argmax(weights))])
+        wk = weights[keep] / weights[keep].sum()
+        out = self.textures[keep[0], lo:hi] * np.float32(wk[0])
+        for i, wi in zip(keep[1:], wk[1:]):
+            out += self.textures[i, lo:hi] * np.float32(wi)
+        return out
+
+    def composite(self, W):
+        """Eq. 6 and 7 on the face pixels: ``(P, 3) float32`` in slice order.
+
+        Parameters
+        ----------
+        W : (R, m) float64
+            Weights per region (row k = region id k + 1).
+
+        Returns
+        -------
+        comp : (P, 3) float32
+        seconds : (float, float)
+            Time spent on the unblended slices and on the blended ones.
+        """
+        t0 = time.perf_counter()
+        comp = np.empty((len(self.flat), 3), dtype=np.float32)
+        for k, lo, hi in self.pure_slices:
+            comp[lo:hi] = self._combine(W[k], lo, hi)
+        t1 = time.perf_counter()
+        for ka, kb, lo, hi, rr in self.blend_slices:
+            ia = self._combine(W[ka], lo, hi)
+            ib = self._combine(W[kb], lo, hi)
+            ia -= ib
+            ia *= rr
+            ia += ib
+            comp[lo:hi] = ia
+        return comp, (t1 - t0, time.perf_counter() - t1)
+
+    def standard_image(self, comp):
+        """The composite pasted into the standard image, ``(H*W, 3) float32``."""
+        img = self.base.copy()
+        scatter_rows(img, self.flat, comp)
+        return img
+
+    def warp_to(self, std_image, points, src_points=None, labels=False):
+        """Warp a standard-shape image (flat ``(H*W, 3)``) to ``points``; paste onto the neutral photo.
+
+        Returns ``(image (H, W, 3), covered (H, W), labels or None)``.
+        """
+        w, h = self.width, self.height
+        dst = self.layout.with_margin(points)
+        src = self.std_m if src_points is None else src_points
+        warp = Warp(dst, self.triangles, (w, h))
+        pos = warp.positions(src)
+        out = self.neutral_photo.reshape(-1, 3).copy()
+        scatter_rows(out, warp.flat, sample_bilinear(std_image.reshape(h, w, 3), pos))
+        lab = None
+        if labels:
+            lab = np.zeros(h * w, dtype=np.int16)
+            col = np.clip(np.floor(pos[:, 0]).astype(np.int64), 0, w - 1)
+            row = np.clip(np.floor(pos[:, 1]).astype(np.int64), 0, h - 1)
+            lab[warp.flat] = self.mask.reshape(-1)[row * w + col]
+            lab = lab.reshape(h, w)
+        return out.reshape(h, w, 3), warp.covered, lab
+
+    def check_points(self, points):
+        """``(n, 2) float64`` finite input points, or an :class:`InputError`."""
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.shape != (self.layout.n, 2):
+            raise InputError(f"synthesis needs ({self.layout.n}, 2) points of layout {self.layout.name!r}, "
+                             f"got shape {pts.shape}")
+        if not np.isfinite(pts).all():
+            raise InputError("synthesis needs finite points; complete partial points by propagation first")
+        return pts
+
+    def synthesize(self, points, method="usdexpr", keep_standard=False, labels=False):
+        """Synthesize the expression with geometry ``points``.
+
+        Parameters
+        ----------
+        points : (n, 2) float64
+            All layout points, in the subject photos' pixel coordinates.
+        method : {'usdexpr', 'global', 'warp_only'}
+        keep_standard : bool
+            Also return the composite in the standard shape.
+        labels : bool
+            Also return the region id of each output pixel.
+
+        Returns
+        -------
+        SynthesisResult
+        """
+        if method not in METHODS:
+            raise InputError(f"unknown synthesis method {method!r}; valid: {', '.join(METHODS)}")
+        pts = self.check_points(points)
+        t0 = time.perf_counter()
+        tm = {}
+        names = [r.name for r in self.regions]
+        if method == "warp_only":
+            _, sim = self._normalise(pts)
+            tm["weights"] = tm["composite"] = tm["blend"] = 0.0
+            t1 = time.perf_counter()
+            h, w = self.height, self.width
+            img, covered, lab = self.warp_to(self.neutral_photo.reshape(-1, 3), pts,
+                                             src_points=self.layout.with_margin(self.neutral_points), labels=False)
+            if labels:
+                _, _, lab = self.warp_to(self.base, pts, labels=True)
+            tm["warp"] = time.perf_counter() - t1
+            onehot = np.eye(self.m)[self.neutral_index]
+            weights = {n: onehot.copy() for n in names}
+            std = None
+        else:
+            if method == "usdexpr":
+                W, sim = self.region_weight_matrix(pts)
+            else:
+                g, sim = self.global_weights(pts)
+                W = np.repeat(g[None], len(self.regions), axis=0)
+            t1 = time.perf_counter()
+            tm["weights"] = t1 - t0
+            comp, (tc, tb) = self.composite(W)
+            tm["composite"], tm["blend"] = tc, tb
+            t2 = time.perf_counter()
+            std = self.standard_image(comp)
+            img, covered, lab = self.warp_to(std, pts, labels=labels)
+            tm["warp"] = time.perf_counter() - t2
+            weights = {n: W[k].copy() for k, n in enumerate(names)}
+        tm["total"] = time.perf_counter() - t0
+        return SynthesisResult(
+            image=img, weights=weights, example_names=list(self.example_names), similarity=sim,
+            covered=covered, timings=tm,
+            standard_image=None if (std is None or not keep_standard) else std.reshape(self.height, self.width, 3),
+            labels=lab)
