@@ -233,3 +233,65 @@ def test_subprocess_exit_codes(tmp_path):
     assert subprocess.run(exe + ["--update"], capture_output=True, env=env).returncode == 0
     r = subprocess.run(exe, capture_output=True, text=True, env=env)
     assert r.returncode == 0 and "[1/1] gen: running" in r.stderr and r.stdout.strip().endswith("cases passed")
+
+
+SHOT = """#usda 1.0
+(
+    defaultPrim = "Shot"
+    startTimeCode = 1
+    endTimeCode = 2
+    timeCodesPerSecond = 24
+    upAxis = "Y"
+    metersPerUnit = 0.01
+)
+
+def Xform "Shot"
+{
+    def Camera "Camera"
+    {
+        double3 xformOp:translate = (0, 0, 60)
+        uniform token[] xformOpOrder = ["xformOp:translate"]
+        float focalLength = 50
+        float horizontalAperture = 20.955
+        float verticalAperture = 15.716
+    }
+
+    def Xform "Head"
+    {
+        double3 xformOp:translate.timeSamples = {1: (0, 0, 0), 2: (2, 1, 0)}
+        uniform token[] xformOpOrder = ["xformOp:translate"]
+
+        def Mesh "Face"
+        {
+            int[] faceVertexCounts = [4]
+            int[] faceVertexIndices = [0, 1, 2, 3]
+            point3f[] points = [(-6, -6, 0), (6, -6, 0), (6, 6, 0), (-6, 6, 0)]
+            normal3f[] normals = [(0, 0, 1), (0, 0, 1), (0, 0, 1), (0, 0, 1)] (interpolation = "vertex")
+            color3f[] primvars:displayColor = [COLOR]
+        }
+    }
+}
+"""
+
+
+def _has_render_command():
+    import importlib.util
+
+    return importlib.util.find_spec("usdexpr.cli.render") is not None
+
+
+@pytest.mark.skipif(not _has_render_command(), reason="`usdexpr render` (THREED) not in this tree yet")
+def test_stage_case_renders_updates_and_catches_a_change(tmp_path, capsys):
+    m = tmp_path / "m"
+    m.mkdir()
+    (m / "shot.usda").write_text(SHOT.replace("COLOR", "(0.7, 0.3, 0.2)"))
+    (m / "rendertest.json").write_text(json.dumps({"cases": [
+        {"name": "shot", "stage": "shot.usda", "frames": "1-2", "render": {"size": "40x30"}, "timeout": 300}]}))
+    code, out, _ = _cli([m, "--update", "--renderer-key", "none"], capsys)
+    assert code == 0, out
+    refs = sorted(p.name for p in (m / "ref" / "shot").iterdir())
+    assert len(refs) == 2, refs
+    assert _cli([m, "--renderer-key", "none"], capsys)[0] == 0  # same stage, same pixels
+    (m / "shot.usda").write_text(SHOT.replace("COLOR", "(0.7, 0.5, 0.2)"))
+    code, out, _ = _cli([m, "--renderer-key", "none"], capsys)
+    assert code == 1 and out.count("shot: FAIL") == 2, out
