@@ -236,6 +236,12 @@ class Subject:
     meshes : dict or None
         For 3D subjects: ``{"points": {example name: (V, 3)}, "face_vertex_counts": ...,
         "face_vertex_indices": ..., "vertex_region": (V,) ...}``.
+    camera : dict or None
+        The examples' camera when known (``meshes/camera.json``: ``width``,
+        ``height``, ``fx``, ``fy``, ``cx``, ``cy``, ``world_to_camera`` 4x4).
+    source_bits : int
+        Bit depth of the example photos (8, 16, or 32 for float): aligned
+        textures are stored as 8-bit PNG when 8, else as EXR.
     """
 
     layout: Layout
@@ -251,6 +257,8 @@ class Subject:
     bases: dict
     training_neutral: np.ndarray
     meshes: dict = None
+    camera: dict = None
+    source_bits: int = 8
 
     def face_examples(self):
         return [e for e in self.examples if e.role == "face"]
