@@ -1,0 +1,504 @@
+"""Render shot stages with pyrender, headless: the textured face mesh, the head motion, the camera.
+
+Reads only the stage (layout: the team brief's "Shot stage"): every visible
+``Mesh`` under the default prim, with its world transform at each time (so
+``/Shot/Head``'s time-sampled xformOps move the face), its time-sampled
+``points`` / ``normals``, its ``primvars:st`` (vertex or face-varying,
+possibly time-sampled) and the ``UsdUVTexture`` of its bound
+``UsdPreviewSurface``, whose ``inputs:file`` may be time-sampled (one texture
+per frame, resolved relative to the layer that authored it). Meshes without
+a texture use the surface's ``inputs:diffuseColor`` or ``primvars:displayColor``.
+
+Camera: ``--camera PATH``, else ``/Shot/Camera``, else the first camera in
+the stage, else a default frontal one (on the world +Z axis, looking down -Z
+at the meshes' bounds at the first frame, 30 degree vertical field of view).
+USD cameras look down their local -Z with +Y up, as pyrender's do; the
+vertical aperture is fitted to the output height and pixels are square.
+
+Lighting is fixed (:data:`LIGHTS`): a soft frontal light, a key from the
+upper left and a fill from the right, all from the camera's side, so the
+texture (a photo with its own shading) keeps its look where the face turns
+to the camera. The same stage renders the same pixels
+on the same machine: no randomness, one renderer per run, meshes uploaded in
+a fixed order.
+
+Frames are written as ``DIR/<stage stem>.####.png`` (#### = the time code),
+the names :func:`frame_path` gives and render-comparison checks look for.
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError, RenderError, StageError
+
+#: Vertical field of view of the default frontal camera, degrees.
+DEFAULT_CAMERA_YFOV_DEG = 30.0
+#: Default output height when the stage's textures do not give one.
+DEFAULT_HEIGHT = 800
+#: Background colour (linear RGB).
+BACKGROUND = (0.16, 0.16, 0.17)
+#: Directional lights, (direction towards the light in camera axes, intensity): a soft
+#: frontal light, a key from the upper left and a fill from the right. pyrender's
+#: Lambert term is albedo / pi * intensity * cos, so these sum to about 0.95 * pi
+#: on a surface facing the camera: a texture renders at nearly its own values there
+#: and darkens gently where the surface turns away.
+LIGHTS = (((0.0, 0.0, 1.0), 1.1), ((-0.5, 0.6, 1.0), 1.75), ((0.8, 0.1, 0.8), 0.67))
+
+# OpenCV camera axes (x right, y down, z forward) to USD / OpenGL camera axes.
+_CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def frame_path(out_dir, stem, time):
+    """``out_dir / f"{stem}.{time:04d}.png"``, the frame name of time code ``time``."""
+    return Path(out_dir) / f"{stem}.{int(round(time)):04d}.png"
+
+
+def parse_frames(spec):
+    """``"A-B"`` or ``"A"`` -> (A, B) ints; raises InputError naming the value."""
+    try:
+        parts = [int(p) for p in str(spec).split("-")]
+    except ValueError:
+        parts = []
+    if len(parts) == 1:
+        parts = parts * 2
+    if len(parts) != 2 or parts[0] > parts[1]:
+        raise InputError(f"--frames {spec!r}: expected A-B with integers A <= B (e.g. 1-24)")
+    return parts[0], parts[1]
+
+
+def parse_size(spec):
+    """``"WxH"`` -> (W, H) positive ints; raises InputError naming the value."""
+    try:
+        w, h = (int(v) for v in str(spec).lower().split("x"))
+    except ValueError:
+        w = h = 0
+    if w <= 0 or h <= 0:
+        raise InputError(f"--size {spec!r}: expected WxH with positive integers (e.g. 600x800)")
+    return w, h
+
+
+def usd_camera_from_opencv(camera, focal_length=50.0):
+    """USD camera attributes for an OpenCV pinhole camera (the sample's ``camera.json``).
+
+    Parameters
+    ----------
+    camera : mapping
+        ``width``, ``height``, ``fx``, ``fy``, ``cx``, ``cy`` (pixels) and
+        ``world_to_camera`` (4x4 row-major, OpenCV axes).
+    focal_length : float
+        The focal length to author; apertures are scaled to match (only ratios matter).
+
+    Returns
+    -------
+    dict
+        ``focalLength``, ``horizontalAperture``, ``verticalAperture``,
+        ``horizontalApertureOffset``, ``verticalApertureOffset`` (floats) and
+        ``transform`` : (4, 4) float64 camera-to-world (column vectors, USD camera axes).
+        Author ``transform.T`` as the camera's ``xformOp:transform`` (USD matrices are row-vector).
+    """
+    w, h = float(camera["width"]), float(camera["height"])
+    fx, fy, cx, cy = (float(camera[k]) for k in ("fx", "fy", "cx", "cy"))
+    w2c = np.asarray(camera.get("world_to_camera", np.eye(4)), dtype=np.float64).reshape(4, 4)
+    h_ap, v_ap = focal_length * w / fx, focal_length * h / fy
+    return {
+        "focalLength": float(focal_length),
+        "horizontalAperture": h_ap,
+        "verticalAperture": v_ap,
+        "horizontalApertureOffset": (w / 2.0 - cx) / w * h_ap,
+        "verticalApertureOffset": (cy - h / 2.0) / h * v_ap,
+        "transform": np.linalg.inv(_CV_TO_GL @ w2c),
+    }
+
+
+def _gf_to_np(m):
+    """Gf.Matrix4d (row-vector convention) -> (4, 4) float64 acting on column vectors."""
+    return np.array(m, dtype=np.float64).reshape(4, 4).T
+
+
+@dataclass
+class _CameraSpec:
+    pose: np.ndarray      # (4, 4) camera to world, USD/GL camera axes
+    fy_per_height: float  # focal / vertical aperture
+    offset: tuple         # (h offset / h aperture, v offset / v aperture)
+    znear: float
+    zfar: float
+
+
+class ShotRenderer:
+    """Renders one shot stage, frame by frame.
+
+    Parameters
+    ----------
+    stage_path : path
+    size : (int, int), optional
+        (width, height); default: the first texture's height (else 800) and the camera's aspect.
+    camera : str, optional
+        Camera prim path; default ``/Shot/Camera``, else the first camera, else a frontal one.
+    """
+
+    def __init__(self, stage_path, size=None, camera=None):
+        from pxr import Sdf, Usd, UsdGeom
+
+        self.path = Path(stage_path)
+        if not self.path.is_file():
+            raise StageError(f"{self.path}: shot stage does not exist")
+        try:
+            self.stage = Usd.Stage.Open(str(self.path))
+        except Exception as exc:
+            raise StageError(f"{self.path}: cannot open the stage ({str(exc).strip().splitlines()[-1]})") from None
+        if self.stage is None:
+            raise StageError(f"{self.path}: cannot open the stage")
+        self.fps = float(self.stage.GetTimeCodesPerSecond() or 24.0)
+        root = self.stage.GetDefaultPrim() or self.stage.GetPseudoRoot()
+        self.meshes = [UsdGeom.Mesh(p) for p in Usd.PrimRange(root)
+                       if p.IsA(UsdGeom.Mesh) and UsdGeom.Imageable(p).ComputePurpose() in
+                       (UsdGeom.Tokens.default_, UsdGeom.Tokens.render)]
+        if not self.meshes:
+            raise StageError(f"{self.path}: no Mesh prim under {root.GetPath()}; a shot stage needs "
+                             "/Shot/Head/Face")
+        self._cam_prim = None
+        if camera is not None:
+            prim = self.stage.GetPrimAtPath(Sdf.Path(camera)) if Sdf.Path.IsValidPathString(camera) else None
+            if not prim or not prim.IsA(UsdGeom.Camera):
+                cams = [str(p.GetPath()) for p in self.stage.Traverse() if p.IsA(UsdGeom.Camera)]
+                raise StageError(f"{self.path}: --camera {camera!r} is not a camera prim; cameras: {cams or 'none'}")
+            self._cam_prim = prim
+        else:
+            prim = self.stage.GetPrimAtPath("/Shot/Camera")
+            if prim and prim.IsA(UsdGeom.Camera):
+                self._cam_prim = prim
+            else:
+                self._cam_prim = next((p for p in self.stage.Traverse() if p.IsA(UsdGeom.Camera)), None)
+        self._tex_cache = {}
+        first = self.frames()[0]
+        if size is None:
+            height = DEFAULT_HEIGHT
+            for mesh in self.meshes:
+                tex = self._texture_file(mesh, first)
+                if tex is not None:
+                    height = self._load_texture(tex).shape[0]
+                    break
+            aspect = self._aspect(first)
+            size = (int(round(height * aspect)), int(height))
+        self.width, self.height = int(size[0]), int(size[1])
+        self._renderer = None
+
+    # -- stage queries -------------------------------------------------
+
+    def frames(self, frame_range=None):
+        """Integer time codes to render: the stage's start..end, clipped to ``frame_range`` (A, B)."""
+        st = self.stage
+        if st.HasAuthoredTimeCodeRange():
+            a, b = int(np.floor(st.GetStartTimeCode())), int(np.ceil(st.GetEndTimeCode()))
+        else:
+            a = b = 0
+        if frame_range is not None:
+            lo, hi = frame_range
+            if hi < a or lo > b:
+                raise InputError(f"--frames {lo}-{hi} is outside the stage's frame range {a}-{b} ({self.path})")
+            a, b = max(a, lo), min(b, hi)
+        return list(range(a, b + 1))
+
+    def _aspect(self, time):
+        from pxr import UsdGeom
+
+        if self._cam_prim is None:
+            return 0.75
+        cam = UsdGeom.Camera(self._cam_prim)
+        h = cam.GetHorizontalApertureAttr().Get(time)
+        v = cam.GetVerticalApertureAttr().Get(time)
+        return float(h) / float(v) if h and v else 0.75
+
+    def _camera(self, time, bounds):
+        from pxr import UsdGeom
+
+        if self._cam_prim is not None:
+            cam = UsdGeom.Camera(self._cam_prim)
+            g = cam.GetCamera(time)
+            pose = _gf_to_np(g.transform)
+            focal, v_ap, h_ap = g.focalLength, g.verticalAperture, g.horizontalAperture
+            if not (focal > 0 and v_ap > 0 and h_ap > 0):
+                raise StageError(f"{self.path}: camera {self._cam_prim.GetPath()} needs positive focalLength "
+                                 f"and apertures, got {focal}, {h_ap}, {v_ap}")
+            clip = g.clippingRange
+            return _CameraSpec(pose, focal / v_ap, (g.horizontalApertureOffset / h_ap,
+                                                    g.verticalApertureOffset / v_ap),
+                               max(float(clip.min), 1e-3), float(clip.max))
+        lo, hi = bounds
+        centre = 0.5 * (lo + hi)
+        half = 0.5 * float(max(hi[1] - lo[1], (hi[0] - lo[0]) * self.height / self.width))
+        yfov = np.radians(DEFAULT_CAMERA_YFOV_DEG)
+        dist = half / 0.8 / np.tan(yfov / 2.0) + 0.5 * float(hi[2] - lo[2])
+        pose = np.eye(4)
+        pose[:3, 3] = [centre[0], centre[1], hi[2] + dist]
+        return _CameraSpec(pose, 0.5 / np.tan(yfov / 2.0), (0.0, 0.0), dist * 0.05, dist * 20.0 + 1e4)
+
+    def _material_inputs(self, mesh, time):
+        """(texture file or None, constant colour (3,)) of a mesh's bound surface."""
+        from pxr import Usd, UsdShade
+
+        mat, _ = UsdShade.MaterialBindingAPI(mesh.GetPrim()).ComputeBoundMaterial()
+        color = None
+        tex = None
+        if mat:
+            for prim in Usd.PrimRange(mat.GetPrim()):
+                if not prim.IsA(UsdShade.Shader):
+                    continue
+                sh = UsdShade.Shader(prim)
+                sid = sh.GetIdAttr().Get()
+                if sid == "UsdUVTexture" and tex is None:
+                    inp = sh.GetInput("file")
+                    if inp:
+                        val = inp.Get(time)
+                        if val is not None and val.path:
+                            tex = val.resolvedPath or str((Path(prim.GetStage().GetRootLayer().realPath).parent
+                                                           / val.path))
+                elif sid == "UsdPreviewSurface" and color is None:
+                    inp = sh.GetInput("diffuseColor")
+                    if inp and inp.Get(time) is not None and not inp.HasConnectedSource():
+                        color = np.array(inp.Get(time), dtype=np.float64)
+        if color is None:
+            dc = mesh.GetDisplayColorPrimvar()
+            val = dc.Get(time) if dc else None
+            color = np.array(val[0], dtype=np.float64) if val is not None and len(val) else np.full(3, 0.7)
+        return tex, color
+
+    def _texture_file(self, mesh, time):
+        return self._material_inputs(mesh, time)[0]
+
+    def _load_texture(self, path):
+        from ..io.images import read_image
+
+        img = self._tex_cache.get(path)
+        if img is None:
+            if not Path(path).is_file():
+                raise StageError(f"{self.path}: texture {path} does not exist")
+            rgb = read_image(path)
+            img = (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+            if len(self._tex_cache) > 4:
+                self._tex_cache.clear()
+            self._tex_cache[path] = img
+        return img
+
+    def _mesh_arrays(self, mesh, time):
+        """World-space triangle arrays of one mesh at ``time``: positions, normals, uv or None, faces."""
+        from pxr import UsdGeom
+
+        from ..core.mesh_synthesis import triangulate, vertex_normals
+
+        name = mesh.GetPath()
+        pts = mesh.GetPointsAttr().Get(time)
+        counts = mesh.GetFaceVertexCountsAttr().Get(time)
+        idx = mesh.GetFaceVertexIndicesAttr().Get(time)
+        if pts is None or counts is None or idx is None:
+            raise StageError(f"{self.path}: mesh {name} lacks points, faceVertexCounts or faceVertexIndices")
+        pts = np.asarray(pts, dtype=np.float64)
+        counts = np.asarray(counts, dtype=np.int64)
+        idx = np.asarray(idx, dtype=np.int64)
+        if counts.sum() != len(idx) or (len(idx) and (idx.min() < 0 or idx.max() >= len(pts))):
+            raise StageError(f"{self.path}: mesh {name} has inconsistent topology "
+                             f"({counts.sum()} corners counted, {len(idx)} indices, {len(pts)} points)")
+        xf = _gf_to_np(UsdGeom.Xformable(mesh.GetPrim()).ComputeLocalToWorldTransform(time))
+        world = pts @ xf[:3, :3].T + xf[:3, 3]
+        # corner ids of the fan triangulation: triangulate over corner numbers, then map to vertices
+        corners = triangulate(counts, np.arange(len(idx)))
+        if mesh.GetOrientationAttr().Get(time) == UsdGeom.Tokens.leftHanded:
+            corners = corners[:, ::-1]
+        tris_v = idx[corners]
+        normals = None
+        nattr = mesh.GetNormalsAttr()
+        if nattr and nattr.HasValue():
+            n = nattr.Get(time)
+            if n is not None and len(n) == len(pts) and mesh.GetNormalsInterpolation() == UsdGeom.Tokens.vertex:
+                normals = np.asarray(n, dtype=np.float64) @ np.linalg.inv(xf[:3, :3])
+                normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+        if normals is None:
+            normals = vertex_normals(world, tris_v)
+        st = None
+        pv = UsdGeom.PrimvarsAPI(mesh.GetPrim()).GetPrimvar("st")
+        if pv and pv.HasValue():
+            vals = pv.ComputeFlattened(time)
+            if vals is not None:
+                st = np.asarray(vals, dtype=np.float64).reshape(-1, 2)
+                interp = pv.GetInterpolation()
+                if interp == UsdGeom.Tokens.faceVarying and len(st) == len(idx):
+                    # one render vertex per face corner
+                    return world[idx], normals[idx], st, corners
+                if interp not in (UsdGeom.Tokens.vertex, UsdGeom.Tokens.varying) or len(st) != len(pts):
+                    raise StageError(f"{self.path}: {name}.primvars:st has {len(st)} values with {interp!r} "
+                                     f"interpolation; valid: vertex ({len(pts)}) or faceVarying ({len(idx)})")
+        return world, normals, st, tris_v
+
+    def _bounds(self, time):
+        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+        for mesh in self.meshes:
+            w = self._mesh_arrays(mesh, time)[0]
+            lo, hi = np.minimum(lo, w.min(axis=0)), np.maximum(hi, w.max(axis=0))
+        return lo, hi
+
+    # -- rendering -----------------------------------------------------
+
+    def _scene(self, time):
+        from ..render.offscreen import import_pyrender
+
+        pyrender = import_pyrender()
+        scene = pyrender.Scene(bg_color=[*BACKGROUND, 1.0], ambient_light=[0.0, 0.0, 0.0])
+        for mesh in self.meshes:
+            from pxr import UsdGeom
+
+            if UsdGeom.Imageable(mesh.GetPrim()).ComputeVisibility(time) == UsdGeom.Tokens.invisible:
+                continue
+            pos, nrm, st, faces = self._mesh_arrays(mesh, time)
+            tex, color = self._material_inputs(mesh, time)
+            kw = {}
+            if tex is not None and st is not None:
+                kw["baseColorTexture"] = pyrender.Texture(
+                    source=self._load_texture(tex), source_channels="RGB",
+                    sampler=pyrender.Sampler(magFilter=9729, minFilter=9987, wrapS=33071, wrapT=33071))
+                base = [1.0, 1.0, 1.0, 1.0]
+            else:
+                base = [*np.clip(color, 0, 1).tolist(), 1.0]
+            material = pyrender.MetallicRoughnessMaterial(baseColorFactor=base, metallicFactor=0.0,
+                                                          roughnessFactor=1.0, doubleSided=True, **kw)
+            prim = pyrender.Primitive(positions=pos.astype(np.float32), normals=nrm.astype(np.float32),
+                                      texcoord_0=None if st is None or not kw else st.astype(np.float32),
+                                      indices=faces.astype(np.uint32), material=material)
+            scene.add(pyrender.Mesh([prim]))
+        cam = self._camera(time, self._bounds(time) if self._cam_prim is None else None)
+        fy = cam.fy_per_height * self.height
+        cx = self.width / 2.0 - cam.offset[0] * self.width
+        cy = self.height / 2.0 + cam.offset[1] * self.height
+        camera = pyrender.IntrinsicsCamera(fx=fy, fy=fy, cx=cx, cy=cy, znear=cam.znear, zfar=cam.zfar)
+        scene.add(camera, pose=cam.pose)
+        for direction, intensity in LIGHTS:
+            d = np.asarray(direction, dtype=np.float64)
+            d /= np.linalg.norm(d)
+            # light travels along -z of its pose: point it from `d` (camera space) toward the scene
+            z = d
+            x = np.cross([0.0, 1.0, 0.0], z)
+            x /= np.linalg.norm(x)
+            y = np.cross(z, x)
+            light_cam = np.eye(4)
+            light_cam[:3, :3] = np.stack([x, y, z], axis=1)
+            scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=intensity), pose=cam.pose @ light_cam)
+        return scene
+
+    def render(self, time):
+        """Render time code ``time``; returns (H, W, 3) uint8."""
+        from .offscreen import OffscreenRenderer
+
+        if self._renderer is None:
+            self._renderer = OffscreenRenderer(self.width, self.height)
+        color, _ = self._renderer.render(self._scene(time))
+        return np.ascontiguousarray(color[:, :, :3])
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class MovieWriter:
+    """Stream frames into an H.264 movie with imageio-ffmpeg (its bundled ffmpeg); atomic.
+
+    The movie appears at ``path`` only when the writer closes without error.
+    Odd frame sizes are padded by one edge row/column (yuv420p needs even sizes).
+
+    Parameters
+    ----------
+    path : path
+    fps : float
+    """
+
+    def __init__(self, path, fps):
+        from ..io.atomic import atomic_path
+
+        self.path = Path(path)
+        self._ctx = atomic_path(self.path)
+        tmp = self._ctx.__enter__()
+        try:
+            import imageio.v2 as imageio
+
+            self._w = imageio.get_writer(str(tmp), format="FFMPEG", mode="I", fps=float(fps), codec="libx264",
+                                         pixelformat="yuv420p", macro_block_size=1, quality=8,
+                                         ffmpeg_log_level="error", ffmpeg_params=["-threads", "1"])
+        except Exception as exc:
+            self._ctx.__exit__(type(exc), exc, None)
+            raise RenderError(f"{self.path}: cannot start the movie encoder ({exc}); "
+                              "pip install imageio imageio-ffmpeg") from None
+
+    def append(self, frame):
+        """Add one (H, W, 3) uint8 frame."""
+        f = np.asarray(frame, dtype=np.uint8)
+        if f.shape[0] % 2 or f.shape[1] % 2:
+            f = np.pad(f, ((0, f.shape[0] % 2), (0, f.shape[1] % 2), (0, 0)), mode="edge")
+        self._w.append_data(f)
+
+    def close(self, exc=None):
+        self._w.close()
+        if exc is None:
+            self._ctx.__exit__(None, None, None)
+        else:
+            self._ctx.__exit__(type(exc), exc, None)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, et, ev, tb):
+        self.close(ev)
+
+
+def write_movie(frames, path, fps):
+    """Encode an iterable of (H, W, 3) uint8 frames to an H.264 movie at ``path``."""
+    with MovieWriter(path, fps) as mw:
+        for f in frames:
+            mw.append(f)
+    return Path(path)
+
+
+def render_shot(stage_path, out_dir, frame_range=None, size=None, movie=None, camera=None, progress=None):
+    """Render a shot stage to numbered PNG frames (and optionally a movie).
+
+    Parameters
+    ----------
+    stage_path : path
+    out_dir : path
+    frame_range : (int, int), optional
+    size : (int, int), optional
+    movie : path, optional
+    camera : str, optional
+    progress : callable(iterable, total) -> iterable, optional
+        Wraps the frame loop (the CLI passes a tqdm bar).
+
+    Returns
+    -------
+    list of Path
+        The frames written, in time order.
+    """
+    import contextlib
+
+    from ..io.images import write_image
+
+    out_dir = Path(out_dir)
+    stem = Path(stage_path).stem
+    written = []
+    with ShotRenderer(stage_path, size=size, camera=camera) as r:
+        times = r.frames(frame_range)
+        it = progress(times, len(times)) if progress else times
+        with (MovieWriter(movie, r.fps) if movie is not None else contextlib.nullcontext()) as mw:
+            for t in it:
+                img = r.render(t)
+                p = frame_path(out_dir, stem, t)
+                write_image(p, img.astype(np.float32) / 255.0)
+                written.append(p)
+                if mw is not None:
+                    mw.append(img)
+    return written
