@@ -1,0 +1,314 @@
+"""Inferring all feature point motions from a subset: hierarchical PCA motion propagation (sec. 10).
+
+The layout's 21 feature point sets (Fig. 4: one at hierarchy 0, four at 1,
+sixteen at 2) each carry a PCA basis of their displacement vectors from the
+neutral (:class:`~usdexpr.core.model.FeatureBasis`, built by ``usdexpr
+build``). ``Proj(dV, F)`` is the best approximation of ``dV(F)`` in the
+affine subspace ``mean + span(basis)``; "updating ``dV`` by ``Proj(dV, F)``"
+replaces the displacements of F's points by it.
+
+:func:`propagate` is the paper's MotionPropagation, line by line:
+
+- ``dV = 0``;
+- each iteration: reset ``dV(i) = dv_i`` for the known points ``T``; clear
+  ``hasBeenProcessed``; find the set in the lowest hierarchy (hierarchy 0 is
+  the whole face; among several sets of that hierarchy, the one sharing most
+  points with ``T``, then layout order) that meets ``T``; call
+  MotionPropagationFeaturePointSet on it, which projects and updates, marks
+  the set processed, and recurses to the unprocessed sets of hierarchy
+  ``h - 1`` and then ``h + 1`` that intersect it (in layout order);
+- stop when the mean change of the known points' resulting displacement
+  between two consecutive iterations is below ``tol`` pixels, or after
+  ``max_iter`` iterations.
+
+:func:`infer_points` wraps it for absolute points: remove the 2D similarity
+between the known points and the neutral (sec. 12), propagate, put the
+similarity back.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import tolerances
+from ..errors import SolverError
+from .similarity import apply_similarity, invert_similarity, similarity
+
+__all__ = ["PropagationResult", "MotionPropagation", "propagate", "infer_points", "global_pca_fit",
+           "similarity_to_neutral"]
+
+
+@dataclass
+class PropagationResult:
+    """What :func:`propagate` returns.
+
+    Attributes
+    ----------
+    disp : (n, 2) float64
+        Inferred displacement of every point (known points set to their input
+        when ``keep_known``; points outside every feature set keep 0).
+    iterations : int
+    history_known_err : list of float
+        Per iteration, the mean distance (pixels) between the propagated
+        displacement of the known points and their input.
+    history_progress : list of float
+        Per iteration from the second on, the mean change of the known points'
+        propagated displacement since the previous iteration (the stop criterion).
+    history_disp : list of (n, 2) float64
+        The propagated ``dV`` after each iteration (before the known points are
+        reset), when requested.
+    processed : list of list of str
+        Per iteration, the names of the sets processed, in processing order.
+    converged : bool
+        True when the stop criterion (not the iteration limit) ended the loop.
+    start : str
+        Name of the set each iteration starts from.
+    """
+
+    disp: np.ndarray
+    iterations: int
+    history_known_err: list
+    history_progress: list = field(default_factory=list)
+    history_disp: list = field(default_factory=list)
+    processed: list = field(default_factory=list)
+    converged: bool = False
+    start: str = ""
+
+
+class MotionPropagation:
+    """The feature point sets and their projections, ready for many propagations.
+
+    Parameters
+    ----------
+    layout : Layout
+        Its ``feature_sets`` (name, level, points).
+    bases : dict str -> FeatureBasis
+        One per feature set name (sets without a basis are skipped).
+    """
+
+    def __init__(self, layout, bases):
+        self.n = layout.n
+        self.sets = []
+        for fs in layout.feature_sets:
+            if fs.name not in bases:
+                continue
+            b = bases[fs.name]
+            pts = np.asarray(fs.points, dtype=np.int64)
+            basis = np.asarray(b.basis, dtype=np.float64)
+            mean = np.asarray(b.mean, dtype=np.float64)
+            if basis.shape[0] != 2 * len(pts) or mean.shape != (2 * len(pts),):
+                raise SolverError(f"feature set {fs.name!r}: basis has {basis.shape[0]} rows and mean "
+                                  f"{mean.shape[0]} values, need {2 * len(pts)} (2 per point)")
+            self.sets.append({"name": fs.name, "level": int(fs.level), "points": pts,
+                              "pset": set(pts.tolist()), "mean": mean, "basis": basis})
+        if not self.sets:
+            raise SolverError("no feature set has a PCA basis; build the subject with a training set")
+        k = len(self.sets)
+        self.intersects = np.zeros((k, k), dtype=bool)
+        for i in range(k):
+            for j in range(k):
+                self.intersects[i, j] = i != j and bool(self.sets[i]["pset"] & self.sets[j]["pset"])
+        self.levels = sorted({s["level"] for s in self.sets})
+        covered = set()
+        for s in self.sets:
+            covered |= s["pset"]
+        self.covered = np.array(sorted(covered), dtype=np.int64)
+
+    def project(self, dV, k):
+        """``Proj(dV, F_k)`` as ``(|F_k|, 2)``: the best approximation in the set's PCA subspace."""
+        s = self.sets[k]
+        x = dV[s["points"]].reshape(-1) - s["mean"]
+        return (s["mean"] + s["basis"] @ (s["basis"].T @ x)).reshape(-1, 2)
+
+    def start_set(self, known):
+        """Index of the set propagation starts from (lowest hierarchy meeting ``known``)."""
+        tset = set(np.asarray(known).tolist())
+        for lev in self.levels:
+            cands = [(len(s["pset"] & tset), -k, k) for k, s in enumerate(self.sets)
+                     if s["level"] == lev and s["pset"] & tset]
+            if cands:
+                return max(cands)[2]
+        raise SolverError(f"known points {sorted(tset)[:10]}{'...' if len(tset) > 10 else ''} lie outside every "
+                          f"feature set; valid known points: {self.covered.tolist()[:20]}... "
+                          f"({len(self.covered)} points)")
+
+    def _visit(self, k, dV, processed, order):
+        """MotionPropagationFeaturePointSet(F_k)."""
+        if processed[k]:
+            return
+        s = self.sets[k]
+        dV[s["points"]] = self.project(dV, k)
+        processed[k] = True
+        order.append(k)
+        h = s["level"]
+        for lev in (h - 1, h + 1):
+            for j, t in enumerate(self.sets):
+                if t["level"] == lev and self.intersects[k, j]:
+                    self._visit(j, dV, processed, order)
+
+    def run(self, known_idx, known_disp, max_iter=tolerances.PROPAGATION_MAX_ITER, tol=tolerances.PROPAGATION_TOL,
+            keep_known=True, record=False):
+        """MotionPropagation (sec. 10.1). See :func:`propagate`."""
+        T = np.asarray(known_idx, dtype=np.int64)
+        dv = np.asarray(known_disp, dtype=np.float64)
+        if T.ndim != 1 or dv.shape != (len(T), 2):
+            raise SolverError(f"known displacements must be (k, 2) for k = {len(T)} known indices, got {dv.shape}")
+        if len(T) == 0:
+            raise SolverError("motion propagation needs at least one known point")
+        if T.min() < 0 or T.max() >= self.n or len(np.unique(T)) != len(T):
+            raise SolverError(f"known indices must be distinct values in 0..{self.n - 1}")
+        if not np.isfinite(dv).all():
+            raise SolverError("known displacements must be finite")
+        start = self.start_set(T)
+        dV = np.zeros((self.n, 2))
+        res = PropagationResult(disp=dV, iterations=0, history_known_err=[], start=self.sets[start]["name"])
+        prev = None
+        for _ in range(int(max_iter)):
+            dV[T] = dv
+            processed = np.zeros(len(self.sets), dtype=bool)
+            order = []
+            self._visit(start, dV, processed, order)
+            res.iterations += 1
+            res.processed.append([self.sets[k]["name"] for k in order])
+            cur = dV[T].copy()
+            res.history_known_err.append(float(np.linalg.norm(cur - dv, axis=1).mean()))
+            if record:
+                res.history_disp.append(dV.copy())
+            if prev is not None:
+                progress = float(np.linalg.norm(cur - prev, axis=1).mean())
+                res.history_progress.append(progress)
+                if progress < tol:
+                    res.converged = True
+                    break
+            prev = cur
+        if keep_known:
+            dV[T] = dv
+        res.disp = dV
+        return res
+
+
+def propagate(known_idx, known_disp, layout, bases, max_iter=tolerances.PROPAGATION_MAX_ITER,
+              tol=tolerances.PROPAGATION_TOL, keep_known=True, record=False):
+    """Infer all points' displacements from a known subset (sec. 10.1).
+
+    Parameters
+    ----------
+    known_idx : (k,) int
+        The known points ``T`` (layout indices).
+    known_disp : (k, 2) float64
+        Their displacements from the neutral, in pixels, similarity removed.
+    layout : Layout
+    bases : dict str -> FeatureBasis
+    max_iter : int
+    tol : float
+        Stop when the mean change of the known points' propagated displacement
+        between two iterations is below this (pixels).
+    keep_known : bool
+        Return the known points at their input displacement (the propagated
+        values are in ``history_disp`` when ``record``).
+    record : bool
+        Keep ``dV`` after every iteration.
+
+    Returns
+    -------
+    PropagationResult
+
+    Raises
+    ------
+    SolverError
+        If no known point lies in any feature set, or the inputs are malformed.
+    """
+    return MotionPropagation(layout, bases).run(known_idx, known_disp, max_iter, tol, keep_known, record)
+
+
+def similarity_to_neutral(known_idx, known_points, neutral, stable):
+    """The similarity mapping the neutral onto the known points (sec. 12), estimated on stable points.
+
+    Uses the known points that are also ``stable`` when there are at least
+    three of them, else all known points.
+
+    Parameters
+    ----------
+    known_idx : (k,) int
+    known_points : (k, 2) float64
+    neutral : (n, 2) float64
+    stable : (s,) int
+
+    Returns
+    -------
+    (a, b, tx, ty)
+    """
+    T = np.asarray(known_idx, dtype=np.int64)
+    sel = np.flatnonzero(np.isin(T, np.asarray(stable)))
+    if len(sel) < 3:
+        sel = np.arange(len(T))
+    if len(sel) < 2:
+        return (1.0, 0.0, 0.0, 0.0)
+    return similarity(neutral[T[sel]], np.asarray(known_points, dtype=np.float64)[sel])
+
+
+def infer_points(known_idx, known_points, layout, bases, neutral, max_iter=tolerances.PROPAGATION_MAX_ITER,
+                 tol=tolerances.PROPAGATION_TOL, record=False):
+    """All layout points from a known subset of absolute points.
+
+    Parameters
+    ----------
+    known_idx : (k,) int
+    known_points : (k, 2) float64
+        Pixel positions of the known points (any head position, scale, roll).
+    layout : Layout
+    bases : dict str -> FeatureBasis
+    neutral : (n, 2) float64
+        The neutral the bases' displacements are measured from (``subject.training_neutral``).
+
+    Returns
+    -------
+    points : (n, 2) float64
+        Known points exactly as given; the rest inferred.
+    result : PropagationResult
+        In the neutral's (similarity-removed) frame.
+    sim : (a, b, tx, ty)
+        Neutral frame -> input frame.
+    """
+    T = np.asarray(known_idx, dtype=np.int64)
+    kp = np.asarray(known_points, dtype=np.float64)
+    neutral = np.asarray(neutral, dtype=np.float64)
+    sim = similarity_to_neutral(T, kp, neutral, layout.stable)
+    local = apply_similarity(invert_similarity(sim), kp)
+    res = propagate(T, local - neutral[T], layout, bases, max_iter, tol, keep_known=True, record=record)
+    pts = apply_similarity(sim, neutral + res.disp)
+    pts[T] = kp
+    return pts, res, sim
+
+
+def global_pca_fit(known_idx, known_disp, basis, points):
+    """Baseline: one PCA least-squares fit on the known points.
+
+    Parameters
+    ----------
+    known_idx : (k,) int
+    known_disp : (k, 2) float64
+    basis : FeatureBasis
+        A basis over ``points`` (e.g. the hierarchy-0 set).
+    points : (p,) int
+        The layout points the basis covers.
+
+    Returns
+    -------
+    (p, 2) float64
+        ``mean + B c`` with ``c`` the (minimum-norm) least-squares fit of the
+        known points that lie in ``points``.
+    """
+    points = np.asarray(points, dtype=np.int64)
+    pos = {int(p): i for i, p in enumerate(points)}
+    T = np.asarray(known_idx, dtype=np.int64)
+    rows = [i for i, t in enumerate(T) if int(t) in pos]
+    if not rows:
+        raise SolverError("global PCA fit: no known point lies in the basis' point set")
+    idx = np.array([pos[int(T[i])] for i in rows])
+    sel = np.stack([2 * idx, 2 * idx + 1], axis=1).reshape(-1)
+    B = np.asarray(basis.basis, dtype=np.float64)
+    mean = np.asarray(basis.mean, dtype=np.float64)
+    target = np.asarray(known_disp, dtype=np.float64)[rows].reshape(-1) - mean[sel]
+    c = np.linalg.lstsq(B[sel], target, rcond=None)[0]
+    return (mean + B @ c).reshape(-1, 2)
