@@ -5,7 +5,8 @@ Layout (the team's "Shot stage" contract; THREED's ``render/shot.py`` reads it):
     (timeCodesPerSecond = driver fps, startTimeCode, endTimeCode, upAxis = "Y",
      metersPerUnit = 0.01, defaultPrim = "Shot")
     def Xform "Shot"                       expr:subject, expr:driver (asset paths), expr:chunk (int2)
-        def Camera "Camera"                frontal; the subject's camera when known
+        def Camera "Camera"                frontal; the subject's camera when known (ExprCameraAPI:
+                                           expr:intrinsics, expr:imageSize, expr:worldToCamera)
         def Xform "Head"                   time-sampled xformOp:translate, xformOp:orient, xformOp:scale
                                            time-sampled float4 expr:similarity = (a, b, tx, ty)
             def Mesh "Face"                subject's neutral face mesh (cm), or a card; primvars:st;
@@ -15,9 +16,9 @@ Layout (the team's "Shot stage" contract; THREED's ``render/shot.py`` reads it):
                 def Shader "Surface"       UsdPreviewSurface
                 def Shader "Texture"       UsdUVTexture, time-sampled inputs:file @textures/face.####.png@
                 def Shader "st"            UsdPrimvarReader_float2
-        def Scope "Expression"             time-sampled expr:points (float2[] subject-image points),
-                                           expr:weights:<region> (float[]), uniform expr:exampleNames,
-                                           expr:teethExampleNames, expr:regionNames
+        def Scope "Expression"             ExprShotExpressionAPI; time-sampled expr:points (float2[] subject-image points),
+                                           expr:weights:<region> (float[] over expr:exampleNames,
+                                           all examples, zeros for the other role), expr:regionNames
 
 Time codes are the driver's frame numbers. ``expr:similarity`` is the
 performer's 2D head similarity (eq. 8: performer neutral -> frame, performer
@@ -46,7 +47,7 @@ from .atomic import atomic_path
 from .images import write_image
 
 __all__ = ["ShotWriter", "card_camera", "similarity_to_matrix", "stitch", "chunk_path", "parse_frames",
-           "read_shot", "describe_shot", "check_shot", "write_movie", "TEXTURE_PATTERN"]
+           "read_shot", "describe_shot", "check_shot", "write_movie", "read_movie", "map_shot", "TEXTURE_PATTERN"]
 
 #: Per-frame texture file names, relative to the texture folder.
 TEXTURE_PATTERN = "face.{frame:04d}.png"
@@ -144,7 +145,7 @@ def similarity_to_matrix(sim, camera, pivot):
 
 
 def _usd_camera(stage, path, camera):
-    from pxr import Gf, UsdGeom
+    from pxr import Gf, Sdf, UsdGeom
 
     cam = UsdGeom.Camera.Define(stage, path)
     w, h = camera["width"], camera["height"]
@@ -160,9 +161,24 @@ def _usd_camera(stage, path, camera):
     flip = np.diag([1.0, -1.0, -1.0, 1.0])  # USD camera looks down -z with y up; OpenCV down +z with y down
     c2w = np.linalg.inv(w2c) @ flip
     UsdGeom.Xformable(cam).AddTransformOp().Set(Gf.Matrix4d(c2w.T.tolist()))
-    cam.GetPrim().SetCustomDataByKey("expr:opencvCamera", {k: v for k, v in camera.items()
-                                                          if k in ("width", "height", "fx", "fy", "cx", "cy")})
+    prim = cam.GetPrim()
+    custom = not _apply(prim, "ExprCameraAPI")
+    prim.CreateAttribute("expr:intrinsics", Sdf.ValueTypeNames.Double4, custom=custom).Set(
+        Gf.Vec4d(float(camera["fx"]), float(camera["fy"]), float(camera["cx"]), float(camera["cy"])))
+    prim.CreateAttribute("expr:imageSize", Sdf.ValueTypeNames.Int2, custom=custom).Set(Gf.Vec2i(int(w), int(h)))
+    prim.CreateAttribute("expr:worldToCamera", Sdf.ValueTypeNames.Matrix4d, custom=custom).Set(
+        Gf.Matrix4d(w2c.tolist()))
     return cam
+
+
+def _apply(prim, api):
+    """Apply a registered ``schemas/`` API schema; False when the plugin is not registered."""
+    from pxr import Usd
+
+    if Usd.SchemaRegistry().FindAppliedAPIPrimDefinition(api) is None:
+        return False
+    prim.ApplyAPI(api)
+    return True
 
 
 class ShotWriter:
@@ -179,9 +195,8 @@ class ShotWriter:
         First and last time code this stage covers.
     region_names : list of str
     example_names : list of str
-        Face examples, the order of every non-teeth region's weights.
-    teeth_example_names : list of str
-        The order of the teeth region's weights.
+        The subject's examples (face and teeth, ``subject.examples`` order):
+        the order of every region's weight array (zeros for the other role).
     texture_dir : str or Path or None
         Where per-frame textures go (default ``textures/`` beside ``path``).
         Asset paths in the stage are relative to the stage when possible.
@@ -197,7 +212,7 @@ class ShotWriter:
         Recorded as ``expr:chunk`` when the stage is one chunk of a shot.
     """
 
-    def __init__(self, path, size, fps, frames, region_names, example_names, teeth_example_names=(),
+    def __init__(self, path, size, fps, frames, region_names, example_names,
                  texture_dir=None, camera=None, mesh=None, subject=None, driver=None, chunk=None):
         from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, Vt
 
@@ -284,13 +299,15 @@ class ShotWriter:
 
         expr = st.DefinePrim("/Shot/Expression", "Scope")
         U = Sdf.VariabilityUniform
-        expr.CreateAttribute("expr:exampleNames", Sdf.ValueTypeNames.StringArray, custom=True,
-                             variability=U).Set(Vt.StringArray(list(example_names)))
-        expr.CreateAttribute("expr:teethExampleNames", Sdf.ValueTypeNames.StringArray, custom=True,
-                             variability=U).Set(Vt.StringArray(list(teeth_example_names)))
+        schema = _apply(expr, "ExprShotExpressionAPI")
+        expr.CreateAttribute("expr:exampleNames", Sdf.ValueTypeNames.StringArray, custom=not schema).Set(
+            Vt.StringArray(list(example_names)))
+        if subject is not None:
+            expr.CreateAttribute("expr:subject", Sdf.ValueTypeNames.String, custom=not schema).Set(
+                self._rel(subject))
         expr.CreateAttribute("expr:regionNames", Sdf.ValueTypeNames.StringArray, custom=True,
                              variability=U).Set(Vt.StringArray(self.region_names))
-        self.expr_points = expr.CreateAttribute("expr:points", Sdf.ValueTypeNames.Float2Array, custom=True)
+        self.expr_points = expr.CreateAttribute("expr:points", Sdf.ValueTypeNames.Float2Array, custom=not schema)
         self.weight_attrs = {r: expr.CreateAttribute(f"expr:weights:{r}", Sdf.ValueTypeNames.FloatArray, custom=True)
                              for r in self.region_names}
         self.closed = False
@@ -414,7 +431,7 @@ def read_shot(path):
     dict
         ``frames`` (F,) int64 time codes, ``points`` (F, n, 2), ``similarity`` (F, 4),
         ``weights`` {region: (F, m)}, ``textures`` list of absolute paths,
-        ``fps``, ``example_names``, ``teeth_example_names``, ``region_names``, ``xforms`` (F, 4, 4).
+        ``fps``, ``example_names``, ``region_names``, ``xforms`` (F, 4, 4) head transforms.
     """
     from pxr import Usd, UsdGeom
 
@@ -442,12 +459,11 @@ def read_shot(path):
         "start": stage.GetStartTimeCode(), "end": stage.GetEndTimeCode(),
         "region_names": regions,
         "example_names": list(expr.GetAttribute("expr:exampleNames").Get() or []),
-        "teeth_example_names": list(expr.GetAttribute("expr:teethExampleNames").Get() or []),
     }
     return out
 
 
-def stitch(chunks, out):
+def stitch(chunks, out, allow_gaps=False):
     """Merge chunk stages (``usdexpr map --frames A-B``) into one shot stage, atomically.
 
     The first chunk gives the static scene; every time-sampled attribute of
@@ -487,7 +503,7 @@ def stitch(chunks, out):
     merged.TransferContent(base_layer)
     for s, e, c, layer in infos[1:]:
         other = read_shot(c)
-        for key in ("fps", "region_names", "example_names", "teeth_example_names"):
+        for key in ("fps", "region_names", "example_names"):
             if other[key] != ref[key]:
                 raise InputError(f"{c}: {key} {other[key]!r} differs from {infos[0][2].name}'s {ref[key]!r}; "
                                  "chunks of one shot must come from one subject and driver")
@@ -499,6 +515,9 @@ def stitch(chunks, out):
         prim.RemoveProperty(prim.properties["expr:chunk"])
     frames = sorted({int(t) for t in merged.ListAllTimeSamples()})
     gaps = sorted(set(range(int(merged.startTimeCode), int(merged.endTimeCode) + 1)) - set(frames))
+    if gaps and not allow_gaps:
+        raise InputError(f"{out}: frames {gaps[0]}..{gaps[-1]} ({len(gaps)} frames) are in no chunk; "
+                         "map the missing range or pass --allow-gaps")
     with atomic_path(out) as tmp:
         if not merged.Export(str(tmp)):
             raise StageError(f"{out}: cannot write the stitched shot stage")
@@ -531,7 +550,8 @@ def describe_shot(path):
     lines = [f"shot stage {path}",
              f"  frames: {n} ({s['start']:g}-{s['end']:g}) at {s['fps']:g} fps",
              f"  regions: {len(s['region_names'])} ({', '.join(s['region_names'])})",
-             f"  examples: {len(s['example_names'])} face, {len(s['teeth_example_names'])} teeth",
+             f"  examples: {len(s['example_names'])} ({', '.join(s['example_names'][:8])}"
+             + (" ..." if len(s["example_names"]) > 8 else "") + ")",
              f"  points per frame: {s['points'].shape[1] if n else 0}",
              f"  textures: {s['texture_paths'][0] if n else '-'} .. {s['texture_paths'][-1] if n else '-'}"]
     if n:
@@ -574,7 +594,7 @@ def check_shot(path, subject=None):
     from ..tolerances import KKT_TOL
 
     for r, w in s["weights"].items():
-        m = len(s["teeth_example_names"]) if r == "teeth" else len(s["example_names"])
+        m = len(s["example_names"])
         if w.ndim != 2 or w.shape[1] != m:
             out.append(("error", f"{path}: expr:weights:{r} has {w.shape[-1] if w.ndim == 2 else '?'} weights, "
                                  f"expected {m} (one per example)"))
@@ -591,30 +611,228 @@ def check_shot(path, subject=None):
     return out
 
 
-def write_movie(frames, path, fps, quality=8):
+def write_movie(frames, path, fps, crf=18):
     """Write an iterable of (H, W, 3) float images in [0, 1] as an H.264 movie, atomically.
 
-    Uses imageio + imageio-ffmpeg (its bundled ffmpeg). Frames are padded to
-    even sizes (yuv420p needs them). Returns the number of frames written.
+    Streams raw RGB frames into the ffmpeg binary that imageio-ffmpeg bundles
+    (``imageio_ffmpeg.get_ffmpeg_exe()``); yuv420p needs even sizes, so odd
+    frames are padded by repeating the last row/column. Bit-exact flags keep
+    the file free of timestamps and encoder version strings.
+
+    Returns
+    -------
+    int
+        Number of frames written.
     """
-    import imageio.v2 as imageio
+    import subprocess
+
+    import imageio_ffmpeg
 
     path = Path(path)
     n = 0
+    size = None
     with atomic_path(path) as tmp:
-        writer = imageio.get_writer(str(tmp), format="FFMPEG", mode="I", fps=float(fps), codec="libx264",
-                                    quality=quality, pixelformat="yuv420p", macro_block_size=1,
-                                    ffmpeg_log_level="error", output_params=["-fflags", "+bitexact"])
+        proc = None
         try:
             for img in frames:
                 a = np.clip(np.rint(np.asarray(img, dtype=np.float32)[..., :3] * 255), 0, 255).astype(np.uint8)
                 h, w = a.shape[:2]
                 if h % 2 or w % 2:
                     a = np.pad(a, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
-                writer.append_data(a)
+                if proc is None:
+                    size = a.shape[:2]
+                    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-f", "rawvideo",
+                           "-pix_fmt", "rgb24", "-s", f"{size[1]}x{size[0]}", "-r", f"{float(fps):g}", "-i", "-",
+                           "-an", "-c:v", "libx264", "-preset", "medium", "-crf", str(crf), "-pix_fmt", "yuv420p",
+                           "-fflags", "+bitexact", "-flags:v", "+bitexact", "-map_metadata", "-1",
+                           "-movflags", "+faststart", "-f", "mp4", str(tmp)]
+                    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+                if a.shape[:2] != size:
+                    raise InputError(f"{path}: frame {n} is {a.shape[1]}x{a.shape[0]}, the first was "
+                                     f"{size[1]}x{size[0]}; a movie needs one size")
+                proc.stdin.write(a.tobytes())
                 n += 1
+            if proc is None:
+                raise InputError(f"{path}: no frames to write")
         finally:
-            writer.close()
-        if n == 0:
-            raise InputError(f"{path}: no frames to write")
+            if proc is not None:
+                proc.stdin.close()
+                err = proc.stderr.read()
+                proc.stderr.close()
+                rc = proc.wait()
+        if rc != 0:
+            raise StageError(f"{path}: ffmpeg failed ({err.decode(errors='replace').strip()[-300:]})")
     return n
+
+
+def read_movie(path):
+    """Decode a movie to (F, H, W, 3) uint8 (for tests and measurements; small movies only)."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    exe = imageio_ffmpeg.get_ffmpeg_exe()
+    probe = subprocess.run([exe, "-i", str(path)], capture_output=True, text=True)
+    m = re.search(r"Video:.*?(\d{2,5})x(\d{2,5})", probe.stderr)
+    if not m:
+        raise StageError(f"{path}: not a readable movie")
+    w, h = int(m.group(1)), int(m.group(2))
+    raw = subprocess.run([exe, "-loglevel", "error", "-i", str(path), "-f", "rawvideo", "-pix_fmt", "rgb24", "-"],
+                         capture_output=True, check=True).stdout
+    return np.frombuffer(raw, np.uint8).reshape(-1, h, w, 3)
+
+
+# ---------------------------------------------------------------- the map pipeline
+
+
+def subject_mesh(subject):
+    """The subject's neutral face mesh and camera for the shot, or (None, None) for a card.
+
+    Returns
+    -------
+    mesh : dict or None
+        ``points`` (V, 3) cm, ``face_vertex_counts``, ``face_vertex_indices``.
+    camera : dict or None
+        OpenCV-convention camera (``meshes/camera.json``) when the subject records one.
+    """
+    meshes = subject.meshes
+    camera = getattr(subject, "camera", None) or (meshes or {}).get("camera")
+    if not meshes:
+        return None, None
+    pts = meshes.get("points", {}).get(subject.neutral)
+    if pts is None or camera is None or "face_vertex_counts" not in meshes:
+        return None, None
+    return ({"points": np.asarray(pts, dtype=np.float64), "face_vertex_counts": meshes["face_vertex_counts"],
+             "face_vertex_indices": meshes["face_vertex_indices"]}, camera)
+
+
+def frame_selection(track, frames):
+    """0-based indices of the driver frames in ``frames`` = (A, B) (all when None); errors when empty."""
+    nums = np.asarray(track.frame_numbers, dtype=np.int64)
+    if frames is None:
+        return np.arange(len(nums))
+    a, b = frames
+    if b < a:
+        raise InputError(f"--frames {a}-{b} is an empty frame range")
+    sel = np.flatnonzero((nums >= a) & (nums <= b))
+    if len(sel) == 0:
+        raise InputError(f"--frames {a}-{b} selects no frame of the driver; valid: {int(nums[0])}-{int(nums[-1])}")
+    if a < nums[0] or b > nums[-1]:
+        raise InputError(f"--frames {a}-{b} reaches outside the driver's frames; valid: "
+                         f"{int(nums[0])}-{int(nums[-1])}")
+    return sel
+
+
+def check_compatible(subject, track):
+    """Raise :class:`LayoutError` unless the driver's layout and indices fit the subject."""
+    from ..errors import LayoutError
+
+    lay = subject.layout
+    if track.layout and track.layout != lay.name:
+        raise LayoutError(f"{track.source}: the driver drives layout {track.layout!r} but the subject's layout is "
+                          f"{lay.name!r}; re-import the track with `usdexpr import-curves SOURCE --layout {lay.name}`")
+    if len(track.indices) and (track.indices.min() < 0 or track.indices.max() >= lay.n):
+        raise LayoutError(f"{track.source}: driver point index {int(track.indices.max())} is outside layout "
+                          f"{lay.name!r} (valid: 0..{lay.n - 1})")
+    if track.neutral_points is None:
+        raise StageError(f"{track.source}: the driver has no performer neutral; re-import it with --neutral-frame K")
+
+
+def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, subject_path=None,
+             driver_path=None, progress=None, frame_hook=None, method="usdexpr", max_iter=None, tol=None):
+    """Map a driver onto a subject and write the shot stage (or one chunk of it).
+
+    Per frame: motion compensation and expression mapping
+    (:func:`usdexpr.core.mapping.map_expression`, computed for the whole
+    driver so smoothing and results do not depend on chunking), motion
+    propagation to all points (:func:`usdexpr.core.propagation.propagate`)
+    when the driver tracks a subset, synthesis
+    (:class:`usdexpr.core.synthesis.Synthesizer`), then the texture and time
+    samples (:class:`ShotWriter`). Only one frame's image is held at a time.
+
+    Parameters
+    ----------
+    subject : Subject
+        With textures.
+    track : usdexpr.io.trackers.Track
+        From :func:`usdexpr.io.driver.read_driver`.
+    out : str or Path
+        The shot stage; with ``frames`` the chunk :func:`chunk_path` ``(out, A, B)``.
+    frames : (int, int) or None
+    smooth : float
+        Gaussian sigma in frames (sec. 14.1); 0 = none.
+    texture_dir : str or Path or None
+    progress : callable or None
+        Wraps the frame iterator (e.g. ``lambda it, n: tqdm(it, total=n)``).
+    frame_hook : callable or None
+        ``frame_hook(frame_number, points, synthesis_result, mapping_row) -> dict`` with any
+        of ``head_xform`` (4, 4), ``mesh_points`` (V, 3), ``mesh_normals`` (V, 3)
+        passed to :meth:`ShotWriter.write_frame` (THREED's 3D head pose and mesh).
+    method : {'usdexpr', 'global', 'warp_only'}
+        Synthesis method (baselines for comparisons).
+
+    Returns
+    -------
+    dict
+        ``path``, ``frames`` (count), ``first``, ``last``, ``folded_frames``
+        (frames with a folded non-collapsible triangle), ``scale``, ``rotation_deg``,
+        ``propagated`` (bool), ``seconds``.
+    """
+    import time
+
+    from ..core.mapping import map_expression
+    from ..core.similarity import compose_similarity, invert_similarity, similarity
+    from ..core.synthesis import Synthesizer
+    from ..core.warp import folded_triangles
+
+    t0 = time.perf_counter()
+    check_compatible(subject, track)
+    sel = frame_selection(track, frames)
+    lay = subject.layout
+    nums = np.asarray(track.frame_numbers, dtype=np.int64)
+    first, last = int(nums[sel[0]]), int(nums[sel[-1]])
+    path = chunk_path(out, first, last) if frames is not None else Path(out)
+    neutral = np.asarray(subject.example(subject.neutral).points, dtype=np.float64)
+    res = map_expression(track.frames, track.indices, track.neutral_points, neutral, lay.stable, smooth)
+    # performer -> subject similarity A (on the rows used), to carry the head motion into the subject's image
+    A = similarity(np.asarray(track.neutral_points)[res.rows, :2], neutral[track.indices[res.rows]])
+    A_inv = invert_similarity(A)
+    full_set = len(track.indices) == lay.n and np.array_equal(np.sort(track.indices), np.arange(lay.n))
+    if not full_set:
+        from ..core.propagation import propagate
+
+        kw = {}
+        if max_iter is not None:
+            kw["max_iter"] = max_iter
+        if tol is not None:
+            kw["tol"] = tol
+    syn = Synthesizer(subject)
+    mesh, camera = subject_mesh(subject)
+    ref = lay.with_margin(np.asarray(subject.standard, dtype=np.float64))
+    collapsible = set(np.asarray(lay.collapsible, dtype=np.int64).tolist())
+    folded_frames = 0
+    writer = ShotWriter(path, subject.size, track.fps, (first, last), [r.name for r in lay.regions],
+                        syn.example_names, texture_dir=texture_dir, camera=camera, mesh=mesh,
+                        subject=subject_path, driver=driver_path,
+                        chunk=(first, last) if frames is not None else None)
+    it = progress(sel, len(sel)) if progress is not None else sel
+    for f in it:
+        pts = neutral.copy()
+        if full_set:
+            pts[track.indices] = res.points[f]
+        else:
+            pr = propagate(track.indices, res.displacements[f], lay, subject.bases, **kw)
+            pts = neutral + pr.disp
+            pts[track.indices] = res.points[f]
+        folded = set(folded_triangles(lay.with_margin(pts), lay.triangles, ref).tolist()) - collapsible
+        folded_frames += bool(folded)
+        out_res = syn.synthesize(pts, method=method)
+        extra = frame_hook(int(nums[f]), pts, out_res, f) if frame_hook is not None else None
+        subj_sim = compose_similarity(compose_similarity(A_inv, res.similarity[f]), A)
+        writer.write_frame(int(nums[f]), out_res.image, pts, out_res.weights, res.similarity[f],
+                           subject_similarity=subj_sim, **(extra or {}))
+        del out_res
+    writer.close()
+    return {"path": path, "frames": len(sel), "first": first, "last": last, "folded_frames": folded_frames,
+            "scale": res.scale, "rotation_deg": float(np.degrees(res.rotation)), "propagated": not full_set,
+            "seconds": time.perf_counter() - t0}

@@ -1,0 +1,159 @@
+"""Expression mapping (sec. 11, 12, 14.1), shot stages, chunks and stitching, bad input."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from usdexpr.core.mapping import map_expression, smooth_tracks
+from usdexpr.core.similarity import apply_similarity
+from usdexpr.errors import InputError, LayoutError, StageError
+from usdexpr.io.shot import check_shot, map_shot, read_movie, read_shot, stitch, write_movie
+from usdexpr.io.trackers import Track
+
+from _mapping_fixtures import toy_layout
+from _synthetic_subject import GRID, tiny_subject
+
+
+def _sim(angle, scale, tx, ty):
+    return (scale * np.cos(angle), scale * np.sin(angle), tx, ty)
+
+
+def test_head_motion_alone_maps_to_the_subject_neutral():
+    lay, base = toy_layout()
+    sims = [_sim(0.1 * f, 1 + 0.02 * f, 3.0 * f, -2.0 * f) for f in range(6)]
+    frames = np.array([apply_similarity(s, base) for s in sims])
+    subject = base * 0.5 + 7.0
+    r = map_expression(frames, np.arange(12), base, subject, lay.stable)
+    np.testing.assert_allclose(r.points, np.broadcast_to(subject, r.points.shape), atol=1e-9)
+    np.testing.assert_allclose(r.similarity, np.array(sims), atol=1e-9)
+    assert abs(r.scale - 0.5) < 1e-12 and abs(r.rotation) < 1e-12
+
+
+def test_expression_scaled_by_face_size_and_head_motion_removed():
+    lay, base = toy_layout()
+    expr = base.copy()
+    expr[4:] += np.random.default_rng(0).normal(0, 2, (8, 2))  # stable points 0..3 unmoved
+    frames = np.array([apply_similarity(_sim(0.2, 1.1, 5, 9), expr), expr])
+    # the subject: the performer's face rotated by 90 degrees and twice as large
+    subject = apply_similarity(_sim(np.pi / 2, 2.0, 100, 50), base)
+    r = map_expression(frames, np.arange(12), base, subject, lay.stable)
+    want = subject + (expr - base) @ (2.0 * np.array([[0, -1], [1, 0]])).T
+    np.testing.assert_allclose(r.points[0], want, atol=1e-9)
+    np.testing.assert_allclose(r.points[1], want, atol=1e-9)
+
+
+def test_subset_of_points_uses_tracked_stable_points():
+    lay, base = toy_layout()
+    idx = np.array([1, 2, 3, 5, 7])
+    frames = np.array([apply_similarity(_sim(0.05, 1.0, 1, 1), base)[idx]])
+    r = map_expression(frames, idx, base[idx], base, lay.stable)
+    np.testing.assert_array_equal(r.rows, [0, 1, 2])
+    np.testing.assert_allclose(r.points[0], base[idx], atol=1e-9)
+
+
+def test_smoothing():
+    rng = np.random.default_rng(1)
+    const = np.ones((20, 3, 2)) * 5.0
+    np.testing.assert_allclose(smooth_tracks(const, 2.0), const)
+    noisy = const + rng.normal(0, 1, const.shape)
+    d0 = np.abs(np.diff(noisy, axis=0)).mean()
+    d1 = np.abs(np.diff(smooth_tracks(noisy, 2.0), axis=0)).mean()
+    assert d1 < 0.4 * d0
+    with pytest.raises(InputError):
+        smooth_tracks(noisy, -1)
+
+
+# ------------------------------------------------------------------ shot stages on the tiny subject
+
+
+def _tiny_track(subject, F=5, layout=None, neutral=True, head=True):
+    rng = np.random.default_rng(4)
+    ex = {e.name: e.points for e in subject.examples}
+    frames = []
+    for f in range(F):
+        w = rng.dirichlet(np.ones(3))
+        pts = w[0] * ex["neutral"] + w[1] * ex["up"] + w[2] * ex["down"]
+        frames.append(apply_similarity(_sim(0.03 * f, 1.0 + 0.01 * f, f, -f), pts) if head else pts)
+    return Track(frames=np.array(frames), indices=np.arange(9), fps=24.0,
+                 frame_numbers=np.arange(1, F + 1), layout=layout or subject.layout.name, source="tiny.usda",
+                 neutral_points=GRID.copy() if neutral else None, neutral_frame=1)
+
+
+def test_map_shot_roundtrip_and_chunks(tmp_path):
+    subj = tiny_subject()
+    track = _tiny_track(subj)
+    r = map_shot(subj, track, tmp_path / "full" / "shot.usda")
+    assert r["frames"] == 5 and not r["propagated"] and r["folded_frames"] == 0
+    s = read_shot(tmp_path / "full" / "shot.usda")
+    np.testing.assert_array_equal(s["frames"], np.arange(1, 6))
+    assert check_shot(tmp_path / "full" / "shot.usda", subj) == []
+    # head motion removed: the same expressions without head motion map to the same points
+    still = _tiny_track(subj, head=False)
+    r2 = map_shot(subj, still, tmp_path / "still" / "shot.usda")
+    np.testing.assert_allclose(read_shot(r2["path"])["points"], s["points"], atol=1e-4)
+    assert np.abs(s["similarity"][:, 2] - np.arange(5)).max() < 1.5
+    for w in s["weights"].values():
+        assert (w >= -1e-7).all() and np.allclose(w.sum(axis=1), 1, atol=1e-5)
+    # chunks + stitch give the same shot
+    out = tmp_path / "chunked" / "shot.usda"
+    assert map_shot(subj, track, out, frames=(1, 2))["path"].name == "shot.1-2.usda"
+    map_shot(subj, track, out, frames=(3, 5))
+    assert not out.exists()
+    info = stitch([out.with_name("shot.3-5.usda"), out.with_name("shot.1-2.usda")], out)
+    assert info["frames"] == 5 and info["gaps"] == []
+    c = read_shot(out)
+    for key in ("points", "similarity", "xforms"):
+        np.testing.assert_array_equal(c[key], s[key])
+    assert c["texture_paths"] == s["texture_paths"]
+    for a, b in zip(c["textures"], s["textures"]):
+        assert Path(a).read_bytes() == Path(b).read_bytes()
+    assert check_shot(out, subj) == []
+    # determinism
+    map_shot(subj, track, tmp_path / "again" / "shot.usda")
+    assert (tmp_path / "again" / "shot.usda").read_text().replace("../again", "") == \
+        (tmp_path / "full" / "shot.usda").read_text().replace("../full", "")
+
+
+def test_stitch_refuses_overlap_and_gaps(tmp_path):
+    subj = tiny_subject()
+    track = _tiny_track(subj, F=6)
+    out = tmp_path / "shot.usda"
+    map_shot(subj, track, out, frames=(1, 3))
+    map_shot(subj, track, out, frames=(3, 4))
+    map_shot(subj, track, out, frames=(6, 6))
+    with pytest.raises(InputError, match="overlap"):
+        stitch([out.with_name("shot.1-3.usda"), out.with_name("shot.3-4.usda")], out)
+    with pytest.raises(InputError, match="in no chunk"):
+        stitch([out.with_name("shot.1-3.usda"), out.with_name("shot.6-6.usda")], out)
+    assert not out.exists()
+    assert stitch([out.with_name("shot.1-3.usda"), out.with_name("shot.6-6.usda")], out, allow_gaps=True)["gaps"] \
+        == [4, 5]
+    assert any("have no samples" in m for _, m in check_shot(out))
+
+
+def test_bad_input_nothing_half_written(tmp_path):
+    subj = tiny_subject()
+    out = tmp_path / "o" / "shot.usda"
+    with pytest.raises(LayoutError, match="drives layout 'ict134' but the subject's layout is 'tiny9'"):
+        map_shot(subj, _tiny_track(subj, layout="ict134"), out)
+    with pytest.raises(StageError, match="no performer neutral"):
+        map_shot(subj, _tiny_track(subj, neutral=False), out)
+    with pytest.raises(InputError, match="selects no frame of the driver; valid: 1-5"):
+        map_shot(subj, _tiny_track(subj), out, frames=(7, 9))
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(InputError, match="not writable"):
+        map_shot(subj, _tiny_track(subj), blocker / "shot.usda")
+    assert not out.exists() and not (tmp_path / "o" / "textures").exists()
+
+
+def test_write_movie(tmp_path):
+    frames = [np.full((21, 31, 3), v, np.float32) for v in (0.1, 0.5, 0.9)]
+    assert write_movie(iter(frames), tmp_path / "m.mp4", 24) == 3
+    got = read_movie(tmp_path / "m.mp4")
+    assert got.shape == (3, 22, 32, 3)
+    assert abs(got[1].mean() / 255 - 0.5) < 0.02
+    assert [p.name for p in tmp_path.iterdir()] == ["m.mp4"]
+    write_movie(iter(frames), tmp_path / "m2.mp4", 24)
+    assert (tmp_path / "m2.mp4").read_bytes() == (tmp_path / "m.mp4").read_bytes()

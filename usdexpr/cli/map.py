@@ -1,0 +1,68 @@
+"""Map a performer's driver onto a subject: a time-sampled USD shot stage.
+
+Per frame: motion compensation (the 2D similarity between the frame and the
+performer's neutral on the stable points, undone: sec. 12), expression
+mapping (the compensated displacement, scaled by the ratio of the RMS radii
+of the stable points of the two neutrals and rotated into the subject, added
+to the subject's neutral: sec. 11), motion propagation to every point
+(sec. 10), synthesis (sec. 6-8), then a texture file textures/face.####.png
+and the frame's time samples (weights per region, points, head similarity
+as expr:similarity and xformOps). The stage is written last, atomically.
+
+--frames A-B writes the chunk OUT.A-B.usda instead, for farms; assemble the
+chunks with `usdexpr stitch OUT`. --smooth SIGMA smooths every trajectory
+with a Gaussian of SIGMA frames before mapping (sec. 14.1).
+"""
+
+import sys
+
+NAME = "map"
+HELP = "driver + subject -> shot stage (time-sampled textures, weights, points, head motion)"
+ORDER = 50
+EXAMPLES = (
+    "usdexpr map --subject subject/subject.usda --driver driver.usda --out shot/shot.usda",
+    "usdexpr map --subject subject/subject.usda --driver driver.usda --out shot/shot.usda --smooth 1.5",
+    "usdexpr map --subject subject/subject.usda --driver driver.usda --out shot/shot.usda --frames 1-48",
+)
+
+
+def add_arguments(p):
+    p.add_argument("--subject", required=True, help="subject asset (usdexpr build)")
+    p.add_argument("--driver", required=True, help="driver stage (usdexpr import-curves)")
+    p.add_argument("--out", required=True, help="shot stage to write (.usda); with --frames, OUT.A-B.usda")
+    p.add_argument("--frames", default=None, metavar="A-B", help="only frames A..B, into a chunk layer")
+    p.add_argument("--smooth", type=float, default=0.0, metavar="SIGMA",
+                   help="Gaussian smoothing of trajectories, sigma in frames (default 0: none)")
+    p.add_argument("--textures", default=None, metavar="DIR",
+                   help="folder for the per-frame textures (default: textures/ beside OUT)")
+    p.add_argument("--method", default="usdexpr", choices=("usdexpr", "global", "warp_only"),
+                   help="synthesis method (baselines: global, warp_only)")
+
+
+def main(args):
+    from tqdm import tqdm
+
+    from ..io.driver import read_driver
+    from ..io.shot import map_shot, parse_frames
+    from ..io.subject import read_subject
+
+    if args.smooth < 0:
+        args._parser.error(f"--smooth must be >= 0, got {args.smooth}")
+    if not str(args.out).lower().endswith((".usda", ".usdc", ".usd")):
+        args._parser.error(f"--out must be a .usda, .usdc or .usd file, got {args.out}")
+    frames = parse_frames(args.frames) if args.frames is not None else None
+    track = read_driver(args.driver)
+    subject = read_subject(args.subject)
+
+    def progress(it, n):
+        return tqdm(it, total=n, desc="map", unit="frame", file=sys.stderr, disable=None)
+
+    r = map_shot(subject, track, args.out, frames=frames, smooth=args.smooth, texture_dir=args.textures,
+                 subject_path=args.subject, driver_path=args.driver, progress=progress, method=args.method)
+    print(f"{r['path']}: {r['frames']} frames ({r['first']}-{r['last']}) in {r['seconds']:.1f} s; "
+          f"face scale {r['scale']:.3f}, rotation {r['rotation_deg']:.1f} deg; "
+          f"{'propagated from ' + str(len(track.indices)) + ' points' if r['propagated'] else 'all points tracked'}; "
+          f"{r['folded_frames']} frames with folded triangles")
+    if frames is not None:
+        print(f"assemble the chunks with: usdexpr stitch {args.out}")
+    return 0
