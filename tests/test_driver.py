@@ -135,3 +135,15 @@ def test_openface_ibug68_into_ict134(tmp_path, capsys):
     assert t.filled[5].all() and t.filled.sum() == 68
     assert check_driver(out, lay) == []
     assert "ExprDriverAPI" in out.read_text()
+
+
+def test_reimport_a_driver_stage(tmp_path):
+    lay, base = toy_layout()
+    seq = toy_sequence(base, 5)[:, ::2]
+    np.save(tmp_path / "s.npy", seq)
+    import_curves(tmp_path / "s.npy", lay, tmp_path / "d.usda", neutral_frame=1, source_layout="toy6")
+    r = import_curves(tmp_path / "d.usda", lay, tmp_path / "d2.usda", fps=12, neutral_frame=2)
+    t = read_driver(tmp_path / "d2.usda")
+    np.testing.assert_array_equal(t.indices, [0, 2, 4, 6, 8, 10])
+    assert t.fps == 12 and t.source_layout == "toy6" and r["neutral_frame"] == 2
+    np.testing.assert_allclose(t.frames, seq, atol=1e-4)

@@ -157,3 +157,16 @@ def test_write_movie(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["m.mp4"]
     write_movie(iter(frames), tmp_path / "m2.mp4", 24)
     assert (tmp_path / "m2.mp4").read_bytes() == (tmp_path / "m.mp4").read_bytes()
+
+
+def test_map_shot_propagates_a_subset(tmp_path):
+    subj = tiny_subject()
+    full = _tiny_track(subj)
+    idx = np.array([0, 2, 4, 6, 8, 7])
+    sub = Track(frames=full.frames[:, idx], indices=idx, fps=24.0, frame_numbers=full.frame_numbers,
+                layout="tiny9", source="sub.usda", neutral_points=GRID[idx].copy())
+    r = map_shot(subj, sub, tmp_path / "shot.usda", smooth=1.0)
+    assert r["propagated"] and r["frames"] == 5
+    s = read_shot(r["path"])
+    assert s["points"].shape == (5, 9, 2) and np.isfinite(s["points"]).all()
+    assert check_shot(r["path"], subj) == []

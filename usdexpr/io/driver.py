@@ -305,8 +305,6 @@ def import_curves(source, layout, out, fps=None, neutral_frame=None, source_layo
     from .trackers import fill_lost, read_track, to_layout
 
     track = read_track(source, fps=fps, source_layout=source_layout)
-    if track.layout is not None and track.layout != layout.name and track.source_layout is None:
-        track.source_layout = track.layout
     track = to_layout(track, layout)
     track = fill_lost(track)
     nums = [int(n) for n in track.frame_numbers]

@@ -799,8 +799,9 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
     A_inv = invert_similarity(A)
     full_set = len(track.indices) == lay.n and np.array_equal(np.sort(track.indices), np.arange(lay.n))
     if not full_set:
-        from ..core.propagation import propagate
+        from ..core.propagation import MotionPropagation
 
+        propagator = MotionPropagation(lay, subject.bases)
         kw = {}
         if max_iter is not None:
             kw["max_iter"] = max_iter
@@ -821,7 +822,7 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
         if full_set:
             pts[track.indices] = res.points[f]
         else:
-            pr = propagate(track.indices, res.displacements[f], lay, subject.bases, **kw)
+            pr = propagator.run(track.indices, res.displacements[f], **kw)
             pts = neutral + pr.disp
             pts[track.indices] = res.points[f]
         folded = set(folded_triangles(lay.with_margin(pts), lay.triangles, ref).tolist()) - collapsible

@@ -51,13 +51,15 @@ class Track:
         Tracked points per frame, d = 2 or 3 (pixels; x right, y down,
         corner origin). NaN where the tracker lost a point or a frame.
     indices : (k,) int64
-        Which layout point each row is: indices into ``layout`` (or, before
-        :func:`to_layout`, into ``source_layout``).
+        Which layout point each row is: indices into ``layout`` when it is
+        set (after :func:`to_layout`, and for driver stages), else into
+        ``source_layout``.
     fps : float
     frame_numbers : (F,) int64
         The source's frame numbers (time codes of the driver stage).
     source_layout : str or None
-        Layout the source's rows are numbered in.
+        Layout the tracker's rows are numbered in (kept as provenance after
+        :func:`to_layout`).
     layout : str or None
         Layout ``indices`` refer to (after :func:`to_layout`, the target's).
     source : str
@@ -345,12 +347,11 @@ def to_layout(track, layout):
     Track
         ``indices`` into ``layout``, ``layout`` set to its name.
     """
-    src = track.source_layout
+    # a track whose indices already refer to a layout (a driver stage) is re-indexed from that layout
+    src = track.layout or track.source_layout
     k = track.frames.shape[1]
     if src is None:
-        if track.layout == layout.name:
-            src = layout.name
-        elif k == layout.n:
+        if k == layout.n:
             src = layout.name
         elif k == IBUG68_N and (layout.name == "ibug68" or "ibug68" in layout.correspondences):
             src = "ibug68"
@@ -372,7 +373,7 @@ def to_layout(track, layout):
         raise LayoutError(f"{track.source}: correspondence {src!r} -> {layout.name!r} gives indices beyond "
                           f"{layout.n - 1}")
     out = replace(track, frames=track.frames[:, keep], indices=mapped[keep], layout=layout.name,
-                  source_layout=src)
+                  source_layout=track.source_layout or src)
     if track.filled is not None:
         out.filled = track.filled[:, keep]
     if track.neutral_points is not None:
