@@ -239,6 +239,38 @@ class MeshSynthesizer:
             out[rows] += vw[rows, None] * region_mesh
         return out
 
+    def blend_named(self, weights, example_names):
+        """Vertex positions from 2D synthesis weights (``SynthesisResult.weights``).
+
+        Parameters
+        ----------
+        weights : dict str -> (m,) float64
+            Per region name, weights over ``example_names``.
+        example_names : list of str
+            Examples without a mesh are dropped and the rest renormalised.
+
+        Returns
+        -------
+        (V, 3) float64
+        """
+        rows = {n: i for i, n in enumerate(self.example_names)}
+        cols = [(rows[n], j) for j, n in enumerate(example_names) if n in rows]
+        out = np.zeros(self.meshes.shape[1:])
+        for r, reg in enumerate(self.regions):
+            vw = self.vertex_weights[:, r]
+            sel = np.flatnonzero(vw > 0)
+            w = np.asarray(weights[reg.name], dtype=np.float64)
+            c = np.zeros(len(self.example_names))
+            for i, j in cols:
+                c[i] = w[j]
+            if c.sum() <= 0:
+                c[:] = 0.0
+                c[rows.get(self.example_names[0], 0)] = 1.0
+            c /= c.sum()
+            nz = np.flatnonzero(c > 0)
+            out[sel] += vw[sel, None] * np.tensordot(c[nz], self.meshes[nz][:, sel], 1)
+        return out
+
     def __call__(self, points3d):
         """Synthesize the mesh of 3D feature points. Returns ``(points (V, 3), normals (V, 3))`` float64."""
         pts = self.blend(self.weights(points3d))

@@ -24,6 +24,11 @@ Method
    :data:`usdexpr.tolerances.POSE_ROBUST_SCALE_FRACTION` of the 2D points'
    extent), and the lowest robust cost wins.
 
+The generic model faces +z (out of the face, as ICT-FaceKit and MediaPipe's
+canonical mesh do): solutions that turn it away from the camera (whose
+points could not be seen) are rejected, which removes the depth-mirror
+ambiguity of nearly planar point sets.
+
 Default intrinsics (:func:`default_intrinsics`): ``fx = fy = 1.2 * height``
 (a vertical field of view of about 45 degrees), principal point at the image
 centre. Pass the real camera when known (the sample's ``camera.json``).
@@ -188,16 +193,21 @@ def _refine(x0, p, xn, loss, f_scale):
     else:
         sol = least_squares(_residuals, x0, args=(p, xn), loss=loss, f_scale=f_scale, method="trf",
                             x_scale="jac", max_nfev=200)
-    if sol.x[5] <= 0 or not np.all(np.isfinite(sol.x)):
+    if sol.x[5] <= 0 or not np.all(np.isfinite(sol.x)) or not _faces_camera(sol.x):
         return None
     return sol.x
+
+
+def _faces_camera(x):
+    """True when the model's +z (out of the face) points towards the camera (its points are visible)."""
+    return Rotation.from_rotvec(x[:3]).as_matrix()[2, 2] < 0.0
 
 
 def _starts(xn, p, extra):
     """Refinement starts: ``extra`` plus the two best weak-perspective fits of (xn, p)."""
     cands = []
     for rv, t in _weak_perspective(xn, p):
-        if t[2] > 0:
+        if t[2] > 0 and _faces_camera(np.concatenate([rv, t])):
             x0 = np.concatenate([rv, t])
             r = _residuals(x0, p, xn).reshape(-1, 2)
             cands.append((float(np.median(np.hypot(r[:, 0], r[:, 1]))), len(cands), x0))
@@ -263,7 +273,7 @@ def estimate_pose(points2d, model3d, intrinsics, init=None, max_drop=2):
         raise GeometryError("3D head pose: no pose in front of the camera fits the points "
                             "(degenerate points, or intrinsics that do not match the image)")
     x = x_all
-    drop = min(max_drop, n - POSE_MIN_POINTS)
+    drop = min(max_drop, n - POSE_MIN_POINTS - 1)  # keep one point more than the minimum
     if drop > 0 and errors(x_all).max() > scale_px:
         # Least trimmed squares over every subset that leaves ``drop`` points out.
         h = n - drop
@@ -350,3 +360,58 @@ def estimate_head_poses(points_seq, layout, model3d, intrinsics):
         out[f] = res.matrix
         prev = res.matrix
     return out
+
+
+def smooth_poses(poses, sigma):
+    """Gaussian smoothing of a pose sequence over time (quaternions and translations).
+
+    Parameters
+    ----------
+    poses : (F, 4, 4) float64
+    sigma : float
+        Standard deviation in frames; 0 returns a copy.
+
+    Returns
+    -------
+    (F, 4, 4) float64
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    poses = np.array(poses, dtype=np.float64)
+    if sigma <= 0 or len(poses) < 2:
+        return poses
+    q = Rotation.from_matrix(poses[:, :3, :3]).as_quat()
+    for f in range(1, len(q)):  # one hemisphere, so neighbouring quaternions average
+        if q[f] @ q[f - 1] < 0:
+            q[f] = -q[f]
+    q = gaussian_filter1d(q, sigma, axis=0, mode="nearest")
+    t = gaussian_filter1d(poses[:, :3, 3], sigma, axis=0, mode="nearest")
+    out = np.tile(np.eye(4), (len(poses), 1, 1))
+    out[:, :3, :3] = Rotation.from_quat(q / np.linalg.norm(q, axis=1, keepdims=True)).as_matrix()
+    out[:, :3, 3] = t
+    return out
+
+
+def relative_head_motion(poses, reference=0):
+    """Head motion relative to a reference frame, in the model's own frame.
+
+    ``M_f = P_ref^-1 P_f``: the rigid transform that, applied to the model in
+    its own coordinates (cm), moves the head from its reference-frame pose to
+    frame f's as the camera sees it (``P_f = P_ref M_f``). It is the
+    performer's head motion carried over to a subject whose mesh lives in the
+    same model frame (the shot's ``/Shot/Head`` transform: identity at the
+    reference frame, the performer's neutral).
+
+    Parameters
+    ----------
+    poses : (F, 4, 4) float64
+        Model to camera transforms (:func:`estimate_head_poses`).
+    reference : int
+        Row of the reference (neutral) frame.
+
+    Returns
+    -------
+    (F, 4, 4) float64
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    return np.linalg.inv(poses[reference])[None] @ poses
