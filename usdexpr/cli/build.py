@@ -1,0 +1,84 @@
+"""Build a subject asset from example photos and their feature points (paper sec. 5).
+
+Reads EXAMPLES_DIR (NAME.png|jpg|tif|exr beside NAME.json|pts|csv|npy, one
+of them the neutral), the optional teeth examples, training points and 3D
+example meshes; defines the standard shape (the neutral with the teeth
+standard's open mouth), aligns every photo to it, rasterises the subregion
+mask and the boundary weight map, fits the hierarchical PCA bases and writes
+a USD component asset with its textures and maps beside it. Nothing is
+written unless every input is valid.
+"""
+
+import sys
+
+NAME = "build"
+HELP = "example photos + points -> subject asset (USD component)"
+ORDER = 20
+EXAMPLES = (
+    "usdexpr build sample/examples --layout ict134 --teeth sample/teeth --training sample/training "
+    "--meshes sample/meshes --out subject/subject.usda",
+    "usdexpr build photos/ --layout ict134 --neutral rest --out subject.usda",
+    "usdexpr build photos/ --layout my_layout.json --size 300x400 --out small/subject.usda",
+)
+
+
+def _size(text):
+    import argparse
+
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+        if w <= 0 or h <= 0:
+            raise ValueError
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must be WIDTHxHEIGHT with positive integers, got {text!r}") from None
+    return (w, h)
+
+
+def add_arguments(p):
+    p.add_argument("examples", metavar="EXAMPLES_DIR", help="folder of example photos and points files")
+    p.add_argument("--layout", default=None, metavar="NAME|FILE",
+                   help="feature point layout (default: the one named in the points files)")
+    p.add_argument("--out", required=True, help="subject stage to write (.usda or .usdc)")
+    p.add_argument("--neutral", default="neutral", help="name of the neutral example (default: neutral)")
+    p.add_argument("--teeth", default=None, metavar="DIR", help="open-mouth teeth examples (sec. 8)")
+    p.add_argument("--training", default=None, metavar="DIR", help="points-only expressions for the PCA bases")
+    p.add_argument("--meshes", default=None, metavar="DIR",
+                   help="3D example meshes NAME.usdc (Mesh /Face) and camera.json")
+    p.add_argument("--size", type=_size, default=None, metavar="WxH", help="resample the examples to this size")
+
+
+def _layout_from_files(folder):
+    import json
+    from pathlib import Path
+
+    from ..errors import LayoutError
+
+    for p in sorted(Path(folder).glob("*.json")):
+        try:
+            name = json.loads(p.read_text()).get("layout")
+        except (OSError, ValueError, AttributeError):
+            continue
+        if name:
+            return name
+    raise LayoutError(f"{folder}: the points files do not name a layout; pass --layout NAME|FILE")
+
+
+def main(args):
+    from pathlib import Path
+
+    from ..io.layouts import load_layout
+    from ..io.subject import build_subject, write_subject
+
+    if not str(args.out).lower().endswith((".usda", ".usdc", ".usd")):
+        args._parser.error(f"--out must be a .usda, .usdc or .usd file, got {args.out}")
+    layout = load_layout(args.layout or _layout_from_files(args.examples))
+    subject = build_subject(args.examples, layout, teeth_dir=args.teeth, training_dir=args.training,
+                            neutral=args.neutral, size=args.size, meshes_dir=args.meshes)
+    write_subject(subject, Path(args.out))
+    face, teeth = len(subject.face_examples()), len(subject.teeth_examples())
+    comps = [b.basis.shape[1] for b in subject.bases.values()]
+    print(f"{args.out}: layout {layout.name} ({layout.n} points), {subject.size[0]}x{subject.size[1]}, "
+          f"{face} face + {teeth} teeth examples, {len(layout.regions)} regions, "
+          f"{len(subject.bases)} PCA bases ({min(comps)}-{max(comps)} components)"
+          + (f", {len(subject.meshes['points'])} meshes" if subject.meshes else ""), file=sys.stderr)
+    return 0

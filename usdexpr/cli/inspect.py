@@ -1,0 +1,93 @@
+"""Describe a subject, driver or shot stage: counts, layout, sizes, what it references.
+
+With --json, prints one JSON object; for a subject:
+{"kind": "subject", "layout": NAME, "points": n, "size": [w, h], "neutral": NAME,
+"examples": N, "face_examples": F, "teeth_examples": T, "regions": R, "region_names": [...],
+"feature_sets": 21, "components": {SET: c}, "training_neutral": bool, "meshes": M, "camera": bool}.
+"""
+
+import json
+import sys
+
+NAME = "inspect"
+HELP = "describe a subject, driver or shot stage (--json for tools)"
+ORDER = 21
+EXAMPLES = (
+    "usdexpr inspect subject/subject.usda",
+    "usdexpr inspect subject/subject.usda --json",
+    "usdexpr inspect driver.usda",
+)
+
+
+def add_arguments(p):
+    p.add_argument("stage", metavar="STAGE", help="a .usda/.usdc stage written by usdexpr")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+
+
+def subject_summary(path):
+    """The JSON summary of a subject stage (dict)."""
+    from ..io.subject import read_subject
+
+    s = read_subject(path, load_textures=False)
+    return {
+        "kind": "subject",
+        "layout": s.layout.name,
+        "points": s.layout.n,
+        "size": list(s.size),
+        "neutral": s.neutral,
+        "examples": len(s.examples),
+        "face_examples": len(s.face_examples()),
+        "teeth_examples": len(s.teeth_examples()),
+        "example_names": [e.name for e in s.examples],
+        "regions": len(s.layout.regions),
+        "region_names": [r.name for r in s.layout.regions],
+        "natural_edges": [list(p) for p in s.layout.natural_edges],
+        "triangles": int(len(s.layout.triangles)),
+        "feature_sets": len(s.layout.feature_sets),
+        "components": {k: int(b.basis.shape[1]) for k, b in s.bases.items()},
+        "subsets": sorted(s.layout.subsets),
+        "mask_pixels": {r.name: int((s.mask == i + 1).sum()) for i, r in enumerate(s.layout.regions)},
+        "meshes": 0 if not s.meshes else len(s.meshes["points"]),
+        "camera": s.camera is not None,
+    }
+
+
+def main(args):
+    from ..io.subject import stage_kind
+
+    kind = stage_kind(args.stage)
+    if kind == "subject":
+        info = subject_summary(args.stage)
+        if args.json:
+            print(json.dumps(info, indent=1))
+            return 0
+        print(f"subject stage {args.stage}")
+        print(f"  layout: {info['layout']} ({info['points']} points, {info['triangles']} triangles)")
+        print(f"  size: {info['size'][0]}x{info['size'][1]}  neutral: {info['neutral']}")
+        print(f"  examples: {info['face_examples']} face, {info['teeth_examples']} teeth "
+              f"({', '.join(info['example_names'])})")
+        print(f"  regions: {info['regions']} ({', '.join(info['region_names'])})")
+        print(f"  natural edges: {', '.join('|'.join(p) for p in info['natural_edges'])}")
+        comps = info["components"].values()
+        print(f"  feature sets: {info['feature_sets']} (PCA {min(comps, default=0)}-{max(comps, default=0)} components)")
+        print(f"  subsets: {', '.join(info['subsets'])}")
+        print(f"  meshes: {info['meshes']}  camera: {'yes' if info['camera'] else 'no'}")
+        return 0
+    if kind == "driver":
+        from ..io.driver import describe_driver
+
+        lines = describe_driver(args.stage)
+    elif kind == "shot":
+        from ..io.shot import describe_shot
+
+        lines = describe_shot(args.stage)
+    else:
+        from ..errors import StageError
+
+        raise StageError(f"{args.stage}: not a usdexpr stage (no subject, driver or shot default prim)")
+    if args.json:
+        print(json.dumps({"kind": kind, "lines": lines}, indent=1))
+    else:
+        print("\n".join(lines))
+    sys.stdout.flush()
+    return 0
