@@ -224,6 +224,23 @@ def margin_points(points, outline, scale):
     return c + scale * (ring - c)
 
 
+def near_outline(ref, outline, fraction):
+    """Indices of non-outline points closer than ``fraction`` of the face width to the outline polygon."""
+    P = ref[outline]
+    Q = np.roll(P, -1, axis=0)
+    width = P[:, 0].max() - P[:, 0].min()
+    out = set()
+    for i in range(len(ref)):
+        if i in outline:
+            continue
+        ab = Q - P
+        t = np.clip(((ref[i] - P) * ab).sum(1) / (ab * ab).sum(1), 0, 1)
+        d = np.linalg.norm(P + t[:, None] * ab - ref[i], axis=1).min()
+        if d < fraction * width:
+            out.add(i)
+    return out
+
+
 def mirror_map(ref, groups=None):
     """Nearest point to each point's reflection about the midline x = mean of midline points."""
     cx = np.median(ref[:, 0])
@@ -362,9 +379,13 @@ def ict134(model_path):
     idx = {nm: i for i, nm in enumerate(names)}
     teeth = [i for i, nm in enumerate(names) if nm.startswith(("teeth_", "gum_", "tongue"))]
     skin = [i for i in range(n) if i not in teeth]
-    # jaw_cheek_r/l lie within a few mm of the jaw line: with the mouth closed the jaw line
-    # passes over them, so they are left out of the warp (they still drive regions and PCA).
-    warp_skin = [i for i in skin if not names[i].startswith("jaw_cheek")]
+    # Points within 2% of the face width of the outline (jaw_cheek_r/l, cheek_2_r/l) are left out of
+    # the warp: the outline passes over them with a turn of the head or a jaw movement, and every
+    # triangle between them and the outline folds. They still drive regions and PCA.
+    outline_tmp = [*range(17), idx["temple_l"], idx["hairline_2_l"], idx["hairline_1_l"], idx["hairline_c"],
+                   idx["hairline_1_r"], idx["hairline_2_r"], idx["temple_r"]]
+    near = near_outline(ref, outline_tmp, 0.02)
+    warp_skin = [i for i in skin if i not in near]
     groups = [np.array(skin), np.array(teeth)]
     mirror = mirror_map(ref, groups)
 
