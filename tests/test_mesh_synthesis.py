@@ -26,7 +26,13 @@ def setup():
     # Examples that differ on every region (dense random blendshape weights), so
     # each example's region geometry is a vertex of the hull of the others.
     ws = [np.zeros(55)] + [rng.uniform(0.0, 0.6, 55) for _ in range(8)]
-    names = ["neutral"] + [f"ex{i}" for i in range(8)]
+    # Two mouth-only expressions: they coincide with the neutral on the upper-face
+    # regions' points (ties that eq. 2 alone cannot break).
+    for name in ("jawOpen", "mouthSmile_L"):
+        w = np.zeros(55)
+        w[m.expression_names.index(name)] = 0.8
+        ws.append(w)
+    names = ["neutral"] + [f"ex{i}" for i in range(8)] + ["jaw", "smile"]
     meshes = np.array([expr(w) for w in ws])
     synth = MS.build_mesh_synthesizer(lay, names, None, meshes, counts, indices, neutral="neutral")
     held = [expr(rng.uniform(0.0, 0.6, 55) * (rng.random(55) < 0.5)) for _ in range(4)]

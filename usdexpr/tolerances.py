@@ -62,3 +62,9 @@ COMPARE_MIN_SSIM = 0.99
 
 #: Default maximum mean FLIP error of `--metric flip` (LDR, 67 pixels per degree).
 COMPARE_MAX_FLIP = 0.05
+
+#: 3D synthesis: weight (on coordinates, so its square 1e-6 on squared error)
+#: of the all-points term added to each region's eq. 2. It only decides
+#: between examples that coincide on the region's points (ties), far below
+#: any real difference in the fit.
+MESH_TIE_BREAK = 1e-3

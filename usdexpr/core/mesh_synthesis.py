@@ -15,12 +15,16 @@ surface, as the 2D method blends images with its weight map (sec. 7):
 - the one-hot region weights are smoothed by a few iterations of
   neighbour averaging over mesh edges, except across the layout's natural
   edges (eyes, lip line), which stay sharp as in the 2D case;
-- the teeth region (sec. 8) blends the teeth examples, the other regions the
-  face examples.
+- every region blends every example mesh, teeth examples included (see
+  ``separate_teeth`` of :func:`build_mesh_synthesizer` for the 2D rule).
 
 Rows of the per-vertex region weights sum to one and every region's example
 weights are convex, so an example's own 3D points give back that example's
-mesh exactly.
+mesh exactly. Where examples coincide on a region's points (an eye region
+that a mouth expression leaves untouched), eq. 2 alone has many optima; a
+tiny term on all points (:data:`usdexpr.tolerances.MESH_TIE_BREAK`) picks
+the one that also fits the whole face, so the choice is deterministic and an
+example's own points still select that example.
 """
 
 from dataclasses import dataclass
@@ -31,6 +35,7 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from ..errors import GeometryError, InputError
+from ..tolerances import MESH_TIE_BREAK, NEGLIGIBLE_WEIGHT
 
 #: Default neighbour-averaging iterations of the per-vertex region weights
 #: (the blend band is about this many edge rings wide on each side).
@@ -196,10 +201,16 @@ class MeshSynthesizer:
     def __post_init__(self):
         from .qp import ConvexProjector
 
+        self._rows = [np.flatnonzero(self.vertex_weights[:, r] > 0) for r in range(len(self.regions))]
         self.projectors = []
         for reg, ex in zip(self.regions, self.region_examples):
-            idx = np.asarray(reg.points, dtype=np.int64)
-            self.projectors.append(ConvexProjector(self.points3d[ex][:, idx].reshape(len(ex), -1)))
+            self.projectors.append(ConvexProjector(self._features(self.points3d[ex], reg)))
+
+    def _features(self, pts, reg):
+        """Eq. 2's vectors of one region, (m, 3k), plus the tie-break term (see MESH_TIE_BREAK)."""
+        idx = np.asarray(reg.points, dtype=np.int64)
+        m = len(pts)
+        return np.concatenate([pts[:, idx].reshape(m, -1), MESH_TIE_BREAK * pts.reshape(m, -1)], axis=1)
 
     def weights(self, points3d):
         """Per-region convex weights of eq. 2 on 3D points.
@@ -215,8 +226,7 @@ class MeshSynthesizer:
         g = np.asarray(points3d, dtype=np.float64)
         if g.shape != self.points3d.shape[1:] or not np.all(np.isfinite(g)):
             raise InputError(f"3D points must be a finite {self.points3d.shape[1:]} array, got shape {g.shape}")
-        return [proj.weights(g[np.asarray(reg.points, dtype=np.int64)].ravel())
-                for reg, proj in zip(self.regions, self.projectors)]
+        return [proj.weights(self._features(g[None], reg)[0]) for reg, proj in zip(self.regions, self.projectors)]
 
     def blend(self, weights):
         """Vertex positions from per-region example weights.
@@ -231,12 +241,14 @@ class MeshSynthesizer:
         """
         out = np.zeros(self.meshes.shape[1:])
         for r, (ex, c) in enumerate(zip(self.region_examples, weights)):
-            vw = self.vertex_weights[:, r]
-            rows = np.flatnonzero(vw > 0)
-            if len(rows) == 0:
-                continue
-            region_mesh = np.tensordot(np.asarray(c, dtype=np.float64), self.meshes[ex][:, rows], 1)
-            out[rows] += vw[rows, None] * region_mesh
+            rows = self._rows[r]
+            c = np.asarray(c, dtype=np.float64)
+            keep = np.flatnonzero(c >= NEGLIGIBLE_WEIGHT)
+            if len(keep) == 0:
+                keep = np.array([int(np.argmax(c))])
+            ck = c[keep] / c[keep].sum()
+            region_mesh = np.tensordot(ck, self.meshes[ex[keep]][:, rows], 1)
+            out[rows] += self.vertex_weights[rows, r, None] * region_mesh
         return out
 
     def blend_named(self, weights, example_names):
@@ -279,7 +291,7 @@ class MeshSynthesizer:
 
 def build_mesh_synthesizer(layout, example_names, example_points3d, example_meshes, face_vertex_counts,
                            face_vertex_indices, teeth_names=(), neutral=None,
-                           iterations=DEFAULT_BLEND_ITERATIONS):
+                           iterations=DEFAULT_BLEND_ITERATIONS, separate_teeth=False):
     """Precompute :class:`MeshSynthesizer` from example meshes of one topology.
 
     Parameters
@@ -292,7 +304,14 @@ def build_mesh_synthesizer(layout, example_names, example_points3d, example_mesh
     example_meshes : (m, V, 3) float64
     face_vertex_counts, face_vertex_indices : int arrays (USD polygons)
     teeth_names : iterable of str
-        Examples that feed the teeth region only (sec. 8); the others feed every other region.
+        The teeth examples (sec. 8).
+    separate_teeth : bool
+        False (default): every region blends every example mesh, teeth
+        examples included. Sec. 8 keeps teeth examples apart because the face
+        photos do not show the teeth; every example *mesh* has its teeth, so
+        in 3D they can all take part, and a face example's own points then
+        give back its own mouth interior too. True: the 2D rule (teeth region
+        from teeth examples only, other regions from face examples only).
     neutral : str, optional
         The example whose mesh defines the surface regions (default: the first).
     iterations : int
@@ -311,7 +330,7 @@ def build_mesh_synthesizer(layout, example_names, example_points3d, example_mesh
         raise GeometryError(f"layout {layout.name!r} names vertex {int(vids.max())} but the meshes have "
                             f"{meshes.shape[1]} vertices")
     pts3d = meshes[:, vids] if example_points3d is None else np.asarray(example_points3d, dtype=np.float64)
-    teeth = set(teeth_names)
+    teeth = set(teeth_names) if separate_teeth else set()
     face_rows = np.array([i for i, n in enumerate(example_names) if n not in teeth], dtype=np.int64)
     teeth_rows = np.array([i for i, n in enumerate(example_names) if n in teeth], dtype=np.int64)
     if len(face_rows) == 0:
