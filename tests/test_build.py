@@ -1,0 +1,376 @@
+"""usdexpr build / inspect: subject assets from raw examples, on a tiny synthetic example set.
+
+The synthetic set: the ict134 reference shape at 150x200, smooth random
+deformations of it (no folds), a procedural texture drawn on the reference
+and warped to each geometry, two open-mouth teeth examples and points-only
+training shapes.
+"""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from usdexpr.cli.main import main
+from usdexpr.core import regions
+from usdexpr.core.pca import fit_basis, project
+from usdexpr.core.warp import warp_image
+from usdexpr.io.images import read_image, write_image
+from usdexpr.io.layouts import load_layout
+from usdexpr.io.subject import build_subject, read_subject, write_subject
+
+SIZE = (150, 200)
+
+
+def _texture(size):
+    w, h = size
+    yy, xx = np.mgrid[0:h, 0:w] + 0.5
+    return np.stack([0.5 + 0.3 * np.sin(xx / 11.0), 0.45 + 0.3 * np.cos(yy / 13.0),
+                     0.5 + 0.2 * np.sin((xx + yy) / 9.0)], 2).astype(np.float32)
+
+
+def make_examples(out, size=SIZE, n_face=5, n_teeth=2, n_train=8, seed=0, bits=8):
+    """Write a tiny raw example set (DESIGN.md format) and return its folder."""
+    out = Path(out)
+    layout = load_layout("ict134")
+    rng = np.random.default_rng(seed)
+    ref = layout.reference * (size[0] / 600.0)
+    base = _texture(size)
+
+    def shape(scale):
+        d = np.zeros((layout.n, 2))
+        for _ in range(3):
+            k = rng.normal(0, 1, 2) / 40.0
+            d += rng.normal(0, scale, 2) * np.sin(ref @ k + rng.uniform(0, 6.3))[:, None]
+        return ref + d
+
+    low = [*range(4, 13), *range(55, 60), *range(64, 68), *range(109, 117), *range(124, 129), 131, 132, 133]
+    jaw = np.zeros((layout.n, 2))
+    jaw[low, 1] = 1.0
+    sets = {"examples": [("neutral", ref.copy())] + [(f"ex{i}", shape(1.5)) for i in range(n_face - 1)],
+            "teeth": [(f"t{i}", ref + jaw * (2 + 2 * i)) for i in range(n_teeth)]}
+    ext = ".png" if bits == 8 else ".tif"
+    for folder, items in sets.items():
+        (out / folder).mkdir(parents=True, exist_ok=True)
+        for name, p in items:
+            img, cov = warp_image(base, layout.with_margin(ref), layout.with_margin(p), layout.triangles, size)
+            img[~cov] = base[~cov]
+            write_image(out / folder / f"{name}{ext}", img, bits=None if bits == 8 else 16)
+            (out / folder / f"{name}.json").write_text(json.dumps({"layout": "ict134", "points": p.tolist()}))
+    (out / "training").mkdir(exist_ok=True)
+    for i in range(n_train):
+        (out / "training" / f"tr{i}.json").write_text(json.dumps({"layout": "ict134", "points": shape(1.5).tolist()}))
+    return out
+
+
+def build_args(raw, out):
+    return ["build", str(raw / "examples"), "--layout", "ict134", "--teeth", str(raw / "teeth"),
+            "--training", str(raw / "training"), "--out", str(out)]
+
+
+@pytest.fixture(scope="module")
+def raw(tmp_path_factory):
+    return make_examples(tmp_path_factory.mktemp("raw") / "raw")
+
+
+@pytest.fixture(scope="module")
+def built(raw, tmp_path_factory):
+    out = tmp_path_factory.mktemp("built") / "subject.usda"
+    assert main(build_args(raw, out)) == 0
+    return out
+
+
+def _psnr(a, b, mask):
+    mse = float(np.mean((a[mask] - b[mask]) ** 2))
+    return 10 * np.log10(1.0 / max(mse, 1e-12))
+
+
+def test_stage_is_a_component_asset(built):
+    from pxr import Kind, Sdf, Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(built))
+    root = stage.GetDefaultPrim()
+    assert root.GetPath() == Sdf.Path("/Subject")
+    assert Usd.ModelAPI(root).GetKind() == Kind.Tokens.component
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.y and UsdGeom.GetStageMetersPerUnit(stage) == 0.01
+    assert root.HasAPI("ExprSubjectAPI") and root.GetChild("Layout").HasAPI("ExprLayoutAPI")
+    for prim in stage.Traverse():
+        for attr in prim.GetAttributes():
+            if attr.GetTypeName() == Sdf.ValueTypeNames.Asset and attr.Get() is not None:
+                assert attr.Get().path.startswith("./"), attr.GetPath()
+                assert Path(attr.Get().resolvedPath).is_file(), attr.GetPath()
+
+
+def test_inspect_json_counts(built, capsys):
+    assert main(["inspect", str(built), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["kind"] == "subject" and info["layout"] == "ict134" and info["points"] == 134
+    assert (info["examples"], info["face_examples"], info["teeth_examples"]) == (7, 5, 2)
+    assert info["regions"] == 14 and info["feature_sets"] == 21
+    assert info["size"] == list(SIZE) and info["neutral"] == "neutral"
+    assert all(1 <= c <= 10 for c in info["components"].values())
+    assert info["mask_pixels"]["teeth"] > 0 and info["mask_pixels"]["forehead"] > 0
+
+
+def test_inspect_text_subprocess(built):
+    proc = subprocess.run([sys.executable, "-m", "usdexpr", "inspect", str(built)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "layout: ict134 (134 points" in proc.stdout and "5 face, 2 teeth" in proc.stdout
+
+
+def test_round_trip(built):
+    s = read_subject(built)
+    out = built.parent / "copy" / "subject.usda"
+    write_subject(s, out)
+    t = read_subject(out)
+    assert np.array_equal(s.mask, t.mask) and np.array_equal(s.blend_a, t.blend_a)
+    assert np.array_equal(s.blend_weight, t.blend_weight) and np.array_equal(s.standard, t.standard)
+    assert np.array_equal(s.layout.triangles, t.layout.triangles) and s.layout.subsets.keys() == t.layout.subsets.keys()
+    for name, b in s.bases.items():
+        assert np.array_equal(b.basis, t.bases[name].basis)
+    for a, b in zip(s.examples, t.examples):
+        assert a.name == b.name and a.role == b.role and np.array_equal(a.points, b.points)
+        assert np.array_equal(a.texture, b.texture)
+    # the stage text is identical too (deterministic writer)
+    assert out.read_text() == built.read_text()
+
+
+def test_build_is_deterministic(raw, built, tmp_path):
+    out = tmp_path / "again" / "subject.usda"
+    assert main(build_args(raw, out)) == 0
+    assert out.read_bytes() == built.read_bytes()
+    for f in sorted((built.parent / "textures").iterdir()):
+        assert (out.parent / "textures" / f.name).read_bytes() == f.read_bytes(), f.name
+    assert (out.parent / "maps" / "mask.png").read_bytes() == (built.parent / "maps" / "mask.png").read_bytes()
+
+
+def test_align_and_unwarp_reproduces_examples(raw, built):
+    """Aligned texture warped back to the example geometry == the photo, away from the face border."""
+    s = read_subject(built)
+    layout = s.layout
+    worst = np.inf
+    for e in s.examples:
+        folder = "teeth" if e.role == "teeth" else "examples"
+        photo = read_image(raw / folder / f"{e.name}.png")
+        back, cov = warp_image(e.texture, layout.with_margin(s.standard), layout.with_margin(e.points),
+                               layout.triangles, s.size)
+        from scipy import ndimage
+
+        face = ndimage.binary_erosion(regions.face_mask(e.points, layout, s.size), iterations=3)
+        # the mouth opening of a closed-mouth example holds lip pixels stretched over the teeth area
+        inner = regions.polygon_mask(e.points[layout.teeth_region().polygon], s.size)
+        keep = face & cov & ~ndimage.binary_dilation(inner, iterations=2)
+        worst = min(worst, _psnr(back, photo, keep))
+    assert worst > 33.0, worst
+
+
+def test_mask_and_weight_map_consistent_with_layout(built):
+    s = read_subject(built, load_textures=False)
+    layout = s.layout
+    assert regions.region_masks_consistent(s.mask, s.blend_weight, s.blend_a, s.blend_b, layout) == []
+    assert np.array_equal(s.mask, regions.rasterize_mask(s.standard, layout, s.size))
+    face = regions.face_mask(s.standard, layout, s.size)
+    assert (s.mask[face] > 0).all()
+    names = [r.name for r in layout.regions]
+    # every region is where its polygon is (nested polygons aside)
+    allp = layout.with_margin(s.standard)
+    for i, r in enumerate(layout.regions):
+        inside = regions.polygon_mask(allp[r.polygon], s.size)
+        assert (s.mask == i + 1).sum() > 0
+        assert ((s.mask == i + 1) & inside).sum() >= 0.95 * (s.mask == i + 1).sum(), r.name
+    # natural edges are sharp: no pixel of eye_r blends with undereye_r
+    er, ur = names.index("eye_r") + 1, names.index("undereye_r") + 1
+    assert not ((s.blend_a == er) & (s.blend_b == ur)).any() and not ((s.blend_a == ur) & (s.blend_b == er)).any()
+    # blended edges are continuous: the weight of region A changes little between neighbouring pixels
+    w_a = {}
+    fa, cb = names.index("forehead") + 1, names.index("brow_r") + 1
+    for rid in (fa, cb):
+        w_a[rid] = np.where(s.blend_a == rid, s.blend_weight, np.where(s.blend_b == rid, 1 - s.blend_weight, 0.0))
+    band = regions.blend_band_width(s.size)
+    for rid, wmap in w_a.items():
+        pair = np.isin(s.mask, (fa, cb))
+        dx = np.abs(np.diff(wmap, axis=1))[pair[:, 1:] & pair[:, :-1]]
+        assert dx.max() <= 1.0 / (2 * band) * 1.5 + 1e-6, dx.max()
+
+
+def test_texture_formats_follow_the_source_depth(tmp_path):
+    raw = make_examples(tmp_path / "raw16", n_face=3, n_teeth=1, n_train=2, bits=16)
+    out = tmp_path / "s16" / "subject.usda"
+    assert main(["build", str(raw / "examples"), "--layout", "ict134", "--teeth", str(raw / "teeth"),
+                 "--out", str(out)]) == 0
+    assert sorted(p.suffix for p in (out.parent / "textures").iterdir()) == [".exr"] * 5
+    s = read_subject(out)
+    assert s.source_bits == 32 and s.examples[0].texture.dtype == np.float32
+
+
+def test_size_option_resamples(raw, tmp_path):
+    out = tmp_path / "half" / "subject.usda"
+    assert main(["build", str(raw / "examples"), "--layout", "ict134", "--size", "75x100", "--out", str(out)]) == 0
+    s = read_subject(out)
+    assert s.size == (75, 100) and s.mask.shape == (100, 75)
+    ref = json.loads((raw / "examples" / "ex1.json").read_text())["points"]
+    assert np.allclose(s.example("ex1").points, np.asarray(ref) * 0.5)
+
+
+def test_meshes_and_camera(raw, tmp_path):
+    """--meshes: points3d from the layout's vertex ids, the camera from camera.json."""
+    from pxr import Usd, UsdGeom, Vt
+
+    layout = load_layout("ict134")
+    nv = int(layout.vertex_ids.max()) + 1
+    mdir = tmp_path / "meshes"
+    mdir.mkdir()
+    rng = np.random.default_rng(3)
+    truth = {}
+    names = [p.stem for p in (raw / "examples").glob("*.json")] + [p.stem for p in (raw / "teeth").glob("*.json")]
+    for name in names:
+        stage = Usd.Stage.CreateNew(str(mdir / f"{name}.usdc"))
+        mesh = UsdGeom.Mesh.Define(stage, "/Face")
+        pts = rng.normal(size=(nv, 3)).astype(np.float32)
+        truth[name] = pts
+        mesh.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(pts))
+        mesh.GetFaceVertexCountsAttr().Set(Vt.IntArray([3] * (nv // 3)))
+        mesh.GetFaceVertexIndicesAttr().Set(Vt.IntArray(list(range(3 * (nv // 3)))))
+        stage.GetRootLayer().Save()
+    cam = {"width": 150, "height": 200, "fx": 450.0, "fy": 450.0, "cx": 75.0, "cy": 100.0,
+           "world_to_camera": np.eye(4).tolist(), "convention": "opencv: x right, y down, z forward"}
+    (mdir / "camera.json").write_text(json.dumps(cam))
+    out = tmp_path / "m" / "subject.usda"
+    assert main(build_args(raw, out) + ["--meshes", str(mdir)]) == 0
+    s = read_subject(out)
+    for e in s.examples:
+        assert np.allclose(e.points3d, truth[e.name][layout.vertex_ids])
+        assert np.array_equal(s.meshes["points"][e.name], truth[e.name])
+    assert s.camera["fx"] == 450.0 and s.meshes["camera"]["cy"] == 100.0
+    assert len(s.meshes["face_vertex_counts"]) == nv // 3
+
+
+def test_standard_shape_has_the_teeth_standards_mouth(built, raw):
+    s = read_subject(built, load_textures=False)
+    layout = s.layout
+    t1 = np.asarray(json.loads((raw / "teeth" / "t1.json").read_text())["points"])  # the wider opening
+    neutral = s.example("neutral").points
+    teeth_pts = layout.teeth_region().points
+    assert np.allclose(s.standard[teeth_pts], t1[teeth_pts], atol=1e-6)
+    upper = [*range(17, 27), *range(36, 48), *range(68, 83)]
+    assert np.allclose(s.standard[upper], neutral[upper], atol=1e-9)
+
+
+# ----------------------------------------------------------------------------- bad input
+
+def _bad(tmp_path, raw, mutate, expect, extra=()):
+    """Copy raw, mutate it, build: exit 1, message contains ``expect``, nothing written."""
+    work = tmp_path / "bad"
+    shutil.copytree(raw, work)
+    mutate(work)
+    out = tmp_path / "out" / "subject.usda"
+    args = ["build", str(work / "examples"), "--layout", "ict134", "--teeth", str(work / "teeth"),
+            "--out", str(out), *extra]
+    rc = main(args)
+    assert rc == 1
+    assert not out.parent.exists() or not any(out.parent.rglob("*")), list(out.parent.rglob("*"))
+    return expect
+
+
+def _edit_points(path, fn):
+    d = json.loads(path.read_text())
+    d["points"] = fn(d["points"])
+    path.write_text(json.dumps(d))
+
+
+@pytest.mark.parametrize("case", ["count", "nan", "outside", "unreadable", "sizes", "fold", "neutral", "layout"])
+def test_bad_input(case, raw, tmp_path, capsys):
+    def count(w):
+        _edit_points(w / "examples" / "ex1.json", lambda p: p[:-1])
+
+    def nan(w):
+        _edit_points(w / "examples" / "ex2.json", lambda p: [[None, None]] + p[1:])
+
+    def outside(w):
+        _edit_points(w / "examples" / "ex0.json", lambda p: [[151.0, 10.0]] + p[1:])
+
+    def unreadable(w):
+        (w / "examples" / "ex3.png").write_bytes(b"not a png at all")
+
+    def sizes(w):
+        img = read_image(w / "teeth" / "t0.png")
+        write_image(w / "teeth" / "t0.png", img[:-2])
+
+    def fold(w):
+        def swap(p):
+            p[36], p[39] = p[39], p[36]  # right eye corners swapped: the eye turns inside out
+            return p
+        _edit_points(w / "examples" / "ex1.json", swap)
+
+    def neutral(w):
+        for ext in (".png", ".json"):
+            (w / "examples" / f"neutral{ext}").rename(w / "examples" / f"rest{ext}")
+
+    def layout(w):
+        pass
+
+    expect = {"count": ("ex1.json", "has 133 points, the layout needs 134"),
+              "nan": ("ex2.json", "NaN"),
+              "outside": ("ex0.json", "outside the 150x200 image"),
+              "unreadable": ("ex3.png", "cannot read image"),
+              "sizes": ("t0.png", "150x198"),
+              "fold": ("ex1.json", "fold over"),
+              "neutral": ("no neutral example 'neutral'", "valid (--neutral): ex0, ex1, ex2, ex3, rest"),
+              "layout": ("unknown layout 'ict999'", "valid: ict134")}[case]
+    fns = {"count": count, "nan": nan, "outside": outside, "unreadable": unreadable, "sizes": sizes,
+           "fold": fold, "neutral": neutral, "layout": layout}
+    extra = ("--layout", "ict999") if case == "layout" else ()
+    _bad(tmp_path, raw, fns[case], expect, extra)
+    err = capsys.readouterr().err
+    assert err.startswith("usdexpr build: error:")
+    for piece in expect:
+        assert piece in err, err
+
+
+def test_usage_errors(raw, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        main(["build", str(raw / "examples"), "--out", str(tmp_path / "x.png")])
+    assert exc.value.code == 2
+    with pytest.raises(SystemExit) as exc:
+        main(["build", str(raw / "examples"), "--size", "0x3", "--out", str(tmp_path / "x.usda")])
+    assert exc.value.code == 2
+
+
+# ----------------------------------------------------------------------------- PCA
+
+def test_fit_basis_properties():
+    rng = np.random.default_rng(5)
+    dirs = np.linalg.qr(rng.normal(size=(12, 3)))[0]            # 3 true directions in 12-D (k = 6 points)
+    coef = rng.normal(size=(40, 3)) * np.array([5.0, 2.0, 1.5])
+    data = (coef @ dirs.T + 0.3).reshape(40, 6, 2)
+    b = fit_basis(data)
+    assert np.allclose(b.basis.T @ b.basis, np.eye(b.basis.shape[1]), atol=1e-12)
+    assert b.basis.shape == (12, 3) and np.allclose(b.mean, data.reshape(40, -1).mean(axis=0))
+    assert (np.diff(b.variance) <= 0).all()
+    # the span is the true span; projection reproduces a training sample exactly
+    assert np.allclose(dirs @ (dirs.T @ b.basis), b.basis, atol=1e-9)
+    assert np.allclose(project(b, data[7]), data[7], atol=1e-9)
+    assert fit_basis(data, n_components=2).basis.shape == (12, 2)
+    assert fit_basis(data, variance=0.5).basis.shape[1] == 1
+    assert fit_basis(data, max_components=2).basis.shape[1] == 2
+    b2 = fit_basis(data)
+    assert np.array_equal(b.basis, b2.basis)                     # deterministic signs
+    assert fit_basis(data[:1]).basis.shape == (12, 0)
+    with pytest.raises(ValueError, match="m, k, 2"):
+        fit_basis(np.zeros((3, 4)))
+
+
+# ----------------------------------------------------------------------------- the sample subject
+
+@pytest.mark.slow
+def test_sample_subject_builds_and_validates(small_subject, capsys):
+    assert main(["validate", str(small_subject)]) == 0
+    assert capsys.readouterr().out.strip().splitlines()[-1].startswith("Success")
+    assert main(["inspect", str(small_subject), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["points"] == 134 and info["teeth_examples"] >= 1 and info["meshes"] == info["examples"]
+    assert info["camera"] is True
