@@ -17,7 +17,7 @@ from usdexpr.cli.main import main
 from usdexpr.io.images import read_image, write_image
 from usdexpr.render.shot import ShotRenderer, frame_path, render_shot, usd_camera_from_opencv
 
-W, H = 48, 64
+W, H = 45, 64   # an odd width: texture rows not 4-byte aligned in RGB
 FX = 1.2 * H
 DEPTH = 60.0
 

@@ -276,7 +276,10 @@ class ShotRenderer:
             if not Path(path).is_file():
                 raise StageError(f"{self.path}: texture {path} does not exist")
             rgb = read_image(path)
-            img = (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+            # RGBA: 4-byte texels keep every row 4-byte aligned (GL's default unpack
+            # alignment), whatever the width; RGB rows of odd widths would shear.
+            img = np.full(rgb.shape[:2] + (4,), 255, dtype=np.uint8)
+            img[..., :3] = (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
             if len(self._tex_cache) > 4:
                 self._tex_cache.clear()
             self._tex_cache[path] = img
@@ -355,7 +358,7 @@ class ShotRenderer:
             kw = {}
             if tex is not None and st is not None:
                 kw["baseColorTexture"] = pyrender.Texture(
-                    source=self._load_texture(tex), source_channels="RGB",
+                    source=self._load_texture(tex), source_channels="RGBA",
                     sampler=pyrender.Sampler(magFilter=9729, minFilter=9987, wrapS=33071, wrapT=33071))
                 base = [1.0, 1.0, 1.0, 1.0]
             else:
