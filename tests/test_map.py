@@ -170,3 +170,153 @@ def test_map_shot_propagates_a_subset(tmp_path):
     s = read_shot(r["path"])
     assert s["points"].shape == (5, 9, 2) and np.isfinite(s["points"]).all()
     assert check_shot(r["path"], subj) == []
+
+
+# ------------------------------------------------------------------ the real small sample (session fixtures)
+
+
+@pytest.fixture(scope="module")
+def cross(small_sample, small_subject, tmp_path_factory):
+    """The sample performer's noisy 40-point track imported and mapped onto the sample subject, raw and smoothed."""
+    from usdexpr.cli.main import main
+
+    d = tmp_path_factory.mktemp("cross")
+    assert main(["import-curves", str(small_sample / "performer" / "tracked40.json"), "--layout", "ict134",
+                 "--out", str(d / "driver.usda"), "--neutral-frame", "1"]) == 0
+    for label, sigma in (("raw", "0"), ("smooth", "1.5")):
+        assert main(["map", "--subject", str(small_subject), "--driver", str(d / "driver.usda"),
+                     "--out", str(d / label / "shot.usda"), "--smooth", sigma]) == 0
+    return d
+
+
+@pytest.mark.slow
+def test_cross_mapping_removes_head_motion_and_is_stable(cross, small_subject):
+    from usdexpr.core.similarity import similarity
+    from usdexpr.core.warp import folded_triangles
+    from usdexpr.io.subject import read_subject
+
+    subj = read_subject(small_subject)
+    lay = subj.layout
+    neutral = subj.example(subj.neutral).points
+    raw, smooth = read_shot(cross / "raw" / "shot.usda"), read_shot(cross / "smooth" / "shot.usda")
+    assert check_shot(cross / "raw" / "shot.usda", subj) == []
+    assert len(raw["frames"]) == 12
+    ref = lay.with_margin(subj.standard)
+    for p in raw["points"]:
+        assert set(folded_triangles(lay.with_margin(p), lay.triangles, ref).tolist()) <= set(lay.collapsible.tolist())
+    # residual rigid motion of the mapped points is much smaller than the performer's head motion
+    resid = np.array([similarity(neutral[lay.stable], p[lay.stable]) for p in raw["points"]])
+    perf = raw["similarity"]
+    perf_move = np.hypot(perf[:, 2] - perf[0, 2], perf[:, 3] - perf[0, 3]).max()
+    resid_rot = np.abs(np.arctan2(resid[:, 1], resid[:, 0])).max()
+    perf_rot = np.abs(np.arctan2(perf[:, 1], perf[:, 0]) - np.arctan2(perf[0, 1], perf[0, 0])).max()
+    assert np.hypot(resid[:, 2], resid[:, 3]).max() < max(0.25 * perf_move, 1.0)
+    assert resid_rot < max(0.25 * perf_rot, np.radians(0.5))
+    # smoothing lowers the frame-to-frame change of the points
+    d_raw = np.linalg.norm(np.diff(raw["points"], axis=0), axis=2).mean()
+    d_smooth = np.linalg.norm(np.diff(smooth["points"], axis=0), axis=2).mean()
+    assert d_smooth < d_raw
+
+
+@pytest.mark.slow
+def test_cli_chunks_and_stitch_equal_the_full_shot(cross, small_subject, tmp_path, capsys):
+    from usdexpr.cli.main import main
+
+    out = tmp_path / "shot.usda"
+    for rng in ("1-5", "6-12"):
+        assert main(["map", "--subject", str(small_subject), "--driver", str(cross / "driver.usda"),
+                     "--out", str(out), "--frames", rng]) == 0
+    assert "usdexpr stitch" in capsys.readouterr().out
+    assert not out.exists()
+    assert main(["stitch", str(out)]) == 0
+    a, b = read_shot(out), read_shot(cross / "raw" / "shot.usda")
+    np.testing.assert_array_equal(a["points"], b["points"])
+    for r in a["weights"]:
+        np.testing.assert_array_equal(a["weights"][r], b["weights"][r])
+    assert [Path(p).read_bytes() for p in a["textures"]] == [Path(p).read_bytes() for p in b["textures"]]
+
+
+@pytest.mark.slow
+def test_self_mapping_all_points_matches_direct_synthesis(small_sample, small_subject, tmp_path):
+    from usdexpr.cli.main import main
+    from usdexpr.core.imagediff import psnr
+    from usdexpr.core.regions import face_mask
+    from usdexpr.core.synthesis import Synthesizer
+    from usdexpr.io.images import read_image
+    from usdexpr.io.points import read_points, write_sequence
+    from usdexpr.io.subject import read_subject
+
+    subj = read_subject(small_subject)
+    names = sorted(p.stem for p in (small_sample / "heldout").glob("*.json"))
+    gt = [read_points(small_sample / "heldout" / f"{n}.json")[0] for n in names]
+    neutral = subj.example(subj.neutral).points
+    write_sequence(tmp_path / "seq.json", np.array([neutral] + gt), layout="ict134", fps=24)
+    assert main(["import-curves", str(tmp_path / "seq.json"), "--layout", "ict134", "--out",
+                 str(tmp_path / "d.usda"), "--neutral-frame", "1"]) == 0
+    assert main(["map", "--subject", str(small_subject), "--driver", str(tmp_path / "d.usda"), "--out",
+                 str(tmp_path / "shot.usda")]) == 0
+    shot = read_shot(tmp_path / "shot.usda")
+    syn = Synthesizer(subj)
+    gaps = []
+    for k, n in enumerate(names):
+        img = read_image(small_sample / "heldout" / f"{n}.png")
+        m = face_mask(gt[k], subj.layout, subj.size)
+        mapped = psnr(read_image(shot["textures"][k + 1])[m], img[m])
+        direct = psnr(syn.synthesize(gt[k]).image[m], img[m])
+        nothing = psnr(subj.neutral_image[m], img[m])
+        # motion compensation of an expression without head motion removes a little of the
+        # expression's own motion of the stable points (< 1% scale): a small loss, never a large one
+        assert mapped > direct - 2.5, n
+        assert mapped > nothing + 3.0, n
+        gaps.append(direct - mapped)
+    assert np.mean(gaps) < 1.5
+
+
+@pytest.mark.slow
+def test_cli_bad_input_exit_1_nothing_written(cross, small_subject, tmp_path, capsys):
+    from usdexpr.cli.main import main
+    from usdexpr.io.driver import import_curves
+
+    lay, base = toy_layout()
+    from _mapping_fixtures import toy_sequence
+
+    np.save(tmp_path / "toy.npy", toy_sequence(base, 4))
+    import_curves(tmp_path / "toy.npy", lay, tmp_path / "toy.usda", neutral_frame=1)
+    out = tmp_path / "o" / "shot.usda"
+    base_args = ["map", "--subject", str(small_subject), "--out", str(out)]
+    assert main(base_args + ["--driver", str(tmp_path / "toy.usda")]) == 1
+    assert "drives layout 'toy' but the subject's layout is 'ict134'" in capsys.readouterr().err
+    assert main(base_args + ["--driver", str(cross / "driver.usda"), "--frames", "9-3"]) == 1
+    assert "empty frame range" in capsys.readouterr().err
+    assert main(base_args + ["--driver", str(cross / "driver.usda"), "--frames", "40-50"]) == 1
+    assert "selects no frame" in capsys.readouterr().err
+    (tmp_path / "blocker").write_text("")
+    assert main(["map", "--subject", str(small_subject), "--driver", str(cross / "driver.usda"),
+                 "--out", str(tmp_path / "blocker" / "shot.usda")]) == 1
+    assert "not writable" in capsys.readouterr().err
+    from pxr import Usd
+
+    st = Usd.Stage.Open(str(cross / "driver.usda"))
+    st.GetPrimAtPath("/Driver").GetAttribute("expr:neutralPoints").Clear()
+    st.Export(str(tmp_path / "noneutral.usda"))
+    assert main(base_args + ["--driver", str(tmp_path / "noneutral.usda")]) == 1
+    assert "no performer neutral" in capsys.readouterr().err
+    assert not out.exists() and not (tmp_path / "o").exists()
+
+
+def test_unfold_repairs_a_folded_point_and_leaves_good_geometry_alone():
+    from usdexpr.core.mapping import unfold
+    from usdexpr.core.warp import folded_triangles
+
+    subj = tiny_subject()
+    lay = subj.layout
+    ref = lay.with_margin(GRID)
+    moved = GRID + 0.5
+    same, n = unfold(moved, GRID, lay, ref)
+    assert n == 0 and same is moved
+    bad = GRID.copy()
+    bad[4] += [16.0, 1.0]  # the centre point pushed past its right neighbour: folds
+    assert len(folded_triangles(lay.with_margin(bad), lay.triangles, ref))
+    fixed, n = unfold(bad, GRID, lay, ref)
+    assert n > 0 and len(folded_triangles(lay.with_margin(fixed), lay.triangles, ref)) == 0
+    assert fixed[4, 0] > GRID[4, 0]  # still displaced the way it was going

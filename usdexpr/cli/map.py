@@ -8,6 +8,8 @@ to the subject's neutral: sec. 11), motion propagation to every point
 (sec. 10), synthesis (sec. 6-8), then a texture file textures/face.####.png
 and the frame's time samples (weights per region, points, head similarity
 as expr:similarity and xformOps). The stage is written last, atomically.
+Frames whose mapped geometry folds a triangle (noisy tracks) are repaired by
+relaxing the folded part's displacement (--no-unfold keeps them as mapped).
 
 --frames A-B writes the chunk OUT.A-B.usda instead, for farms; assemble the
 chunks with `usdexpr stitch OUT`. --smooth SIGMA smooths every trajectory
@@ -35,6 +37,8 @@ def add_arguments(p):
                    help="Gaussian smoothing of trajectories, sigma in frames (default 0: none)")
     p.add_argument("--textures", default=None, metavar="DIR",
                    help="folder for the per-frame textures (default: textures/ beside OUT)")
+    p.add_argument("--no-unfold", action="store_true",
+                   help="write folded geometry as mapped (default: relax folded triangles' displacements)")
     p.add_argument("--method", default="usdexpr", choices=("usdexpr", "global", "warp_only"),
                    help="synthesis method (baselines: global, warp_only)")
 
@@ -58,11 +62,13 @@ def main(args):
         return tqdm(it, total=n, desc="map", unit="frame", file=sys.stderr, disable=None)
 
     r = map_shot(subject, track, args.out, frames=frames, smooth=args.smooth, texture_dir=args.textures,
-                 subject_path=args.subject, driver_path=args.driver, progress=progress, method=args.method)
+                 subject_path=args.subject, driver_path=args.driver, progress=progress, method=args.method,
+                 repair=not args.no_unfold)
     print(f"{r['path']}: {r['frames']} frames ({r['first']}-{r['last']}) in {r['seconds']:.1f} s; "
           f"face scale {r['scale']:.3f}, rotation {r['rotation_deg']:.1f} deg; "
           f"{'propagated from ' + str(len(track.indices)) + ' points' if r['propagated'] else 'all points tracked'}; "
-          f"{r['folded_frames']} frames with folded triangles")
+          f"{r['folded_frames']} frames had folded triangles"
+          + (f", {r['left_folded']} still folded" if r['left_folded'] else (", repaired" if r['folded_frames'] else "")))
     if frames is not None:
         print(f"assemble the chunks with: usdexpr stitch {args.out}")
     return 0

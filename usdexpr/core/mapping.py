@@ -38,7 +38,7 @@ from .similarity import apply_similarity, invert_similarity, similarity
 MIN_STABLE = 3
 
 __all__ = ["MIN_STABLE", "MappingResult", "stable_rows", "smooth_tracks", "head_similarities",
-           "compensate", "face_transform", "map_expression", "auto_neutral_frame", "rms_radius"]
+           "compensate", "face_transform", "map_expression", "auto_neutral_frame", "rms_radius", "unfold"]
 
 
 @dataclass
@@ -262,3 +262,72 @@ def auto_neutral_frame(frames, rows, iterations=3):
     aligned = np.array([apply_similarity(similarity(f[rows], ref[rows]), f) for f in frames])
     err = np.sqrt(((aligned - ref) ** 2).sum(axis=2).mean(axis=1))
     return int(np.argmin(err))
+
+
+def unfold(points, neutral, layout, reference, max_relax=30):
+    """Repair folded triangles of a mapped geometry by relaxing the folded part's displacement.
+
+    Noisy tracks (sec. 14.1) and propagation can push a point across a thin
+    triangle (a brow point over a forehead point), which the piecewise-affine
+    warp renders as a tear. While a triangle outside ``layout.collapsible`` is
+    folded relative to ``reference``, the displacement (from ``neutral``) of
+    each vertex of a folded triangle is replaced by the mean of its own and
+    its triangle neighbours' displacements (one Laplacian step, at most
+    ``max_relax`` times). Should folds remain, every displacement is scaled
+    by the largest factor in [0, 1] (bisection) that leaves no fold; the
+    neutral itself must be fold-free.
+
+    Parameters
+    ----------
+    points : (n, 2) float64
+    neutral : (n, 2) float64
+    layout : Layout
+    reference : (n + q, 2) float64
+        Orientation reference (the standard shape with its margin points).
+
+    Returns
+    -------
+    points : (n, 2) float64
+        Fold-free geometry (a copy; ``points`` itself when nothing folds).
+    folded : int
+        Number of folded triangles in the input.
+    """
+    from .warp import folded_triangles
+
+    n = layout.n
+    tris = np.asarray(layout.triangles, dtype=np.int64)
+    skip = np.asarray(layout.collapsible, dtype=np.int64)
+
+    def folds(p):
+        f = folded_triangles(layout.with_margin(p), tris, reference)
+        return f[~np.isin(f, skip)]
+
+    bad = folds(points)
+    if len(bad) == 0:
+        return points, 0
+    count = len(bad)
+    neighbours = [set() for _ in range(n)]
+    for t in tris:
+        for v in t:
+            if v < n:
+                neighbours[v].update(int(u) for u in t if u < n)
+    disp = np.asarray(points, dtype=np.float64) - neutral
+    for _ in range(max_relax):
+        verts = sorted({int(v) for v in tris[bad].ravel() if v < n})
+        new = disp.copy()
+        for v in verts:
+            new[v] = disp[sorted(neighbours[v])].mean(axis=0)
+        disp = new
+        bad = folds(neutral + disp)
+        if len(bad) == 0:
+            return neutral + disp, count
+    if len(folds(neutral)):
+        raise GeometryError("unfold: the subject's neutral geometry itself has folded triangles")
+    lo, hi = 0.0, 1.0
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if len(folds(neutral + mid * disp)):
+            hi = mid
+        else:
+            lo = mid
+    return neutral + lo * disp, count

@@ -739,7 +739,8 @@ def check_compatible(subject, track):
 
 
 def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, subject_path=None,
-             driver_path=None, progress=None, frame_hook=None, method="usdexpr", max_iter=None, tol=None):
+             driver_path=None, progress=None, frame_hook=None, method="usdexpr", max_iter=None, tol=None,
+             repair=True):
     """Map a driver onto a subject and write the shot stage (or one chunk of it).
 
     Per frame: motion compensation and expression mapping
@@ -770,17 +771,20 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
         passed to :meth:`ShotWriter.write_frame` (THREED's 3D head pose and mesh).
     method : {'usdexpr', 'global', 'warp_only'}
         Synthesis method (baselines for comparisons).
+    repair : bool
+        Repair folded triangles of the mapped geometry (:func:`usdexpr.core.mapping.unfold`).
 
     Returns
     -------
     dict
         ``path``, ``frames`` (count), ``first``, ``last``, ``folded_frames``
-        (frames with a folded non-collapsible triangle), ``scale``, ``rotation_deg``,
-        ``propagated`` (bool), ``seconds``.
+        (frames whose mapped geometry had a folded non-collapsible triangle,
+        before repair), ``left_folded`` (frames still folded as written),
+        ``scale``, ``rotation_deg``, ``propagated`` (bool), ``seconds``.
     """
     import time
 
-    from ..core.mapping import map_expression
+    from ..core.mapping import map_expression, unfold
     from ..core.similarity import compose_similarity, invert_similarity, similarity
     from ..core.synthesis import Synthesizer
     from ..core.warp import folded_triangles
@@ -811,7 +815,7 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
     mesh, camera = subject_mesh(subject)
     ref = lay.with_margin(np.asarray(subject.standard, dtype=np.float64))
     collapsible = set(np.asarray(lay.collapsible, dtype=np.int64).tolist())
-    folded_frames = 0
+    folded_frames = left_folded = 0
     writer = ShotWriter(path, subject.size, track.fps, (first, last), [r.name for r in lay.regions],
                         syn.example_names, texture_dir=texture_dir, camera=camera, mesh=mesh,
                         subject=subject_path, driver=driver_path,
@@ -827,6 +831,10 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
             pts[track.indices] = res.points[f]
         folded = set(folded_triangles(lay.with_margin(pts), lay.triangles, ref).tolist()) - collapsible
         folded_frames += bool(folded)
+        if folded and repair:
+            pts, _ = unfold(pts, neutral, lay, ref)
+            folded = set(folded_triangles(lay.with_margin(pts), lay.triangles, ref).tolist()) - collapsible
+        left_folded += bool(folded)
         out_res = syn.synthesize(pts, method=method)
         extra = frame_hook(int(nums[f]), pts, out_res, f) if frame_hook is not None else None
         subj_sim = compose_similarity(compose_similarity(A_inv, res.similarity[f]), A)
@@ -835,5 +843,6 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
         del out_res
     writer.close()
     return {"path": path, "frames": len(sel), "first": first, "last": last, "folded_frames": folded_frames,
+            "left_folded": left_folded,
             "scale": res.scale, "rotation_deg": float(np.degrees(res.rotation)), "propagated": not full_set,
             "seconds": time.perf_counter() - t0}
