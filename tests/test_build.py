@@ -374,3 +374,17 @@ def test_sample_subject_builds_and_validates(small_subject, capsys):
     info = json.loads(capsys.readouterr().out)
     assert info["points"] == 134 and info["teeth_examples"] >= 1 and info["meshes"] == info["examples"]
     assert info["camera"] is True
+
+
+def test_ibug68_examples_get_their_forehead(raw, tmp_path):
+    """68-row ibug68 points files build a subject with the 12 derived forehead points."""
+    work = tmp_path / "ib"
+    shutil.copytree(raw / "examples", work)
+    for p in work.glob("*.json"):
+        d = json.loads(p.read_text())
+        p.write_text(json.dumps({"layout": "ibug68", "points": d["points"][:68]}))
+    out = tmp_path / "ibs" / "subject.usda"
+    assert main(["build", str(work), "--out", str(out)]) == 0  # layout taken from the files
+    s = read_subject(out, load_textures=False)
+    assert s.layout.name == "ibug68" and s.standard.shape == (80, 2)
+    assert main(["validate", str(out)]) == 0

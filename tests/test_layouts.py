@@ -186,3 +186,35 @@ def test_complete_points_identity_without_derived():
     L = load_layout("ict134")
     p = L.reference
     assert complete_points(L, p) is not None and np.array_equal(complete_points(L, p), p)
+
+
+def test_ibug68_derived_points_follow_a_similarity():
+    """ibug68: 68 given rows complete to 80; the derived points move with head similarity, exactly."""
+    L = load_layout("ibug68")
+    assert L.n == 80 and L.point_names[:68] == load_layout("ict134").point_names[:68]
+    given = L.reference[:68]
+    full = complete_points(L, given)
+    assert full.shape == (80, 2) and np.allclose(full, L.reference, atol=1e-3)
+    a, b, tx, ty = 0.8, 0.3, 12.0, -5.0
+    sim = lambda p: np.stack([a * p[:, 0] - b * p[:, 1] + tx, b * p[:, 0] + a * p[:, 1] + ty], 1)  # noqa: E731
+    assert np.allclose(complete_points(L, sim(given)), sim(full), atol=1e-9)
+    assert np.array_equal(complete_points(L, full), full)
+    # the forehead is in the outline and in a region
+    assert set(range(68, 80)) & set(L.outline.tolist())
+    assert set(L.region("forehead").points.tolist()) >= {68, 69, 70}
+    assert L.subsets["track40"].tolist() == load_layout("ict134").subsets["track40"].tolist()
+
+
+@pytest.mark.parametrize("name", ["ibug68"])
+def test_other_layouts_tile_and_bridge(name):
+    L = load_layout(name)
+    p = L.with_margin(L.reference)
+    a = _areas(p, L.triangles)
+    assert (a > 0).all()
+    assert abs(a.sum() - _poly_area(p[L.n:])) < 1e-6 * _poly_area(p[L.n:])
+    by_level = {lv: [s for s in L.feature_sets if s.level == lv] for lv in (0, 1, 2)}
+    assert [len(by_level[lv]) for lv in (0, 1, 2)] == [1, 4, 16]
+    for lv in (1, 2):
+        for s in by_level[lv]:
+            assert any(np.intersect1d(s.points, t.points).size for t in by_level[lv - 1]), s.name
+    assert np.array_equal(L.mirror[L.mirror], np.arange(L.n))

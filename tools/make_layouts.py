@@ -476,6 +476,104 @@ def design_frame(xy):
     return np.stack([w / 2 + s * (xy[:, 0] - c[0]), h / 2 - s * (xy[:, 1] - c[1])], axis=1)
 
 
+# ---------------------------------------------------------------- ibug68
+
+IBUG_DERIVED = ["hairline_c", "hairline_1_r", "hairline_1_l", "hairline_2_r", "hairline_2_l", "forehead_c",
+                "forehead_1_r", "forehead_1_l", "forehead_2_r", "forehead_2_l", "temple_r", "temple_l"]
+
+
+def ibug68(model_path):
+    """The 68 iBUG points plus 12 derived forehead points (hairline, forehead, temples).
+
+    Derivation rule (``derived`` in the JSON, applied by ``usdexpr.io.layouts.complete_points``):
+    anchor = midpoint of the inner eye corners (39, 42); u = mean of the four eye corners minus the
+    mean of the nose base (31-35); v = u turned by 90 degrees; each derived point is
+    anchor + a u + b v, with (a, b) fitted exactly on the ICT neutral (the ict134 reference).
+    """
+    ict = ict134(model_path)
+    ref_all = np.array(ict["reference"])
+    names_all = ict["point_names"]
+    sel = list(range(68)) + [names_all.index(nm) for nm in IBUG_DERIVED]
+    names = [names_all[i] for i in sel]
+    ref = ref_all[sel]
+    vid = [ict["vertex_ids"][i] for i in sel]
+    anchor, top, bottom = [39, 42], [36, 39, 42, 45], [31, 32, 33, 34, 35]
+    a0 = ref[anchor].mean(axis=0)
+    u = ref[top].mean(axis=0) - ref[bottom].mean(axis=0)
+    v = np.array([-u[1], u[0]])
+    M = np.stack([u, v], axis=1)
+    coef = [np.linalg.solve(M, ref[68 + j] - a0).round(6).tolist() for j in range(len(IBUG_DERIVED))]
+    derived = {"given": 68, "anchor": anchor, "top": top, "bottom": bottom, "coefficients": coef,
+               "names": IBUG_DERIVED,
+               "rule": "anchor + a*u + b*v; anchor = mean(points[anchor]), u = mean(points[top]) - "
+                       "mean(points[bottom]), v = (-u_y, u_x); (a, b) = coefficients[j]"}
+    # rebuild the reference's derived rows from the rounded rule so that loading reproduces it exactly
+    sys.path.insert(0, str(ROOT))
+    from usdexpr.io.layouts import derive_points
+
+    ref[68:] = derive_points(derived, ref[:68])
+    idx = {nm: i for i, nm in enumerate(names)}
+    mirror = mirror_map(ref)
+
+    def I(*ns):
+        return [idx[x] if isinstance(x, str) else x for x in ns]
+
+    outline = I(*range(17), "temple_l", "hairline_2_l", "hairline_1_l", "hairline_c", "hairline_1_r",
+                "hairline_2_r", "temple_r")
+    brow_r = [17, 18, 19, 20, 21, 39, 38, 37, 36]
+    eye_r = [36, 37, 38, 39, 40, 41]
+    undereye_r = I(36, 41, 40, 39, 31, 1, 0, "temple_r", 17)
+    cheek_r = [1, 31, 50, 49, 48, 6, 5, 4, 3, 2]
+    regions = {
+        "forehead": I("temple_r", 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, "temple_l", "hairline_2_l",
+                      "hairline_1_l", "hairline_c", "hairline_1_r", "hairline_2_r"),
+        "brow_r": brow_r, "brow_l": mirror_list(brow_r, mirror),
+        "glabella": [21, 22, 42, 27, 39],
+        "eye_r": eye_r, "eye_l": mirror_list(eye_r, mirror),
+        "undereye_r": undereye_r, "undereye_l": mirror_list(undereye_r, mirror),
+        "nose": [39, 27, 42, 35, 52, 51, 50, 31],
+        "cheek_r": cheek_r, "cheek_l": mirror_list(cheek_r, mirror),
+        "mouth": list(range(48, 60)),
+        "chin": [48, 59, 58, 57, 56, 55, 54, 10, 9, 8, 7, 6],
+        "teeth": list(range(60, 68)),
+    }
+    natural = [("eye_r", "brow_r"), ("eye_r", "undereye_r"), ("eye_l", "brow_l"), ("eye_l", "undereye_l"),
+               ("mouth", "nose"), ("mouth", "cheek_r"), ("mouth", "cheek_l"), ("mouth", "chin"),
+               ("mouth", "teeth")]
+    sets = {
+        "face": (0, list(range(len(names)))),
+        "eye_region_r": (1, [17, 18, 19, 20, 21, *range(36, 42), 27]),
+        "eye_region_l": (1, [22, 23, 24, 25, 26, *range(42, 48), 27]),
+        "nose_region": (1, [*range(27, 36), 39, 42]),
+        "mouth_region": (1, [*range(48, 68), *range(5, 12), 31, 33, 35]),
+        "forehead": (2, [*range(17, 27), *range(68, 80)]),
+        "brow_r": (2, [17, 18, 19, 20, 21]),
+        "brow_l": (2, [22, 23, 24, 25, 26]),
+        "glabella": (2, [21, 22, 27, 39, 42]),
+        "upper_lid_r": (2, [36, 37, 38, 39]),
+        "upper_lid_l": (2, [42, 43, 44, 45]),
+        "lower_lid_r": (2, [36, 39, 40, 41]),
+        "lower_lid_l": (2, [42, 45, 46, 47]),
+        "nose_bridge": (2, [27, 28, 29, 30]),
+        "nose_wing": (2, [30, 31, 32, 33, 34, 35]),
+        "upper_lip": (2, [*range(48, 55), 60, 61, 62, 63, 64]),
+        "lower_lip": (2, [54, 55, 56, 57, 58, 59, 48, 60, 64, 65, 66, 67]),
+        "chin": (2, [*range(5, 12), 57]),
+        "jaw_r": (2, [0, 1, 2, 3, 4, 5]),
+        "jaw_l": (2, [11, 12, 13, 14, 15, 16]),
+        "inner_mouth": (2, list(range(60, 68))),
+    }
+    subsets = {"track17": TRACK17, "interior27": INTERIOR27, "track40": TRACK40, "ibug68": list(range(68)),
+               "skin": list(range(len(names))), "teeth": []}
+    stable = [0, 16, 27, 28, 29, 30, 36, 39, 42, 45]
+    pose = I("hairline_c", "hairline_1_r", "hairline_1_l", "hairline_2_r", "hairline_2_l", 39, 42)
+    return finish_layout(
+        "ibug68", names, ref, skin=list(range(len(names))), outline=outline, region_polys=regions,
+        teeth_points=[], natural=natural, sets=sets, subsets=subsets, stable=stable, pose=pose, mirror=mirror,
+        vertex_ids=vid, correspondences={"ibug68": {"indices": list(range(68))}}, notice=ICT_NOTICE,
+        derived=derived, collapsible_pairs=[(48, 60), (54, 64)])
+
+
 # ---------------------------------------------------------------- debug rendering
 
 def render_debug(layout, path):
@@ -523,7 +621,7 @@ def main():
     ap.add_argument("--out-dir", default=str(LAYOUT_DIR), help="where to write NAME.json (default: the package)")
     ap.add_argument("--debug", help="folder for debug PNGs")
     args = ap.parse_args()
-    builders = {"ict134": lambda: ict134(args.model)}
+    builders = {"ict134": lambda: ict134(args.model), "ibug68": lambda: ibug68(args.model)}
     for name in args.only or list(builders):
         layout = builders[name]()
         out = Path(args.out_dir) / f"{name}.json"
