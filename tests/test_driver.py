@@ -147,3 +147,15 @@ def test_reimport_a_driver_stage(tmp_path):
     np.testing.assert_array_equal(t.indices, [0, 2, 4, 6, 8, 10])
     assert t.fps == 12 and t.source_layout == "toy6" and r["neutral_frame"] == 2
     np.testing.assert_allclose(t.frames, seq, atol=1e-4)
+
+
+def test_inspect_and_validate_understand_driver_stages(tmp_path, capsys):
+    from usdexpr.cli.main import main
+
+    lay, base = toy_layout()
+    write_sequence(tmp_path / "s.json", toy_sequence(base, 4), layout="toy", fps=24)
+    import_curves(tmp_path / "s.json", lay, tmp_path / "d.usda", neutral_frame=1)
+    assert main(["validate", str(tmp_path / "d.usda")]) == 0
+    assert main(["inspect", str(tmp_path / "d.usda")]) == 0
+    out = capsys.readouterr().out
+    assert "driver stage" in out and "neutral: frame 1 (given)" in out

@@ -320,3 +320,16 @@ def test_unfold_repairs_a_folded_point_and_leaves_good_geometry_alone():
     fixed, n = unfold(bad, GRID, lay, ref)
     assert n > 0 and len(folded_triangles(lay.with_margin(fixed), lay.triangles, ref)) == 0
     assert fixed[4, 0] > GRID[4, 0]  # still displaced the way it was going
+
+
+def test_inspect_and_validate_understand_shot_stages(tmp_path, capsys):
+    from usdexpr.cli.main import main
+
+    subj = tiny_subject()
+    r = map_shot(subj, _tiny_track(subj), tmp_path / "shot.usda")
+    assert main(["validate", str(r["path"])]) == 0
+    assert main(["inspect", str(r["path"])]) == 0
+    assert "frames: 5 (1-5) at 24 fps" in capsys.readouterr().out
+    (tmp_path / "textures" / "face.0003.png").unlink()
+    assert main(["validate", str(r["path"])]) == 1
+    assert "texture files are missing" in capsys.readouterr().out

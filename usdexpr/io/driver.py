@@ -65,7 +65,7 @@ def write_driver(path, track, neutral_frame, neutral_choice="given"):
         0-based index into ``track.frames`` of the performer's neutral.
     neutral_choice : {'given', 'auto'}
     """
-    from pxr import Sdf, Usd, Vt
+    from pxr import Sdf, Usd, UsdGeom, Vt
 
     path = Path(path)
     if not np.isfinite(track.frames).all():
@@ -81,6 +81,9 @@ def write_driver(path, track, neutral_frame, neutral_choice="given"):
         stage.SetFramesPerSecond(float(track.fps))
         stage.SetStartTimeCode(nums[0])
         stage.SetEndTimeCode(nums[-1])
+        # the points are pixels, not scene units; the metadata is set so that generic USD validators pass
+        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+        UsdGeom.SetStageMetersPerUnit(stage, 0.01)
         prim = stage.DefinePrim(PRIM, "Scope")
         stage.SetDefaultPrim(prim)
         applied = _apply_schema(prim)
