@@ -27,18 +27,18 @@ def _commands():
 def build_parser():
     """The top-level parser with every subcommand registered."""
     mods = _commands()
-    lines = "\n".join(f"  {m.NAME:<17} {m.HELP}" for m in mods)
     examples = "\n".join(f"  {ex}" for m in mods for ex in getattr(m, "EXAMPLES", ())[:1])
     parser = argparse.ArgumentParser(
         prog="usdexpr",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog=f"commands:\n{lines}\n\nexamples:\n{examples}",
+        epilog=f"examples:\n{examples}",
     )
     from .. import __version__
 
     parser.add_argument("--version", action="version", version=f"usdexpr {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands",
+                                description="run 'usdexpr COMMAND --help' for its options and examples")
     for m in mods:
         epilog = "examples:\n" + "\n".join(f"  {ex}" for ex in getattr(m, "EXAMPLES", ()))
         p = sub.add_parser(m.NAME, help=m.HELP, description=(m.__doc__ or m.HELP).strip(),
