@@ -38,8 +38,9 @@ def _dense_reference(subject, W, points):
     return np.where(cov[..., None], out, subject.neutral_image), cov
 
 
-def test_weights_are_convex_and_kkt(teeth_subject):
-    syn = Synthesizer(teeth_subject)
+@pytest.mark.parametrize("teeth_from", ["teeth", "all"])
+def test_weights_are_convex_and_kkt(teeth_subject, teeth_from):
+    syn = Synthesizer(teeth_subject, teeth_from=teeth_from)
     rng = np.random.default_rng(0)
     for _ in range(10):
         pts = GRID + rng.normal(0, 2.0, GRID.shape)
@@ -50,7 +51,9 @@ def test_weights_are_convex_and_kkt(teeth_subject):
             assert (w >= 0).all() and abs(w.sum() - 1) < 1e-12
             role = syn._teeth_from if reg.teeth else syn.face_idx
             other = np.setdiff1d(np.arange(syn.m), role)
-            assert (w[other] == 0).all()              # teeth region only from teeth examples (sec. 8)
+            assert (w[other] == 0).all()              # teeth region from its own example set (sec. 8)
+            if reg.teeth and teeth_from == "teeth":
+                assert len(other) == len(syn.face_idx)
             Gi = syn.normalised_examples[role][:, reg.points].reshape(len(role), -1)
             r = kkt_residuals(norm[reg.points].ravel(), Gi, w[role])
             assert max(r.values()) <= 1e-8
@@ -70,8 +73,9 @@ def test_example_geometry_gives_its_weights_and_image():
         np.testing.assert_allclose(res.image[cov], expect[cov], atol=1e-6)
 
 
-def test_matches_dense_reference(teeth_subject):
-    syn = Synthesizer(teeth_subject)
+@pytest.mark.parametrize("teeth_from", ["teeth", "all"])
+def test_matches_dense_reference(teeth_subject, teeth_from):
+    syn = Synthesizer(teeth_subject, teeth_from=teeth_from)
     rng = np.random.default_rng(1)
     pts = GRID + rng.normal(0, 1.5, GRID.shape)
     res = syn.synthesize(pts)

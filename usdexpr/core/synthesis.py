@@ -18,7 +18,8 @@ the subject:
 Per frame (:meth:`Synthesizer.synthesize`):
 
 1. remove the 2D similarity between the input and the standard shape (eq. 8-9);
-2. per region, the exact convex weights of eq. 2;
+2. per region, the exact convex weights of eq. 2 (the teeth region over
+   the teeth examples, and by default the face examples too: see ``teeth_from``);
 3. composite each region's slice with its weights (eq. 6), skipping weights
    below ``tolerances.NEGLIGIBLE_WEIGHT`` (the kept ones renormalised);
 4. blended slices: ``r I^a + (1 - r) I^b`` (eq. 7);
@@ -92,6 +93,14 @@ class Synthesizer:
     ----------
     subject : Subject
         With textures loaded (``Example.texture`` aligned to ``subject.standard``).
+    teeth_from : {'all', 'teeth'}
+        The examples the teeth region (mouth interior) is composited from:
+        ``'teeth'`` only the teeth examples, as in the paper's sec. 8 (whose
+        face examples have closed mouths); ``'all'`` (default) the teeth
+        examples and the face examples, since face examples with an open
+        mouth carry mouth-interior texture too. Closed-mouth examples cannot
+        spoil it: their weight is only large when the target mouth is closed,
+        and then the mouth interior is hidden behind the lips.
 
     Examples
     --------
@@ -100,7 +109,7 @@ class Synthesizer:
     >>> res.image.shape, sorted(res.weights)[:2]            # doctest: +SKIP
     """
 
-    def __init__(self, subject):
+    def __init__(self, subject, teeth_from="all"):
         self.subject = subject
         lay = subject.layout
         self.layout = lay
@@ -123,7 +132,7 @@ class Synthesizer:
         self.stable = np.asarray(lay.stable, dtype=np.int64)
         self.standard = np.asarray(subject.standard, dtype=np.float64)
         self.std_m = lay.with_margin(self.standard)
-        self.triangles = np.asarray(lay.triangles, dtype=np.int64)
+        self.triangles = self._paint_order(lay)
         neutral = subject.example(subject.neutral)
         self.neutral_points = np.asarray(neutral.points, dtype=np.float64)
         self.neutral_index = self.example_names.index(subject.neutral)
@@ -134,7 +143,13 @@ class Synthesizer:
         self.regions = list(lay.regions)
         self.face_regions = [k for k, r in enumerate(self.regions) if not r.teeth]
         self.teeth_regions = [k for k, r in enumerate(self.regions) if r.teeth]
-        self._teeth_from = self.teeth_idx if len(self.teeth_idx) else self.face_idx
+        if teeth_from not in ("all", "teeth"):
+            raise InputError(f"teeth_from must be 'all' or 'teeth', got {teeth_from!r}")
+        self.teeth_from = teeth_from
+        if teeth_from == "all" or not len(self.teeth_idx):
+            self._teeth_from = np.concatenate([self.face_idx, self.teeth_idx])
+        else:
+            self._teeth_from = self.teeth_idx
         self.face_solver = RegionSolver(norm[self.face_idx], [self.regions[k].points for k in self.face_regions])
         self.teeth_solver = (RegionSolver(norm[self._teeth_from], [self.regions[k].points for k in self.teeth_regions])
                              if self.teeth_regions else None)
@@ -155,6 +170,24 @@ class Synthesizer:
         self.neutral_texture = np.ascontiguousarray(neutral.texture, dtype=np.float32)
 
     # ------------------------------------------------------------------ precompute
+    @staticmethod
+    def _paint_order(layout):
+        """The warp triangles, mouth interior first (``(t, 3) int64``).
+
+        Where triangles overlap in the output (the rasteriser lets the later
+        one win), the mouth interior must lie behind the lips: with the mouth
+        closed, the teeth points project onto the lips and the interior
+        triangles fold over them. Drawing the triangles whose vertices all
+        belong to the teeth region first lets the lips cover them, as in the
+        photo. Order does not matter where nothing overlaps.
+        """
+        tris = np.asarray(layout.triangles, dtype=np.int64)
+        teeth = layout.teeth_region()
+        if teeth is None:
+            return tris
+        inner = np.isin(tris, np.asarray(teeth.points)).all(axis=1)
+        return np.concatenate([tris[inner], tris[~inner]])
+
     def _prepare_pixels(self):
         """Sort the face pixels into per-region and per-blend-pair contiguous slices."""
         s = self.subject

@@ -1,0 +1,118 @@
+"""Time one synthesized frame (weights, composite, blend, warp) against a dense implementation.
+
+The dense implementation is the straightforward reading of sec. 6-7: for every
+region, every example composited at every pixel of the image (no pixel lists,
+no skipping of negligible weights), the blend of eq. 7 evaluated at every
+pixel from the stack of region images, the QP set up from scratch per region,
+and the warp by scipy.ndimage.map_coordinates. Both run in the same process on
+the same frame; the script prints the per-stage medians, the ratio and the
+largest pixel difference between the two outputs.
+
+    python tools/bench_synthesis.py /tmp/s600/subject/subject.usda [--points P.json] [--repeat 7]
+"""
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+
+def dense_frame(subject, points, syn):
+    """The straightforward implementation; returns (image, timings)."""
+    from scipy.ndimage import map_coordinates
+
+    from usdexpr.core.qp import ConvexProjector
+    from usdexpr.core.similarity import apply_similarity, similarity
+    from usdexpr.core.warp import raster_triangles
+
+    tm = {}
+    t0 = time.perf_counter()
+    lay = subject.layout
+    st = lay.stable
+    norm = apply_similarity(similarity(points[st], subject.standard[st]), points)
+    exn = [apply_similarity(similarity(e.points[st], subject.standard[st]), e.points) for e in subject.examples]
+    face = [i for i, e in enumerate(subject.examples) if e.role == "face"]
+    teeth = [i for i, e in enumerate(subject.examples) if e.role == "teeth"] or face
+    m = len(subject.examples)
+    W = np.zeros((len(lay.regions), m))
+    for k, r in enumerate(lay.regions):
+        role = teeth if r.teeth else face
+        Gi = np.stack([exn[i][r.points].ravel() for i in role])
+        W[k, role] = ConvexProjector(Gi).weights(norm[r.points].ravel())
+    t1 = time.perf_counter()
+    tm["weights"] = t1 - t0
+    tex = [e.texture for e in subject.examples]
+    region_img = np.zeros((len(lay.regions), subject.size[1], subject.size[0], 3), np.float32)
+    for k in range(len(lay.regions)):
+        for i in range(m):
+            region_img[k] += np.float32(W[k, i]) * tex[i]
+    t2 = time.perf_counter()
+    tm["composite"] = t2 - t1
+    a = np.where(subject.blend_a > 0, subject.blend_a, subject.mask).astype(np.int64)
+    b = np.where(subject.blend_b > 0, subject.blend_b, a).astype(np.int64)
+    r = subject.blend_weight[..., None]
+    hh, ww = np.mgrid[0:subject.size[1], 0:subject.size[0]]
+    ia = region_img[np.maximum(a - 1, 0), hh, ww]
+    ib = region_img[np.maximum(b - 1, 0), hh, ww]
+    std = syn.base.reshape(subject.size[1], subject.size[0], 3).copy()
+    inside = a > 0
+    std[inside] = (r * ia + (1 - r) * ib)[inside]
+    t3 = time.perf_counter()
+    tm["blend"] = t3 - t2
+    tri, bary = raster_triangles(lay.with_margin(points), lay.triangles, subject.size)
+    cov = tri >= 0
+    src = lay.with_margin(subject.standard)[lay.triangles[tri[cov]]]
+    pos = np.einsum("pk,pkd->pd", bary[cov].astype(np.float64), src)
+    out = subject.neutral_image.copy()
+    coords = np.stack([pos[:, 1] - 0.5, pos[:, 0] - 0.5])
+    for c in range(3):
+        out[..., c][cov] = map_coordinates(std[..., c], coords, order=1, mode="nearest")
+    tm["warp"] = time.perf_counter() - t3
+    tm["total"] = time.perf_counter() - t0
+    return out, tm
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("subject")
+    ap.add_argument("--points", default=None, help="points file (default: the mean of two face examples)")
+    ap.add_argument("--repeat", type=int, default=7)
+    args = ap.parse_args(argv)
+
+    from usdexpr.core.synthesis import Synthesizer
+    from usdexpr.io.points import read_points
+    from usdexpr.io.subject import read_subject
+
+    subject = read_subject(args.subject)
+    t = time.perf_counter()
+    syn = Synthesizer(subject)
+    setup = time.perf_counter() - t
+    if args.points:
+        pts = read_points(args.points)[0][:, :2]
+    else:
+        f = subject.face_examples()
+        pts = 0.5 * (f[1].points + f[min(2, len(f) - 1)].points)
+    fast, dense = [], []
+    for _ in range(args.repeat):
+        fast.append(syn.synthesize(pts).timings)
+        img_d, td = dense_frame(subject, pts, syn)
+        dense.append(td)
+    img_f = syn.synthesize(pts).image
+    keys = ["weights", "composite", "blend", "warp", "total"]
+    med = {k: 1000 * np.median([t[k] for t in fast]) for k in keys}
+    medd = {k: 1000 * np.median([t[k] for t in dense]) for k in keys}
+    w, h = subject.size
+    print(f"subject {args.subject}: {w}x{h}, {len(subject.examples)} examples "
+          f"({len(subject.face_examples())} face, {len(subject.teeth_examples())} teeth), "
+          f"{len(subject.layout.regions)} regions, {len(syn.flat)} face pixels; setup {setup * 1000:.0f} ms")
+    print(f"{'stage':<10} {'usdexpr ms':>11} {'dense ms':>10} {'ratio':>7}")
+    for k in keys:
+        print(f"{k:<10} {med[k]:>11.1f} {medd[k]:>10.1f} {medd[k] / max(med[k], 1e-9):>7.1f}")
+    print(f"max |usdexpr - dense| = {float(np.abs(img_f - img_d).max()):.2e} "
+          f"(negligible-weight skipping and summation order); median of {args.repeat} runs")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

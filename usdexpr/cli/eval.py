@@ -1,0 +1,279 @@
+"""Evaluate synthesis against ground truth: usdexpr vs warp_only vs global (paper Figs. 10, 11).
+
+For every held-out image and its points (HELDOUT_DIR/NAME.png + NAME.json, as
+`usdexpr sample` writes them): synthesize with the paper's method (usdexpr),
+with traditional expression mapping (warp_only: the neutral photo warped to
+the points) and with one convex combination over all points (global:
+Pighin-style, no subregions), all warped to the same geometry, and compare
+with the real image inside the face (the convex hull of the layout's outline
+at the held-out points) and per region (the subject's mask carried to the
+held-out geometry). PSNR in dB over the masked pixels (capped at 100 dB for
+identical images), SSIM as the mean of the Gaussian-window SSIM map over them.
+Face PSNR and SSIM are means over frames; a region's PSNR pools its squared
+error over all frames (a region can be a sliver, or unchanged, in a frame),
+its SSIM is the mean over the frames where it is visible. The misalignment blur of the method itself is
+measured by aligning each ground-truth image to the standard shape and warping
+it back (the two resamplings every synthesized image goes through).
+--json prints one object; --report DIR writes eval.json, eval.txt and
+contact_sheet.png (ground truth | usdexpr | warp_only | global | error x4).
+"""
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..core.imagediff import ssim as ssim_map
+from ..core.synthesis import METHODS, Synthesizer
+from ..core.warp import Warp, raster_triangles
+from ..errors import ImageReadError, InputError
+from ..io.atomic import write_text
+from ..io.images import read_image
+from ..io.points import check_points, read_points
+
+NAME = "eval"
+HELP = "compare synthesis with held-out ground truth (PSNR, SSIM; usdexpr vs warp_only vs global)"
+ORDER = 50
+EXAMPLES = (
+    "usdexpr eval subject/subject.usda sample/heldout --json",
+    "usdexpr eval subject/subject.usda sample/heldout --report out/eval",
+)
+
+#: PSNR reported for identical images (dB).
+PSNR_CAP = 100.0
+
+
+def add_arguments(parser):
+    parser.add_argument("subject", metavar="SUBJECT", help="subject asset (subject.usda from usdexpr build)")
+    parser.add_argument("heldout", metavar="HELDOUT_DIR", help="folder of NAME.png + NAME.json ground truth")
+    parser.add_argument("--report", metavar="DIR", default=None, help="write eval.json, eval.txt, contact_sheet.png")
+    parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    parser.add_argument("--teeth-from", choices=("all", "teeth"), default="all",
+                        help="examples of the mouth interior: teeth examples only (the paper's sec. 8) or all "
+                             "(teeth and face examples; default %(default)s)")
+    parser.add_argument("--sheet-frames", type=int, default=6, metavar="N",
+                        help="frames in the contact sheet (default %(default)s)")
+
+
+# ------------------------------------------------------------------ metrics
+
+def masked_psnr(a, b, mask):
+    """PSNR (dB, peak 1) of ``a`` vs ``b`` over ``mask`` pixels; NaN for an empty mask."""
+    m = np.asarray(mask, bool)
+    if not m.any():
+        return float("nan")
+    mse = float(np.mean((a[m].astype(np.float64) - b[m].astype(np.float64)) ** 2))
+    return PSNR_CAP if mse <= 10 ** (-PSNR_CAP / 10) else float(10 * np.log10(1.0 / mse))
+
+
+def _pooled_psnr(sse, count):
+    """PSNR of the squared error pooled over frames (robust to frames where a region is tiny or exact)."""
+    n = float(np.sum(count))
+    if n == 0:
+        return float("nan")
+    mse = float(np.sum(sse)) / n
+    return PSNR_CAP if mse <= 10 ** (-PSNR_CAP / 10) else float(10 * np.log10(1.0 / mse))
+
+
+def crop_box(mask, pad=8):
+    """(r0, r1, c0, c1) bounding box of ``mask`` grown by ``pad`` (clipped)."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    if not len(rows):
+        return 0, mask.shape[0], 0, mask.shape[1]
+    return (max(0, rows[0] - pad), min(mask.shape[0], rows[-1] + pad + 1),
+            max(0, cols[0] - pad), min(mask.shape[1], cols[-1] + pad + 1))
+
+
+def ssim_on(a, b, box):
+    """The SSIM map of ``a`` vs ``b`` on a crop box, ``(h, w) float64``."""
+    r0, r1, c0, c1 = box
+    return ssim_map(a[r0:r1, c0:c1], b[r0:r1, c0:c1], return_map=True)[1]
+
+
+def masked_mean(smap, mask, box):
+    r0, r1, c0, c1 = box
+    m = mask[r0:r1, c0:c1]
+    return float(smap[m].mean()) if m.any() else float("nan")
+
+
+def face_mask(layout, points, size):
+    """Pixels inside the convex hull of the layout's outline at ``points``, ``(H, W) bool``."""
+    from scipy.spatial import ConvexHull
+
+    ring = np.asarray(points, dtype=np.float64)[np.asarray(layout.outline)]
+    hull = ring[ConvexHull(ring).vertices]
+    fan = np.array([[0, i, i + 1] for i in range(1, len(hull) - 1)])
+    tri, _ = raster_triangles(hull, fan, size)
+    return tri >= 0
+
+
+# ------------------------------------------------------------------ evaluation
+
+def read_heldout(folder, layout, size):
+    """[(name, image (H, W, 3), points (n, 2))] of a held-out folder."""
+    from ..io.subject import find_examples
+
+    out = []
+    for name, pts_path, img_path in find_examples(folder, images=True):
+        pts, _ = read_points(pts_path)
+        check_points(pts[:, :2], pts_path, layout.n, image_size=size)
+        img = read_image(img_path)
+        if (img.shape[1], img.shape[0]) != tuple(size):
+            raise ImageReadError(f"{img_path}: is {img.shape[1]}x{img.shape[0]}, the subject's photos are "
+                                 f"{size[0]}x{size[1]}")
+        out.append((name, img, pts[:, :2]))
+    if not out:
+        raise InputError(f"{folder}: no held-out images")
+    return out
+
+
+def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all"):
+    """Run the three methods on every frame and measure them.
+
+    Parameters
+    ----------
+    subject : Subject
+    frames : list of (name, image, points)
+    sheet_frames : int
+        How many frames to keep images of for a contact sheet.
+
+    Returns
+    -------
+    summary : dict
+        The ``--json`` object.
+    sheet : list of (name, [gt, usdexpr, warp_only, global, error])
+    """
+    syn = Synthesizer(subject, teeth_from=teeth_from)
+    lay = subject.layout
+    names = [r.name for r in lay.regions]
+    per = {m: [] for m in METHODS}
+    regions = {m: {n: {"sse": [], "count": [], "ssim": []} for n in names} for m in METHODS}
+    roundtrip, times = [], []
+    keep = set(np.linspace(0, len(frames) - 1, min(sheet_frames, len(frames))).round().astype(int).tolist()) \
+        if sheet_frames > 0 else set()
+    sheet = []
+    to_std = Warp(syn.std_m, syn.triangles, subject.size)
+    for f, (name, gt, pts) in enumerate(frames):
+        face = face_mask(lay, pts, subject.size)
+        box = crop_box(face, pad=8)
+        images = {}
+        labels = None
+        for m in METHODS:
+            t0 = time.perf_counter()
+            res = syn.synthesize(pts, method=m, labels=(m == "usdexpr"))
+            if m == "usdexpr":
+                times.append(time.perf_counter() - t0)
+                labels = res.labels
+            images[m] = res.image
+        for m in METHODS:
+            img = images[m]
+            smap = ssim_on(img, gt, box)
+            per[m].append({"name": name, "psnr": masked_psnr(img, gt, face), "ssim": masked_mean(smap, face, box)})
+            for k, n in enumerate(names):
+                rm = face & (labels == k + 1)
+                if rm.any():
+                    d = img[rm].astype(np.float64) - gt[rm].astype(np.float64)
+                    regions[m][n]["sse"].append(float((d ** 2).sum()))
+                    regions[m][n]["count"].append(d.size)
+                    regions[m][n]["ssim"].append(masked_mean(smap, rm, box))
+        # misalignment: the ground truth aligned to the standard shape and warped back
+        aligned = to_std.apply(gt, lay.with_margin(pts))[0].reshape(-1, 3)
+        base = syn.base.copy()
+        base[to_std.flat] = aligned[to_std.flat]
+        back = syn.warp_to(base, pts)[0]
+        roundtrip.append(masked_psnr(back, gt, face))
+        if f in keep:
+            err = np.clip(4.0 * np.abs(images["usdexpr"] - gt), 0, 1) * face[..., None]
+            sheet.append((name, [gt, images["usdexpr"], images["warp_only"], images["global"], err], box))
+        if progress is not None:
+            progress.update(1)
+
+    def mean(v):
+        v = [x for x in v if np.isfinite(x)]
+        return float(np.mean(v)) if v else float("nan")
+
+    methods = {}
+    for m in METHODS:
+        methods[m] = {
+            "psnr": mean([p["psnr"] for p in per[m]]),
+            "ssim": mean([p["ssim"] for p in per[m]]),
+            "regions": {n: {"psnr": _pooled_psnr(regions[m][n]["sse"], regions[m][n]["count"]),
+                            "ssim": mean(regions[m][n]["ssim"]), "frames": len(regions[m][n]["count"])}
+                        for n in names},
+            "per_frame": per[m],
+        }
+    mse_rt = np.mean([10 ** (-p / 10) for p in roundtrip])
+    mse_u = np.mean([10 ** (-p["psnr"] / 10) for p in per["usdexpr"]])
+    summary = {
+        "frames": len(frames),
+        "methods": methods,
+        "seconds_per_frame": float(np.mean(times)),
+        "teeth_from": teeth_from,
+        "misalignment": {
+            "roundtrip_psnr": mean(roundtrip),
+            "usdexpr_psnr": methods["usdexpr"]["psnr"],
+            "explained_fraction_of_usdexpr_mse": float(mse_rt / mse_u) if mse_u > 0 else float("nan"),
+            "note": "ground truth aligned to the standard shape and warped back (two bilinear resamplings, "
+                    "as every synthesized image); the fraction is mean MSE(roundtrip) / mean MSE(usdexpr)",
+        },
+    }
+    return summary, sheet
+
+
+def _table(summary):
+    from ..io.report import format_table
+
+    lines = [f"{summary['frames']} frames, {summary['seconds_per_frame'] * 1000:.0f} ms per usdexpr frame\n"]
+    rows = [[m, v["psnr"], v["ssim"]] for m, v in summary["methods"].items()]
+    lines.append(format_table(["method", "psnr_dB", "ssim"], rows))
+    names = list(summary["methods"]["usdexpr"]["regions"])
+    rows = [[n] + [summary["methods"][m]["regions"][n]["psnr"] for m in METHODS] for n in names]
+    lines.append("\nper-region PSNR (dB)\n" + format_table(["region"] + list(METHODS), rows))
+    mis = summary["misalignment"]
+    lines.append(f"\nmisalignment: align-and-unwarp PSNR {mis['roundtrip_psnr']:.2f} dB; it accounts for "
+                 f"{100 * mis['explained_fraction_of_usdexpr_mse']:.0f}% of usdexpr's mean squared error\n")
+    return "".join(lines)
+
+
+def write_report(folder, summary, sheet):
+    from ..io.report import write_contact_sheet, write_json
+
+    folder = Path(folder)
+    write_json(folder / "eval.json", summary)
+    write_text(folder / "eval.txt", _table(summary))
+    if sheet:
+        r0 = min(b[0] for _, _, b in sheet)
+        r1 = max(b[1] for _, _, b in sheet)
+        c0 = min(b[2] for _, _, b in sheet)
+        c1 = max(b[3] for _, _, b in sheet)
+        rows = [[im[r0:r1, c0:c1] for im in ims] for _, ims, _ in sheet]
+        scale = min(1.0, 260.0 / max(1, c1 - c0))
+        write_contact_sheet(folder / "contact_sheet.png", rows,
+                            ["ground truth", "usdexpr", "warp_only", "global", "|usdexpr - gt| x4"],
+                            [n for n, _, _ in sheet], scale=scale)
+
+
+def main(args):
+    from tqdm import tqdm
+
+    from ..io.subject import read_subject
+
+    if args.sheet_frames < 0:
+        args._parser.error("--sheet-frames must be >= 0")
+    subject = read_subject(args.subject)
+    frames = read_heldout(args.heldout, subject.layout, subject.size)
+    with tqdm(total=len(frames), desc="eval", unit="frame", file=sys.stderr, disable=None) as bar:
+        summary, sheet = evaluate(subject, frames, args.sheet_frames if args.report else 0, progress=bar,
+                                  teeth_from=args.teeth_from)
+    if args.report:
+        write_report(args.report, summary, sheet)
+    if args.json:
+        from ..io.report import _clean
+
+        print(json.dumps(_clean(summary)))
+    else:
+        print(_table(summary), end="")
+    return 0

@@ -1,0 +1,168 @@
+"""Infer every feature point from a tracked subset by hierarchical PCA motion propagation (paper sec. 10).
+
+The known points are the layout indices given by --known: a named subset of the
+subject's layout (track17, interior27, track40, ibug68, ...) or comma-separated
+indices. POINTS holds either all layout points (the known rows are used) or just
+the known points, in --known order; a JSON file with an "indices" key says
+itself which points its rows are (then --known is optional). The 2D similarity
+between the known points and the subject's neutral is removed first (sec. 12)
+and put back after, so head motion does not leak into the expression. The
+output has every point; the known ones exactly as given.
+"""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .. import tolerances
+from ..core.propagation import infer_points
+from ..errors import InputError, PointsFormatError
+from ..io.points import read_points, write_points
+
+NAME = "infer"
+HELP = "infer all feature points from a tracked subset (hierarchical PCA propagation)"
+ORDER = 45
+EXAMPLES = (
+    "usdexpr infer subject/subject.usda tracked.json --known track17 --out full.json",
+    "usdexpr infer subject/subject.usda frame.pts --known 17,19,21,22,24,26,36,39,42,45 --out full.json "
+    "--iterations 100 --tolerance 1e-4",
+)
+
+
+def add_arguments(parser):
+    parser.add_argument("subject", metavar="SUBJECT", help="subject asset (subject.usda from usdexpr build)")
+    parser.add_argument("points", metavar="POINTS", help="points file (.json, .pts, .csv, .npy)")
+    parser.add_argument("--known", metavar="INDICES|SUBSET", default=None,
+                        help="which layout points are known: a subset name or comma-separated indices "
+                             "(default: the file's own 'indices', or its non-null rows)")
+    parser.add_argument("--out", required=True, metavar="FULL_POINTS", help="output points file (JSON)")
+    parser.add_argument("--iterations", type=int, default=tolerances.PROPAGATION_MAX_ITER, metavar="N",
+                        help="maximum propagation iterations (default %(default)s)")
+    parser.add_argument("--tolerance", type=float, default=tolerances.PROPAGATION_TOL, metavar="T",
+                        help="stop when the known points' mean progress per iteration is below T px "
+                             "(default %(default)s)")
+
+
+def _file_indices(path):
+    """The ``indices`` of a JSON points file, or None."""
+    if Path(path).suffix.lower() != ".json":
+        return None
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if isinstance(data, dict) and data.get("indices") is not None:
+        return np.asarray(data["indices"], dtype=np.int64)
+    return None
+
+
+def read_known_points(path, layout, known=None):
+    """Read full or partial points of ``layout``.
+
+    Parameters
+    ----------
+    path : str or Path
+    layout : Layout
+    known : (k,) int or None
+        Which points the caller says are known.
+
+    Returns
+    -------
+    idx : (k,) int64
+        Known layout indices (ascending file order kept).
+    pts : (k, 2) float64
+        Their positions.
+
+    Raises
+    ------
+    PointsFormatError
+        When the row count fits neither the layout, nor ``known``, nor a named subset.
+    """
+    from ..io.layouts import complete_points
+
+    pts, _ = read_points(path)
+    if pts.shape[1] != 2:
+        raise PointsFormatError(f"{path}: needs 2D points, got {pts.shape[1]} coordinates per point")
+    fidx = _file_indices(path)
+    if fidx is not None:
+        if len(fidx) != len(pts):
+            raise PointsFormatError(f"{path}: 'indices' lists {len(fidx)} points but the file has {len(pts)} rows")
+        idx = fidx
+    elif len(pts) == layout.n:
+        idx = np.arange(layout.n)
+    elif known is not None and len(pts) == len(known):
+        idx = np.asarray(known, dtype=np.int64)
+        known = None
+    elif layout.derived is not None and len(pts) == int(layout.derived["given"]):
+        pts = complete_points(layout, pts)
+        idx = np.arange(layout.n)
+    else:
+        names = [k for k, v in layout.subsets.items() if len(v) == len(pts)]
+        if len(names) == 1:
+            idx = np.asarray(layout.subsets[names[0]], dtype=np.int64)
+        else:
+            raise PointsFormatError(
+                f"{path}: has {len(pts)} rows; valid: all {layout.n} points of layout {layout.name!r}, the "
+                f"points named by --known, a JSON file with 'indices', or a named subset "
+                f"({', '.join(f'{k} = {len(v)}' for k, v in layout.subsets.items())})")
+    if idx.min(initial=0) < 0 or idx.max(initial=0) >= layout.n or len(np.unique(idx)) != len(idx):
+        raise PointsFormatError(f"{path}: point indices must be distinct and in 0..{layout.n - 1}")
+    fin = np.isfinite(pts).all(axis=1)
+    idx, pts = idx[fin], pts[fin]
+    if known is not None:
+        want = np.asarray(known, dtype=np.int64)
+        pos = {int(i): r for r, i in enumerate(idx)}
+        missing = [int(i) for i in want if int(i) not in pos]
+        if missing:
+            raise PointsFormatError(f"{path}: known point(s) {missing[:8]} are missing or null in the file")
+        rows = np.array([pos[int(i)] for i in want])
+        idx, pts = want, pts[rows]
+    if len(idx) == 0:
+        raise PointsFormatError(f"{path}: no finite points")
+    return idx, pts
+
+
+def complete_subject_points(subject, idx, pts, iterations=tolerances.PROPAGATION_MAX_ITER,
+                            tolerance=tolerances.PROPAGATION_TOL, source="points"):
+    """All layout points of ``subject`` from known ``(idx, pts)``; unchanged when all are known.
+
+    Returns ``(full (n, 2) float64, result or None)``.
+    """
+    from ..io.points import check_points
+
+    n = subject.layout.n
+    check_points(pts, source, len(pts), image_size=subject.size)
+    if len(idx) == n and np.array_equal(np.sort(idx), np.arange(n)):
+        full = np.empty((n, 2))
+        full[idx] = pts
+        return full, None
+    if not subject.bases:
+        raise InputError(f"{source}: only {len(idx)} of {n} points are given and the subject has no PCA bases "
+                         f"to infer the rest; build it with --training")
+    full, res, _ = infer_points(idx, pts, subject.layout, subject.bases, subject.training_neutral,
+                                max_iter=iterations, tol=tolerance)
+    return full, res
+
+
+def main(args):
+    from ..io.layouts import subset_indices
+    from ..io.subject import read_subject
+
+    if args.iterations < 1:
+        args._parser.error("--iterations must be at least 1")
+    if not args.tolerance >= 0:
+        args._parser.error("--tolerance must be >= 0")
+    subject = read_subject(args.subject, load_textures=False)
+    known = subset_indices(subject.layout, args.known) if args.known else None
+    idx, pts = read_known_points(args.points, subject.layout, known)
+    full, res = complete_subject_points(subject, idx, pts, args.iterations, args.tolerance, source=args.points)
+    write_points(args.out, full, layout=subject.layout.name)
+    if res is None:
+        print(f"all {subject.layout.n} points given; wrote {args.out}", file=sys.stderr)
+    else:
+        print(f"inferred {subject.layout.n - len(idx)} points from {len(idx)} in {res.iterations} iterations "
+              f"({'converged' if res.converged else 'iteration limit'}; known-point error "
+              f"{res.history_known_err[-1]:.3f} px); wrote {args.out}", file=sys.stderr)
+    return 0

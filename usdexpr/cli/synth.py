@@ -1,0 +1,68 @@
+"""Synthesize the subject's face with the expression given by feature points (paper sec. 6-8).
+
+POINTS is a points file of the subject's layout in the pixel coordinates of the
+subject's example photos. Partial points (fewer rows than the layout, NaN/null
+rows, or a JSON file with "indices") are completed by motion propagation
+(sec. 10) first. The per-region convex weights come from the exact QP of
+eq. 2 after removing the 2D similarity to the standard shape; the regions are
+composited from the aligned examples, blended along their boundaries, the
+mouth interior comes from the teeth examples, and the result is warped to the
+input geometry and pasted onto the neutral photo. The image is written at the
+subject's size (format by extension); --weights-out writes the weights.
+"""
+
+import json
+import sys
+
+from ..core.synthesis import METHODS, Synthesizer
+from ..io.atomic import write_text
+from ..io.images import write_image
+
+NAME = "synth"
+HELP = "synthesize an expression image from feature points"
+ORDER = 40
+EXAMPLES = (
+    "usdexpr synth subject/subject.usda heldout/smile.json --out smile.png",
+    "usdexpr synth subject/subject.usda tracked17.json --out face.exr --weights-out weights.json",
+    "usdexpr synth subject/subject.usda smile.json --out smile_global.png --method global",
+)
+
+
+def add_arguments(parser):
+    parser.add_argument("subject", metavar="SUBJECT", help="subject asset (subject.usda from usdexpr build)")
+    parser.add_argument("points", metavar="POINTS", help="points file (.json, .pts, .csv, .npy); partial is completed")
+    parser.add_argument("--out", required=True, metavar="IMAGE", help="output image (.png, .exr, .tif, ...)")
+    parser.add_argument("--weights-out", metavar="FILE.json", default=None,
+                        help="also write the per-region weights as JSON")
+    parser.add_argument("--method", choices=METHODS, default="usdexpr",
+                        help="usdexpr (the paper), or a baseline: global, warp_only (default %(default)s)")
+    parser.add_argument("--teeth-from", choices=("all", "teeth"), default="all",
+                        help="examples of the mouth interior: teeth examples only (the paper's sec. 8) or all "
+                             "(teeth and face examples; default %(default)s)")
+
+
+def main(args):
+    from ..io.subject import read_subject
+    from .infer import complete_subject_points, read_known_points
+
+    subject = read_subject(args.subject)
+    idx, pts = read_known_points(args.points, subject.layout)
+    full, res = complete_subject_points(subject, idx, pts, source=args.points)
+    syn = Synthesizer(subject, teeth_from=args.teeth_from)
+    out = syn.synthesize(full, method=args.method)
+    write_image(args.out, out.image)
+    if args.weights_out:
+        payload = {
+            "subject": str(args.subject),
+            "points": str(args.points),
+            "method": args.method,
+            "examples": out.example_names,
+            "weights": {k: [round(float(v), 9) for v in w] for k, w in out.weights.items()},
+            "similarity": [float(v) for v in out.similarity],
+            "propagated": res is not None,
+            "known": int(len(idx)),
+        }
+        write_text(args.weights_out, json.dumps(payload, indent=2) + "\n")
+    note = f" ({subject.layout.n - len(idx)} points inferred from {len(idx)})" if res is not None else ""
+    print(f"wrote {args.out}{note} in {out.timings['total'] * 1000:.0f} ms", file=sys.stderr)
+    return 0
