@@ -574,6 +574,226 @@ def ibug68(model_path):
         derived=derived, collapsible_pairs=[(48, 60), (54, 64)])
 
 
+# ---------------------------------------------------------------- mediapipe478
+
+MP_NOTICE = ("Derived from MediaPipe's canonical_face_model.obj (github.com/google/mediapipe, "
+             "mediapipe/modules/face_geometry/data), Copyright 2020 The MediaPipe Authors, licensed under the "
+             "Apache License, Version 2.0 (http://www.apache.org/licenses/LICENSE-2.0). Only the vertex "
+             "positions (projected to 2D) are used; the triangulation is re-derived. Distributed on an \"AS IS\" "
+             "BASIS, WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND.")
+
+MP_LOOPS = {
+    "oval": [10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378, 400, 377, 152, 148,
+             176, 149, 150, 136, 172, 58, 132, 93, 234, 127, 162, 21, 54, 103, 67, 109],
+    "lips_outer": [61, 146, 91, 181, 84, 17, 314, 405, 321, 375, 291, 409, 270, 269, 267, 0, 37, 39, 40, 185],
+    "lips_inner": [78, 95, 88, 178, 87, 14, 317, 402, 318, 324, 308, 415, 310, 311, 312, 13, 82, 81, 80, 191],
+    "eye_r": [33, 7, 163, 144, 145, 153, 154, 155, 133, 173, 157, 158, 159, 160, 161, 246],
+    "eye_l": [263, 249, 390, 373, 374, 380, 381, 382, 362, 398, 384, 385, 386, 387, 388, 466],
+}
+# ict134 point -> MediaPipe landmark, for mapping the ict134 region design onto the canonical face
+MP_FROM_ICT = {36: 33, 39: 133, 42: 362, 45: 263, 30: 1, 33: 2, 48: 61, 54: 291, 51: 0, 57: 17, 8: 152,
+               68: 10, 0: 234, 16: 454, 27: 168, 19: 105, 24: 334}
+
+
+def read_obj(path):
+    verts, faces = [], []
+    for line in Path(path).read_text().splitlines():
+        if line.startswith("v "):
+            verts.append([float(x) for x in line.split()[1:4]])
+        elif line.startswith("f "):
+            faces.append([int(t.split("/")[0]) - 1 for t in line.split()[1:]])
+    return np.array(verts), np.array(faces)
+
+
+def boundary_loops(tris):
+    """Closed boundary loops (lists of vertex ids) of a triangle set, longest first."""
+    from collections import Counter
+
+    count = Counter()
+    directed = {}
+    for t in tris:
+        for k in range(3):
+            a, b = int(t[k]), int(t[(k + 1) % 3])
+            count[tuple(sorted((a, b)))] += 1
+            directed[(a, b)] = True
+    nxt = {}
+    for (a, b) in directed:
+        if count[tuple(sorted((a, b)))] == 1:
+            nxt.setdefault(a, []).append(b)
+    loops, used = [], set()
+    for start in list(nxt):
+        for first in nxt[start]:
+            if (start, first) in used:
+                continue
+            loop, a, b = [start], start, first
+            while (a, b) not in used:
+                used.add((a, b))
+                if b == start:
+                    break
+                loop.append(b)
+                a, b = b, nxt[b][0] if len(nxt[b]) == 1 else next(x for x in nxt[b] if (b, x) not in used)
+            loops.append(loop)
+    return sorted(loops, key=len, reverse=True)
+
+
+def mediapipe478(model_path, obj_path):
+    verts, faces = read_obj(obj_path)
+    n_mesh = len(verts)
+    xy = verts[:, :2]
+    # iris points 468-477 (refine_landmarks): centre then four around, right eye then left, placed on the
+    # canonical eye: centre = eye contour mean, radius = 0.45 of the eye opening height
+    iris = []
+    for loop in (MP_LOOPS["eye_r"], MP_LOOPS["eye_l"]):
+        c = xy[loop].mean(axis=0)
+        r = 0.45 * (xy[loop, 1].max() - xy[loop, 1].min())
+        iris += [c, c + (r, 0), c + (0, r), c - (r, 0), c - (0, r)]
+    ref = design_frame(np.concatenate([xy, np.array(iris)]))
+    n = len(ref)
+    names = [f"mp_{i:03d}" for i in range(n_mesh)] + [f"iris_r_{k}" for k in range(5)] + [
+        f"iris_l_{k}" for k in range(5)]
+    iris_idx = list(range(n_mesh, n))
+    mirror = mirror_map(ref, [np.arange(n_mesh), np.array(iris_idx[:1] + iris_idx[5:6]),
+                              np.array(iris_idx[1:5] + iris_idx[6:])])
+    outline = MP_LOOPS["oval"][::-1] if polygon_area(ref[MP_LOOPS["oval"]]) < 0 else MP_LOOPS["oval"]
+    # pass 1: constrained triangulation of the mesh points with the contour loops
+    marg = margin_points(ref, outline, MARGIN_SCALE)
+    allp = np.concatenate([ref, marg])
+    ring = np.arange(n, n + len(outline))
+    cons = []
+    for loop in MP_LOOPS.values():
+        cons += polygon_edges(loop)
+    cons += polygon_edges(ring)
+    verts_w = np.concatenate([np.arange(n_mesh), ring])
+    tris = constrained_triangulation(allp, verts_w, sorted(set(cons)), ring)
+    face_tris = tris[(tris < n).all(axis=1)]
+    # classify triangles by the ict134 region design mapped onto this face (affine fit on landmarks)
+    ict = ict134(model_path)
+    ict_ref = np.array(ict["reference"])
+    src = np.array([ict_ref[i] for i in MP_FROM_ICT])
+    dst = np.array([ref[j] for j in MP_FROM_ICT.values()])
+    A = np.linalg.lstsq(np.c_[src, np.ones(len(src))], dst, rcond=None)[0]
+    mapped = np.c_[ict_ref, np.ones(len(ict_ref))] @ A
+    ict_regions = [r["name"] for r in ict["regions"]]
+    order = sorted(ict["regions"], key=lambda r: -abs(polygon_area(mapped[r["polygon"]])))
+    cent = ref[face_tris].mean(axis=1)
+    label = np.full(len(face_tris), -1)
+    for r in order:
+        label[points_in_polygon(cent, mapped[r["polygon"]])] = ict_regions.index(r["name"])
+    # exact natural contours: eyes, lips, mouth opening
+    for loop, rname in ((MP_LOOPS["eye_r"], "eye_r"), (MP_LOOPS["eye_l"], "eye_l"),
+                        (MP_LOOPS["lips_outer"], "mouth")):
+        inside = points_in_polygon(cent, ref[loop])
+        label[inside] = ict_regions.index(rname)
+        label[(label == ict_regions.index(rname)) & ~inside] = -1
+    inside = points_in_polygon(cent, ref[MP_LOOPS["lips_inner"]])
+    label[inside] = ict_regions.index("teeth")
+    label[(label == ict_regions.index("teeth")) & ~inside] = -1
+    # unlabelled triangles (outside the mapped design) take their neighbours' region
+    edge_tris = {}
+    for ti, t in enumerate(face_tris):
+        for k in range(3):
+            edge_tris.setdefault(tuple(sorted((int(t[k]), int(t[(k + 1) % 3])))), []).append(ti)
+    natural_loops = {ict_regions.index(x) for x in ("eye_r", "eye_l", "mouth", "teeth")}
+
+    def neighbours(ti):
+        t = face_tris[ti]
+        out = []
+        for k in range(3):
+            for tj in edge_tris[tuple(sorted((int(t[k]), int(t[(k + 1) % 3]))))]:
+                if tj != ti:
+                    out.append(tj)
+        return out
+
+    for _ in range(50):
+        todo = np.flatnonzero(label < 0)
+        if not len(todo):
+            break
+        for ti in todo:
+            cand = [label[tj] for tj in neighbours(ti) if label[tj] >= 0 and label[tj] not in natural_loops]
+            if cand:
+                label[ti] = max(set(cand), key=cand.count)
+    # keep one connected piece per region: smaller pieces join their neighbours
+    for _ in range(5):
+        changed = False
+        for rid in set(label.tolist()):
+            members = set(np.flatnonzero(label == rid).tolist())
+            pieces = []
+            while members:
+                stack = [members.pop()]
+                piece = set(stack)
+                while stack:
+                    for tj in neighbours(stack.pop()):
+                        if tj in members:
+                            members.discard(tj)
+                            piece.add(tj)
+                            stack.append(tj)
+                pieces.append(piece)
+            pieces.sort(key=len, reverse=True)
+            for piece in pieces[1:]:
+                for ti in piece:
+                    cand = [label[tj] for tj in neighbours(ti) if label[tj] != rid and label[tj] not in natural_loops]
+                    if cand:
+                        label[ti] = max(set(cand), key=cand.count)
+                        changed = True
+        if not changed:
+            break
+    regions = {}
+    for rid, rname in enumerate(ict_regions):
+        sel = face_tris[label == rid]
+        if rname == "mouth":
+            regions[rname] = list(MP_LOOPS["lips_outer"])
+            continue
+        if not len(sel):
+            raise RuntimeError(f"mediapipe478: region {rname} got no triangles")
+        loop = boundary_loops(sel)[0]
+        if polygon_area(ref[loop]) * polygon_area(ref[outline]) < 0:
+            loop = loop[::-1]
+        regions[rname] = [int(i) for i in loop]
+    natural = [tuple(p) for p in ict["natural_edges"]]
+
+    def pts(*rnames):
+        out = set()
+        for rn in rnames:
+            poly = ref[regions[rn]]
+            inside = points_in_polygon(ref, poly)
+            out |= set(np.flatnonzero(inside).tolist()) | set(regions[rn])
+        return sorted(out)
+
+    lower = [i for i in MP_LOOPS["lips_outer"] if ref[i, 1] >= ref[[61, 291], 1].mean()]
+    upper = [i for i in MP_LOOPS["lips_outer"] if ref[i, 1] <= ref[[61, 291], 1].mean()]
+    inner_lo = [i for i in MP_LOOPS["lips_inner"] if ref[i, 1] >= ref[[78, 308], 1].mean()]
+    inner_up = [i for i in MP_LOOPS["lips_inner"] if ref[i, 1] <= ref[[78, 308], 1].mean()]
+    sets = {
+        "face": (0, list(range(n))),
+        "eye_region_r": (1, pts("brow_r", "eye_r", "undereye_r")),
+        "eye_region_l": (1, pts("brow_l", "eye_l", "undereye_l")),
+        "nose_region": (1, pts("nose", "glabella")),
+        "mouth_region": (1, pts("mouth", "teeth", "chin")),
+        "forehead": (2, pts("forehead")),
+        "brow_r": (2, pts("brow_r")), "brow_l": (2, pts("brow_l")),
+        "glabella": (2, pts("glabella")),
+        "eye_r": (2, pts("eye_r")), "eye_l": (2, pts("eye_l")),
+        "undereye_r": (2, pts("undereye_r")), "undereye_l": (2, pts("undereye_l")),
+        "nose": (2, pts("nose")),
+        "cheek_r": (2, pts("cheek_r")), "cheek_l": (2, pts("cheek_l")),
+        "upper_lip": (2, sorted(set(upper) | set(inner_up))),
+        "lower_lip": (2, sorted(set(lower) | set(inner_lo))),
+        "chin": (2, pts("chin")),
+        "inner_mouth": (2, list(MP_LOOPS["lips_inner"])),
+        "oval": (2, list(MP_LOOPS["oval"])),
+    }
+    contours = sorted(set().union(*(set(v) for v in MP_LOOPS.values())))
+    subsets = {"contours": contours, "iris": iris_idx, "skin": list(range(n)), "teeth": [],
+               "lips": sorted(set(MP_LOOPS["lips_outer"]) | set(MP_LOOPS["lips_inner"]))}
+    stable = [10, 151, 9, 8, 168, 6, 197, 133, 362, 33, 263, 234, 454, 109, 338]
+    pose = [10, 109, 338, 67, 297, 133, 362]
+    return finish_layout(
+        "mediapipe478", names, ref, skin=list(range(n_mesh)), outline=outline, region_polys=regions,
+        teeth_points=[], natural=natural, sets=sets, subsets=subsets, stable=stable, pose=pose, mirror=mirror,
+        vertex_ids=None, correspondences={}, notice=MP_NOTICE,
+        extra_constraints=[e for loop in MP_LOOPS.values() for e in polygon_edges(loop)])
+
+
 # ---------------------------------------------------------------- debug rendering
 
 def render_debug(layout, path):
@@ -621,7 +841,8 @@ def main():
     ap.add_argument("--out-dir", default=str(LAYOUT_DIR), help="where to write NAME.json (default: the package)")
     ap.add_argument("--debug", help="folder for debug PNGs")
     args = ap.parse_args()
-    builders = {"ict134": lambda: ict134(args.model), "ibug68": lambda: ibug68(args.model)}
+    builders = {"ict134": lambda: ict134(args.model), "ibug68": lambda: ibug68(args.model),
+                "mediapipe478": lambda: mediapipe478(args.model, args.mediapipe)}
     for name in args.only or list(builders):
         layout = builders[name]()
         out = Path(args.out_dir) / f"{name}.json"
