@@ -104,10 +104,14 @@ def cross_mapping(sample, subject_path, subject, out, smooth):
     coll = set(np.asarray(lay.collapsible).tolist())
     mask = face_mask(neutral, lay, subject.size)
     res = {}
+    from usdexpr.io.driver import read_driver
+    from usdexpr.io.shot import map_shot
+
+    track = read_driver(d / "driver.usda")
     for label, sigma in (("raw", 0.0), ("smoothed", smooth)):
         od = d / label
-        _cli(["map", "--subject", str(subject_path), "--driver", str(d / "driver.usda"), "--out",
-              str(od / "shot.usda"), "--smooth", str(sigma)])
+        mr = map_shot(subject, track, od / "shot.usda", smooth=sigma, subject_path=subject_path,
+                      driver_path=d / "driver.usda")
         shot = read_shot(od / "shot.usda")
         pts = shot["points"]
         resid = np.array([similarity(neutral[stable], p[stable]) for p in pts])
@@ -128,7 +132,8 @@ def cross_mapping(sample, subject_path, subject, out, smooth):
                       "residual_scale_mean": float(rs.mean()),
                       "performer_translation_px_mean": float(pt.mean()), "performer_translation_px_max": float(pt.max()),
                       "performer_rotation_deg_mean": float(pr.mean()), "performer_rotation_deg_max": float(pr.max()),
-                      "folded_frames": int(sum(folded)),
+                      "folded_frames_before_repair": int(mr["folded_frames"]),
+                      "folded_frames_written": int(sum(folded)), "seconds_per_frame": mr["seconds"] / len(pts),
                       "frame_to_frame_points_px": float(dpts), "frame_to_frame_image_8bit": float(np.mean(dimg))}
     return res
 

@@ -565,8 +565,8 @@ def describe_shot(path):
 def check_shot(path, subject=None):
     """Validate a shot stage; collect every finding.
 
-    Checks: frames sampled for every time code start..end, textures exist
-    (and share one size), weights are convex (>= 0, sum 1) per region and
+    Checks: frames sampled for every time code start..end, texture files
+    exist, weights are convex (>= 0, sum 1 within 1e-4) per region and
     match the example counts, points are finite, and, with ``subject``, the
     point count and region names match it.
 
@@ -591,15 +591,13 @@ def check_shot(path, subject=None):
         out.append(("error", f"{path}: {len(absent)} texture files are missing (first: {absent[0]})"))
     if not np.isfinite(s["points"]).all():
         out.append(("error", f"{path}: expr:points has NaN or infinite values"))
-    from ..tolerances import KKT_TOL
-
     for r, w in s["weights"].items():
         m = len(s["example_names"])
         if w.ndim != 2 or w.shape[1] != m:
             out.append(("error", f"{path}: expr:weights:{r} has {w.shape[-1] if w.ndim == 2 else '?'} weights, "
                                  f"expected {m} (one per example)"))
             continue
-        if (w < -1e-6).any() or np.abs(w.sum(axis=1) - 1).max() > 1e-4 + KKT_TOL:
+        if (w < -1e-6).any() or np.abs(w.sum(axis=1) - 1).max() > 1e-4:  # float32 samples
             out.append(("error", f"{path}: expr:weights:{r} are not convex (negative or not summing to 1)"))
     if subject is not None:
         if s["points"].shape[1] != subject.layout.n:
