@@ -1,0 +1,462 @@
+"""The whole pipeline on the bundled sample: sample -> build -> import -> map -> render -> report.
+
+Phases (each timed, each a plain library call):
+
+1. sample: the rendered sample subject and performer (`usdexpr sample`),
+   generated into OUT/sample, reused when its configuration matches;
+2. build: the subject asset OUT/subject/subject.usda, with its meshes;
+3. import: the performer's noisy 40-point track -> OUT/driver.usda;
+4. pose: the performer's 3D head pose per frame from the 2D track and the
+   generic ICT face model (sec. 12.1), checked against the true pose;
+5. map: motion compensation, expression mapping, motion propagation from 40
+   to 134 points, synthesis, 3D head motion and per-frame face mesh -> OUT/shot.usda;
+6. render: OUT/frames/shot.####.png and OUT/shot.mp4 (pyrender, headless),
+   OUT/side_by_side.mp4 (performer | result);
+7. eval: 2D synthesis on the held-out photos (usdexpr vs warp_only vs global)
+   and 3D mesh synthesis on the held-out meshes (usdexpr vs one global convex
+   combination vs the neutral mesh);
+8. report: OUT/report.html, OUT/report.json, OUT/report.png.
+
+--quick uses a small sample (240x320, 24 performer frames) for a first look
+in under a minute; the default (360x480, 72 frames) takes a few minutes.
+"""
+
+import sys
+
+NAME = "demo"
+HELP = "the whole pipeline on the sample: shot.usda, shot.mp4, side_by_side.mp4, report.html"
+ORDER = 5
+EXAMPLES = (
+    "usdexpr demo --out out/demo --quick",
+    "usdexpr demo --out out/demo",
+    "usdexpr demo --out out/demo --size 600x800 --frames 240",
+)
+
+
+def add_arguments(p):
+    p.add_argument("--out", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
+    p.add_argument("--quick", action="store_true", help="small and fast: 240x320, 24 frames (under a minute)")
+    p.add_argument("--size", default=None, metavar="WxH", help="sample image size (default 360x480; quick 240x320)")
+    p.add_argument("--frames", type=int, default=None, metavar="N",
+                   help="performer frames (default 72; quick 24)")
+    p.add_argument("--smooth", type=float, default=1.5, metavar="SIGMA",
+                   help="Gaussian smoothing of the track and the head pose, sigma in frames (default 1.5)")
+
+
+def main(args):
+    from tqdm import tqdm
+
+    from ..render.shot import parse_size
+
+    cfg = DemoConfig.quick() if args.quick else DemoConfig()
+    if args.size is not None:
+        cfg.width, cfg.height = parse_size(args.size)
+    if args.frames is not None:
+        if args.frames < 2:
+            args._parser.error(f"--frames must be at least 2, got {args.frames}")
+        cfg.performer_frames = args.frames
+    if args.smooth < 0:
+        args._parser.error(f"--smooth must be >= 0, got {args.smooth}")
+    cfg.smooth = args.smooth
+
+    bars = {}
+
+    def progress(phase, it, total):
+        bars[phase] = tqdm(it, total=total, desc=phase, unit="frame", file=sys.stderr, disable=None, leave=False)
+        return bars[phase]
+
+    def log(msg):
+        print(msg, file=sys.stderr)
+
+    res = run_demo(args.out, cfg, progress=progress, log=log)
+    t = res["timings"]
+    print(f"{res['out']}: shot.usda, shot.mp4, side_by_side.mp4, report.html in {t['total']:.1f} s "
+          f"({', '.join(f'{k} {v:.1f}' for k, v in t.items() if k != 'total')})")
+    return 0
+
+
+# ---------------------------------------------------------------- the pipeline (library API)
+
+import json  # noqa: E402
+import time  # noqa: E402
+from dataclasses import asdict, dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+
+@dataclass
+class DemoConfig:
+    """What the demo runs on.
+
+    Attributes
+    ----------
+    width, height : int
+        Sample image size.
+    performer_frames : int
+        Frames of the performer's track (24 fps).
+    examples, teeth, training, heldout : int
+        Sample set sizes (see ``usdexpr sample``).
+    smooth : float
+        Gaussian sigma (frames) for the track (sec. 14.1) and the head poses.
+    mesh : bool
+        Time-sample the face mesh (3D synthesis from each frame's weights).
+    seed : int
+    """
+
+    width: int = 360
+    height: int = 480
+    performer_frames: int = 72
+    examples: int = 15
+    teeth: int = 5
+    training: int = 40
+    heldout: int = 12
+    smooth: float = 1.5
+    mesh: bool = True
+    seed: int = 0
+
+    @classmethod
+    def quick(cls):
+        return cls(width=240, height=320, performer_frames=24, training=30, heldout=6)
+
+    def sample_config(self):
+        from ..sample.generate import SampleConfig
+
+        return SampleConfig(width=self.width, height=self.height, seed=self.seed, examples=self.examples,
+                            teeth=self.teeth, training=self.training, heldout=self.heldout,
+                            performer_frames=self.performer_frames)
+
+
+def _phase_sample(out, cfg, log):
+    """Generate OUT/sample unless a sample of the same configuration is there."""
+    from ..io.atomic import write_text
+    from ..sample.generate import generate_sample
+
+    folder = out / "sample"
+    stamp = out / "sample.config.json"
+    want = asdict(cfg.sample_config())
+    if stamp.is_file() and (folder / "manifest.json").is_file():
+        try:
+            if json.loads(stamp.read_text()) == want:
+                log(f"demo: reusing {folder}")
+                return folder
+        except json.JSONDecodeError:
+            pass
+    log(f"demo: generating the sample subject into {folder} ({cfg.width}x{cfg.height}, "
+        f"{cfg.performer_frames} performer frames)")
+    if stamp.exists():
+        stamp.unlink()
+    generate_sample(folder, cfg.sample_config())
+    write_text(stamp, json.dumps(want, indent=1) + "\n")
+    return folder
+
+
+def _read_usd_mesh(path):
+    from pxr import Usd, UsdGeom
+
+    from ..errors import StageError
+
+    stage = Usd.Stage.Open(str(path))
+    prim = stage.GetPrimAtPath("/Face") if stage else None
+    if not prim or not prim.IsA(UsdGeom.Mesh):
+        raise StageError(f"{path}: no Mesh prim /Face")
+    return np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get(), dtype=np.float64)
+
+
+def head_size_cm(model3d):
+    """The unit of translation errors: the generic model's height (hairline to chin), cm."""
+    p = np.asarray(model3d, dtype=np.float64)
+    p = p[np.all(np.isfinite(p), axis=1)]
+    return float(np.ptp(p[:, 1]))
+
+
+def pose_errors(estimated, truth, reference, head_size):
+    """Head pose errors against ground truth.
+
+    Parameters
+    ----------
+    estimated, truth : (F, 4, 4) float64
+        Model to camera transforms.
+    reference : int
+        The neutral frame (for the relative motion, the part the shot uses).
+    head_size : float
+        cm.
+
+    Returns
+    -------
+    dict
+        Mean and max rotation error (degrees) and translation error (fraction
+        of head size), absolute and of the motion relative to ``reference``;
+        and the true motion's largest rotation.
+    """
+    from ..core.pose import relative_head_motion, rotation_error_deg
+
+    def stats(a, b):
+        rot = np.array([rotation_error_deg(x[:3, :3], y[:3, :3]) for x, y in zip(a, b)])
+        tr = np.array([np.linalg.norm(x[:3, 3] - y[:3, 3]) for x, y in zip(a, b)]) / head_size
+        return {"rotation_deg_mean": float(rot.mean()), "rotation_deg_max": float(rot.max()),
+                "translation_frac_mean": float(tr.mean()), "translation_frac_max": float(tr.max())}
+
+    rel_e, rel_t = relative_head_motion(estimated, reference), relative_head_motion(truth, reference)
+    true_rot = [rotation_error_deg(np.eye(3), m[:3, :3]) for m in rel_t]
+    return {"frames": len(truth), "head_size_cm": head_size, "absolute": stats(estimated, truth),
+            "relative_to_neutral": stats(rel_e, rel_t), "true_motion_rotation_deg_max": float(np.max(true_rot))}
+
+
+def mesh_evaluation(subject, sample_dir):
+    """3D synthesis on the sample's held-out meshes: usdexpr vs global vs neutral.
+
+    Returns
+    -------
+    dict
+        Mean vertex error (cm) over the face-part vertices (ICT ids < 9409 that
+        polygons use) and over every used vertex, per method; frames; ms per frame.
+    """
+    from ..core.mesh_synthesis import global_mesh, subject_mesh_synthesizer
+
+    synth = subject_mesh_synthesizer(subject)
+    vids = np.asarray(subject.layout.vertex_ids, dtype=np.int64)
+    used = np.unique(np.asarray(subject.meshes["face_vertex_indices"], dtype=np.int64))
+    face = used[used < 9409]
+    names = sorted(p.stem for p in (sample_dir / "heldout").glob("*.json"))
+    neutral = np.asarray(subject.meshes["points"][subject.neutral], dtype=np.float64)
+    face_rows = [i for i, n in enumerate(synth.example_names) if subject.example(n).role == "face"]
+    errs = {"usdexpr": [], "global": [], "neutral": []}
+    errs_all = {k: [] for k in errs}
+    times = []
+    for n in names:
+        truth = _read_usd_mesh(sample_dir / "meshes" / f"{n}.usdc")
+        t0 = time.perf_counter()
+        ours = synth(truth[vids])[0]
+        times.append(time.perf_counter() - t0)
+        glob = global_mesh(truth[vids], synth.points3d[face_rows], synth.meshes[face_rows])
+        for k, m in (("usdexpr", ours), ("global", glob), ("neutral", neutral)):
+            d = np.linalg.norm(m - truth, axis=1)
+            errs[k].append(float(d[face].mean()))
+            errs_all[k].append(float(d[used].mean()))
+    own = max(float(np.abs(synth(synth.points3d[i])[0] - synth.meshes[i]).max())
+              for i in range(len(synth.example_names)))
+    return {"frames": len(names), "mean_vertex_error_cm_face": {k: float(np.mean(v)) for k, v in errs.items()},
+            "mean_vertex_error_cm_all": {k: float(np.mean(v)) for k, v in errs_all.items()},
+            "ms_per_frame": 1000.0 * float(np.mean(times)), "examples_own_points_max_error_cm": own}
+
+
+def project_st(shot_path, camera):
+    """Time-sample the Face mesh's ``primvars:st`` from its time-sampled points, atomically.
+
+    A deforming face needs texture coordinates that follow it: each frame's
+    vertices projected through the subject's camera into the synthesized
+    image (which has that frame's geometry).
+    """
+    from pxr import Sdf, Usd, UsdGeom, Vt
+
+    from ..io.atomic import atomic_path
+    from ..io.shot import project
+
+    stage = Usd.Stage.Open(str(shot_path))
+    face = UsdGeom.Mesh(stage.GetPrimAtPath("/Shot/Head/Face"))
+    times = face.GetPointsAttr().GetTimeSamples()
+    if not times:
+        return 0
+    w, h = float(camera["width"]), float(camera["height"])
+    pv = UsdGeom.PrimvarsAPI(face).GetPrimvar("st")
+    for t in times:
+        uv = project(camera, np.asarray(face.GetPointsAttr().Get(t), dtype=np.float64))
+        st = np.stack([uv[:, 0] / w, 1.0 - uv[:, 1] / h], axis=1).astype(np.float32)
+        pv.Set(Vt.Vec2fArray.FromNumpy(st), Usd.TimeCode(t))
+    with atomic_path(shot_path) as tmp:
+        stage.GetRootLayer().Export(str(tmp))
+    Sdf.Layer.FindOrOpen(str(shot_path)).Reload()
+    return len(times)
+
+
+def _fit_height(img, height):
+    from PIL import Image
+
+    from ..io.report import _from_pil, _to_pil
+
+    if img.shape[0] == height:
+        return img
+    w = max(1, int(round(img.shape[1] * height / img.shape[0])))
+    return _from_pil(_to_pil(img).resize((w, height), Image.BILINEAR))
+
+
+def write_side_by_side(performer_frames, rendered_frames, path, fps):
+    """performer | result movie (both at the rendered height, a 4-pixel gap)."""
+    from ..io.images import read_image
+    from ..render.shot import MovieWriter
+
+    with MovieWriter(path, fps) as mw:
+        for a, b in zip(performer_frames, rendered_frames):
+            rb = read_image(b)
+            ra = _fit_height(read_image(a), rb.shape[0])
+            gap = np.full((rb.shape[0], 4, 3), 0.1, np.float32)
+            mw.append(np.clip(np.rint(np.concatenate([ra, gap, rb], axis=1) * 255), 0, 255).astype(np.uint8))
+
+
+def _html(res):
+    def row(cells, tag="td"):
+        return "<tr>" + "".join(f"<{tag}>{c}</{tag}>" for c in cells) + "</tr>"
+
+    def f(v, p=3):
+        return f"{v:.{p}f}" if isinstance(v, float) else str(v)
+
+    parts = ["<!doctype html><meta charset='utf-8'><title>usdexpr demo</title>",
+             "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;background:#fafafa}"
+             "table{border-collapse:collapse;margin:0.5em 0 1.5em}td,th{border:1px solid #bbb;padding:3px 8px;"
+             "text-align:right}th{background:#eee}video,img{max-width:100%}</style>",
+             "<h1>usdexpr demo</h1>",
+             f"<p>Sample {res['config']['width']}x{res['config']['height']}, {res['map']['frames']} performer "
+             f"frames tracked with 40 noisy points, mapped onto the sample subject (motion compensation, "
+             f"expression mapping, motion propagation to 134 points, synthesis, 3D head pose, per-frame mesh) "
+             f"and rendered headless with pyrender.</p>",
+             "<h2>Result</h2><video src='side_by_side.mp4' controls loop muted autoplay></video>",
+             "<p><img src='report.png'></p>"]
+    ev = res.get("eval_2d")
+    if ev:
+        parts.append(f"<h2>2D synthesis on {ev['frames']} held-out photos</h2><table>"
+                     + row(["method", "face PSNR (dB)", "face SSIM"], "th")
+                     + "".join(row([m, f(v["psnr"], 2), f(v["ssim"], 4)]) for m, v in ev["methods"].items())
+                     + f"</table><p>{1000 * ev['seconds_per_frame']:.0f} ms per usdexpr frame.</p>")
+    me = res.get("eval_3d")
+    if me:
+        parts.append(f"<h2>3D synthesis on {me['frames']} held-out meshes</h2><table>"
+                     + row(["method", "mean vertex error, face (cm)", "all vertices (cm)"], "th")
+                     + "".join(row([k, f(me["mean_vertex_error_cm_face"][k], 4), f(me["mean_vertex_error_cm_all"][k], 4)])
+                               for k in me["mean_vertex_error_cm_face"])
+                     + f"</table><p>{me['ms_per_frame']:.0f} ms per mesh; an example's own points give its "
+                       f"mesh back to {me['examples_own_points_max_error_cm']:.1e} cm.</p>")
+    pe = res.get("pose")
+    if pe:
+        parts.append(f"<h2>3D head pose vs the performer's true pose ({pe['frames']} frames)</h2><table>"
+                     + row(["", "rotation mean (deg)", "rotation max (deg)", "translation mean (head sizes)",
+                            "translation max"], "th")
+                     + "".join(row([k.replace("_", " "), f(v["rotation_deg_mean"], 2), f(v["rotation_deg_max"], 2),
+                                    f(v["translation_frac_mean"], 3), f(v["translation_frac_max"], 3)])
+                               for k, v in (("absolute", pe["absolute"]),
+                                            ("relative_to_neutral", pe["relative_to_neutral"])))
+                     + f"</table><p>Head size {pe['head_size_cm']:.1f} cm (generic model, hairline to chin); the "
+                       f"true head motion reaches {pe['true_motion_rotation_deg_max']:.1f} deg. The shot uses the "
+                       f"motion relative to the neutral frame.</p>")
+    mp = res["map"]
+    parts.append(f"<h2>Mapping</h2><p>{mp['frames']} frames, {mp['folded_frames']} with folded triangles, face "
+                 f"scale {mp['scale']:.3f}, rotation {mp['rotation_deg']:.1f} deg.</p>")
+    parts.append("<h2>Timings (s)</h2><table>" + row(["phase", "seconds"], "th")
+                 + "".join(row([k, f(v, 1)]) for k, v in res["timings"].items()) + "</table>")
+    parts.append("<p>Files: <a href='shot.usda'>shot.usda</a>, <a href='shot.mp4'>shot.mp4</a>, "
+                 "<a href='side_by_side.mp4'>side_by_side.mp4</a>, <a href='report.json'>report.json</a>, "
+                 "frames/, textures/, subject/, driver.usda, sample/.</p>")
+    return "\n".join(parts) + "\n"
+
+
+def run_demo(out, cfg=None, progress=None, log=None):
+    """Run the demo pipeline; return its results (also written to OUT/report.json).
+
+    Parameters
+    ----------
+    out : path
+    cfg : DemoConfig, optional
+    progress : callable(phase, iterable, total) -> iterable, optional
+    log : callable(str), optional
+
+    Returns
+    -------
+    dict
+        ``out``, ``config``, ``timings`` (seconds per phase and ``total``),
+        ``pose``, ``map``, ``eval_2d``, ``eval_3d``, ``files``.
+    """
+    from ..cli.eval import evaluate, read_heldout
+    from ..io.atomic import write_text
+    from ..io.driver import import_curves, read_driver
+    from ..io.headmodel import generic_model_points, map_frame_hook
+    from ..io.images import read_image
+    from ..io.layouts import load_layout
+    from ..io.report import write_contact_sheet, write_json
+    from ..io.shot import map_shot
+    from ..io.subject import build_subject, write_subject
+    from ..render.shot import render_shot
+
+    cfg = cfg or DemoConfig()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = log or (lambda msg: None)
+    timings = {}
+    t_all = time.perf_counter()
+
+    def phase(name):
+        timings[name] = time.perf_counter()
+
+    def done(name):
+        timings[name] = time.perf_counter() - timings[name]
+
+    def wrap(name):
+        return (lambda it, n: progress(name, it, n)) if progress else None
+
+    phase("sample")
+    sample = _phase_sample(out, cfg, log)
+    done("sample")
+
+    phase("build")
+    layout = load_layout("ict134")
+    subject = build_subject(sample / "examples", layout, teeth_dir=sample / "teeth", training_dir=sample / "training",
+                            meshes_dir=sample / "meshes")
+    write_subject(subject, out / "subject" / "subject.usda")
+    done("build")
+
+    phase("import")
+    import_curves(sample / "performer" / "tracked40.json", layout, out / "driver.usda", neutral_frame=1)
+    track = read_driver(out / "driver.usda")
+    done("import")
+
+    phase("pose")
+    truth_doc = json.loads((sample / "performer" / "pose.json").read_text())
+    camera = truth_doc["camera"]
+    hook, poses = map_frame_hook(subject, track, intrinsics=camera, smooth=cfg.smooth, mesh=cfg.mesh)
+    truth = np.array([np.block([[np.array(fr["rotation"]), np.array(fr["translation"])[:, None]],
+                                [np.zeros((1, 3)), np.ones((1, 1))]]) for fr in truth_doc["frames"]])
+    nums = np.asarray(track.frame_numbers, dtype=np.int64)
+    ref = int(np.flatnonzero(nums == int(track.neutral_frame))[0]) if track.neutral_frame is not None else 0
+    pose = pose_errors(poses, truth[nums - 1], ref, head_size_cm(generic_model_points(layout)[:119]))
+    done("pose")
+
+    phase("map")
+    mres = map_shot(subject, track, out / "shot.usda", smooth=cfg.smooth, texture_dir=out / "textures",
+                    subject_path=out / "subject" / "subject.usda", driver_path=out / "driver.usda",
+                    progress=wrap("map"), frame_hook=hook)
+    if cfg.mesh and subject.camera is not None:
+        project_st(out / "shot.usda", subject.camera)
+    done("map")
+
+    phase("render")
+    frames = render_shot(out / "shot.usda", out / "frames", movie=out / "shot.mp4", progress=wrap("render"))
+    performer = [sample / "performer" / "frames" / f"frame.{int(n):04d}.png" for n in nums]
+    write_side_by_side(performer, frames, out / "side_by_side.mp4", track.fps)
+    done("render")
+
+    phase("eval")
+    ev2, _ = evaluate(subject, read_heldout(sample / "heldout", layout, subject.size))
+    for m in ev2["methods"].values():
+        m.pop("per_frame", None)
+    ev3 = mesh_evaluation(subject, sample) if subject.meshes else None
+    done("eval")
+
+    phase("report")
+    pick = sorted({0, len(frames) // 2, len(frames) - 1})
+    rows = []
+    for k in pick:
+        ren = read_image(frames[k])
+        per = _fit_height(read_image(performer[k]), ren.shape[0])
+        tex = _fit_height(read_image(out / "textures" / f"face.{int(nums[k]):04d}.png"), ren.shape[0])
+        w = max(x.shape[1] for x in (per, tex, ren))
+        rows.append([np.pad(x, ((0, 0), (0, w - x.shape[1]), (0, 0))) for x in (per, tex, ren)])
+    write_contact_sheet(out / "report.png", rows, ["performer", "synthesized texture", "rendered shot"],
+                        [f"frame {int(nums[k])}" for k in pick], scale=1.0)
+    timings["report"] = time.perf_counter() - timings["report"]
+    timings["total"] = time.perf_counter() - t_all
+    res = {"out": str(out), "config": asdict(cfg), "timings": timings, "pose": pose,
+           "map": {k: (str(v) if isinstance(v, Path) else v) for k, v in mres.items()},
+           "eval_2d": ev2, "eval_3d": ev3,
+           "files": ["shot.usda", "shot.mp4", "side_by_side.mp4", "report.html", "report.json", "report.png"]}
+    write_json(out / "report.json", res)
+    write_text(out / "report.html", _html(res))
+    return res
