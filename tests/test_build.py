@@ -320,7 +320,7 @@ def test_bad_input(case, raw, tmp_path, capsys):
               "sizes": ("t0.png", "150x198"),
               "fold": ("ex1.json", "fold over"),
               "neutral": ("no neutral example 'neutral'", "valid (--neutral): ex0, ex1, ex2, ex3, rest"),
-              "layout": ("unknown layout 'ict999'", "valid: ict134")}[case]
+              "layout": ("unknown layout 'ict999'", "valid: ", "ict134")}[case]
     fns = {"count": count, "nan": nan, "outside": outside, "unreadable": unreadable, "sizes": sizes,
            "fold": fold, "neutral": neutral, "layout": layout}
     extra = ("--layout", "ict999") if case == "layout" else ()

@@ -846,6 +846,7 @@ def main():
     for name in args.only or list(builders):
         layout = builders[name]()
         out = Path(args.out_dir) / f"{name}.json"
+        out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(layout, separators=(",", ":")) + "\n")
         print(f"wrote {out}: {len(layout['point_names'])} points, {len(layout['triangles'])} triangles, "
               f"{len(layout['regions'])} regions, {len(layout['feature_sets'])} feature sets", file=sys.stderr)
