@@ -8,7 +8,8 @@ the layout's named correspondence. Lost frames and points are filled by
 linear interpolation over time (edges held) and counted; a sequence with more
 than half its frames lost is refused. The performer's neutral is the given
 frame, or else chosen automatically: the frame whose similarity-aligned shape
-is closest to the median aligned shape of the whole sequence.
+is closest to the median aligned shape of the whole sequence, among the frames
+with no lost point.
 """
 
 

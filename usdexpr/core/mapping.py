@@ -231,7 +231,7 @@ def map_expression(frames, indices, performer_neutral, subject_neutral, stable, 
                          scale=scale, rotation=angle, rows=rows)
 
 
-def auto_neutral_frame(frames, rows, iterations=3):
+def auto_neutral_frame(frames, rows, iterations=3, candidates=None):
     """The frame most like the sequence's typical shape: the automatic neutral.
 
     Every frame is aligned by a similarity (on ``rows``) to a reference; the
@@ -248,6 +248,9 @@ def auto_neutral_frame(frames, rows, iterations=3):
         Finite points.
     rows : (r,) int64
         Rows used for the alignment (tracked stable points).
+    candidates : (c,) bool or None
+        Frames that may be chosen (e.g. those the tracker did not lose);
+        all when None or none is True.
 
     Returns
     -------
@@ -261,6 +264,8 @@ def auto_neutral_frame(frames, rows, iterations=3):
         ref = np.median(aligned, axis=0)
     aligned = np.array([apply_similarity(similarity(f[rows], ref[rows]), f) for f in frames])
     err = np.sqrt(((aligned - ref) ** 2).sum(axis=2).mean(axis=1))
+    if candidates is not None and np.any(candidates):
+        err = np.where(np.asarray(candidates, dtype=bool), err, np.inf)
     return int(np.argmin(err))
 
 

@@ -294,7 +294,7 @@ def import_curves(source, layout, out, fps=None, neutral_frame=None, source_layo
         Frame number (time code: the source's own numbering, 1 = the first
         frame for sources without numbers) of the performer's neutral. None
         chooses it automatically (:func:`usdexpr.core.mapping.auto_neutral_frame`
-        on the tracked stable points).
+        on the tracked stable points, among the frames with no lost point).
     source_layout : str or None
         Layout of the source's rows when the file does not say.
 
@@ -312,7 +312,8 @@ def import_curves(source, layout, out, fps=None, neutral_frame=None, source_layo
     track = fill_lost(track)
     nums = [int(n) for n in track.frame_numbers]
     if neutral_frame is None:
-        idx = auto_neutral_frame(track.frames, stable_rows(track.indices, layout.stable))
+        clean = None if track.filled is None else ~track.filled.any(axis=1)
+        idx = auto_neutral_frame(track.frames, stable_rows(track.indices, layout.stable), candidates=clean)
         choice = "auto"
     else:
         if int(neutral_frame) not in nums:
