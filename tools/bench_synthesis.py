@@ -33,7 +33,7 @@ def dense_frame(subject, points, syn):
     norm = apply_similarity(similarity(points[st], subject.standard[st]), points)
     exn = [apply_similarity(similarity(e.points[st], subject.standard[st]), e.points) for e in subject.examples]
     face = [i for i, e in enumerate(subject.examples) if e.role == "face"]
-    teeth = [i for i, e in enumerate(subject.examples) if e.role == "teeth"] or face
+    teeth = list(syn._teeth_from)                      # the synthesizer's teeth example set
     m = len(subject.examples)
     W = np.zeros((len(lay.regions), m))
     for k, r in enumerate(lay.regions):
@@ -60,9 +60,9 @@ def dense_frame(subject, points, syn):
     std[inside] = (r * ia + (1 - r) * ib)[inside]
     t3 = time.perf_counter()
     tm["blend"] = t3 - t2
-    tri, bary = raster_triangles(lay.with_margin(points), lay.triangles, subject.size)
+    tri, bary = raster_triangles(lay.with_margin(points), syn.triangles, subject.size)   # mouth interior first
     cov = tri >= 0
-    src = lay.with_margin(subject.standard)[lay.triangles[tri[cov]]]
+    src = lay.with_margin(subject.standard)[syn.triangles[tri[cov]]]
     pos = np.einsum("pk,pkd->pd", bary[cov].astype(np.float64), src)
     out = subject.neutral_image.copy()
     coords = np.stack([pos[:, 1] - 0.5, pos[:, 0] - 0.5])
@@ -93,11 +93,16 @@ def main(argv=None):
     else:
         f = subject.face_examples()
         pts = 0.5 * (f[1].points + f[min(2, len(f) - 1)].points)
-    fast, dense = [], []
+    fast, dense, cpu_fast, cpu_dense = [], [], [], []
     for _ in range(args.repeat):
+        c0 = time.process_time()
         fast.append(syn.synthesize(pts).timings)
+        c1 = time.process_time()
         img_d, td = dense_frame(subject, pts, syn)
+        c2 = time.process_time()
         dense.append(td)
+        cpu_fast.append(c1 - c0)
+        cpu_dense.append(c2 - c1)
     img_f = syn.synthesize(pts).image
     keys = ["weights", "composite", "blend", "warp", "total"]
     med = {k: 1000 * np.median([t[k] for t in fast]) for k in keys}
@@ -109,6 +114,13 @@ def main(argv=None):
     print(f"{'stage':<10} {'usdexpr ms':>11} {'dense ms':>10} {'ratio':>7}")
     for k in keys:
         print(f"{k:<10} {med[k]:>11.1f} {medd[k]:>10.1f} {medd[k] / max(med[k], 1e-9):>7.1f}")
+    cf, cd = 1000 * np.median(cpu_fast), 1000 * np.median(cpu_dense)
+    print(f"{'cpu total':<10} {cf:>11.1f} {cd:>10.1f} {cd / max(cf, 1e-9):>7.1f}   (process CPU time; wall times above)")
+    try:
+        import os
+        print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    except OSError:
+        pass
     print(f"max |usdexpr - dense| = {float(np.abs(img_f - img_d).max()):.2e} "
           f"(negligible-weight skipping and summation order); median of {args.repeat} runs")
     return 0

@@ -10,7 +10,8 @@ frame's answer is taken; "converged_iterations" reports it. Baselines on the
 unknown points: the neutral shape (zero displacement) and one global PCA
 least-squares fit (the hierarchy-0 set's basis) on the known points, both
 after the same similarity removal. Fig. 13: the face PSNR of usdexpr synthesis
-from the inferred points versus from all true points. --json prints one
+from the inferred points versus from all true points (and the same for
+warp_only, which isolates what the geometry error alone costs). --json prints one
 object; --report DIR writes propagation.json and propagation.png.
 """
 
@@ -62,7 +63,7 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
     err_k = np.zeros(iterations)
     err_u = np.zeros(iterations)
     base_neutral, base_global, stops, final_u = [], [], [], []
-    psnr_known, psnr_all = [], []
+    psnr_known, psnr_all, wo_known, wo_all = [], [], [], []
     syn = Synthesizer(subject) if synthesis else None
     if synthesis:
         from .eval import face_mask, masked_psnr
@@ -93,6 +94,8 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
             face = face_mask(lay, pts, subject.size)
             psnr_known.append(masked_psnr(syn.synthesize(chosen).image, img, face))
             psnr_all.append(masked_psnr(syn.synthesize(pts).image, img, face))
+            wo_known.append(masked_psnr(syn.synthesize(chosen, method="warp_only").image, img, face))
+            wo_all.append(masked_psnr(syn.synthesize(pts, method="warp_only").image, img, face))
         if progress is not None:
             progress.update(1)
     n = len(frames)
@@ -105,6 +108,8 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
         "baselines": {"neutral": float(np.mean(base_neutral)), "global_pca": float(np.mean(base_global))},
         "synthesis_psnr_known_only": float(np.mean(psnr_known)) if psnr_known else None,
         "synthesis_psnr_all_points": float(np.mean(psnr_all)) if psnr_all else None,
+        "warp_only_psnr_known_only": float(np.mean(wo_known)) if wo_known else None,
+        "warp_only_psnr_all_points": float(np.mean(wo_all)) if wo_all else None,
         "frames": n,
         "tolerance": float(tolerance),
         "converged_iterations": {"mean": float(np.mean(stops)), "max": int(np.max(stops))},

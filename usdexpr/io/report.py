@@ -123,7 +123,7 @@ def line_plot(series, hlines=None, title="", xlabel="", ylabel="", size=(640, 42
     from PIL import Image, ImageDraw
 
     W, H = size
-    left, right, top, bottom = 64, 170, 30, 44
+    left, right, top, bottom = 64, 170, 40, 44
     im = Image.new("RGB", (W, H), (255, 255, 255))
     d = ImageDraw.Draw(im)
     vals = [np.asarray(v, dtype=np.float64) for v in series.values()]
@@ -159,9 +159,9 @@ def line_plot(series, hlines=None, title="", xlabel="", ylabel="", size=(640, 42
         x = fx(i)
         d.line([x, H - bottom, x, H - bottom + 4], fill=(0, 0, 0))
         d.text((x - 6, H - bottom + 7), f"{int(round(i))}", fill=(0, 0, 0))
-    d.text((left, 8), title, fill=(0, 0, 0))
+    d.text((4, 4), title, fill=(0, 0, 0))
     d.text(((left + W - right) // 2 - 3 * len(xlabel), H - 16), xlabel, fill=(0, 0, 0))
-    d.text((4, top - 18), ylabel, fill=(0, 0, 0))
+    d.text((4, top - 16), ylabel, fill=(0, 0, 0))
     legend_y = top
     for c, (name, v) in enumerate(series.items()):
         col = _COLOURS[c % len(_COLOURS)]

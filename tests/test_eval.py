@@ -1,0 +1,137 @@
+"""CLIs synth, infer, eval and eval-propagation: in-process and as the installed script."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from _synthetic_subject import tiny_subject
+from usdexpr.cli.main import main
+from usdexpr.core.synthesis import Synthesizer
+from usdexpr.io.images import read_image, write_image
+from usdexpr.io.points import write_points
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """The tiny subject as a USD asset, and a held-out folder of its examples' photos."""
+    from usdexpr.io.subject import write_subject
+
+    root = tmp_path_factory.mktemp("tiny")
+    s = tiny_subject(teeth=True)
+    write_subject(s, root / "subject" / "subject.usda")
+    syn = Synthesizer(s)
+    held = root / "heldout"
+    for e in s.face_examples():
+        # the example's photo: its aligned texture warped back to its own points
+        write_image(held / f"{e.name}.png", syn.synthesize(e.points).image)
+        write_points(held / f"{e.name}.json", e.points, layout=s.layout.name)
+    return root, s
+
+
+def test_eval_json_shape_and_ordering(tiny, capsys):
+    root, s = tiny
+    rc = main(["eval", str(root / "subject" / "subject.usda"), str(root / "heldout"), "--json",
+               "--report", str(root / "report")])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["frames"] == 3
+    assert set(out["methods"]) == {"usdexpr", "warp_only", "global"}
+    for m in out["methods"].values():
+        assert {"psnr", "ssim", "regions"} <= set(m)
+        assert set(m["regions"]) == {r.name for r in s.layout.regions}
+    assert out["seconds_per_frame"] > 0
+    # the examples' own photos: usdexpr reproduces them (up to 8-bit rounding), warp_only cannot
+    assert out["methods"]["usdexpr"]["psnr"] > 45
+    assert out["methods"]["usdexpr"]["psnr"] > out["methods"]["warp_only"]["psnr"] + 5
+    for f in ("eval.json", "eval.txt", "contact_sheet.png"):
+        assert (root / "report" / f).is_file()
+
+
+def test_synth_writes_image_and_weights(tiny, tmp_path):
+    root, s = tiny
+    e = s.examples[1]
+    write_points(tmp_path / "p.json", e.points, layout=s.layout.name)
+    rc = main(["synth", str(root / "subject" / "subject.usda"), str(tmp_path / "p.json"),
+               "--out", str(tmp_path / "o.png"), "--weights-out", str(tmp_path / "w.json")])
+    assert rc == 0
+    img = read_image(tmp_path / "o.png")
+    assert img.shape == (s.size[1], s.size[0], 3)
+    w = json.loads((tmp_path / "w.json").read_text())
+    assert w["examples"] == [x.name for x in s.examples]
+    assert w["weights"]["left"] == pytest.approx(np.eye(len(s.examples))[1].tolist(), abs=1e-9)
+    assert not w["propagated"]
+
+
+def test_synth_completes_partial_points(tiny, tmp_path):
+    root, s = tiny
+    pts = s.examples[2].points.copy()
+    pts[[1, 3, 5]] = np.nan
+    write_points(tmp_path / "nan.json", pts, layout=s.layout.name)
+    (tmp_path / "idx.json").write_text(json.dumps({"layout": s.layout.name, "indices": [0, 2, 4, 6, 8],
+                                                   "points": pts[[0, 2, 4, 6, 8]].tolist()}))
+    for src in ("nan.json", "idx.json"):
+        rc = main(["synth", str(root / "subject" / "subject.usda"), str(tmp_path / src),
+                   "--out", str(tmp_path / f"{src}.png"), "--weights-out", str(tmp_path / f"{src}.w.json")])
+        assert rc == 0
+        assert json.loads((tmp_path / f"{src}.w.json").read_text())["propagated"]
+
+
+def test_synth_bad_points_exit_1(tiny, tmp_path, capsys):
+    root, s = tiny
+    write_points(tmp_path / "bad.json", s.examples[0].points * 10, layout=s.layout.name)
+    rc = main(["synth", str(root / "subject" / "subject.usda"), str(tmp_path / "bad.json"),
+               "--out", str(tmp_path / "x.png")])
+    assert rc == 1
+    assert "outside the 60x60 image" in capsys.readouterr().err
+    assert not (tmp_path / "x.png").exists()
+    (tmp_path / "short.json").write_text(json.dumps({"points": [[1, 2], [3, 4], [5, 6]]}))
+    assert main(["synth", str(root / "subject" / "subject.usda"), str(tmp_path / "short.json"),
+                 "--out", str(tmp_path / "y.png")]) == 1
+
+
+def test_infer_keeps_known_points(tiny, tmp_path):
+    root, s = tiny
+    pts = s.examples[1].points
+    write_points(tmp_path / "full.json", pts, layout=s.layout.name)
+    rc = main(["infer", str(root / "subject" / "subject.usda"), str(tmp_path / "full.json"), "--known", "corners",
+               "--out", str(tmp_path / "inferred.json")])
+    assert rc == 0
+    got = np.array(json.loads((tmp_path / "inferred.json").read_text())["points"])
+    corners = s.layout.subsets["corners"]
+    np.testing.assert_allclose(got[corners], pts[corners], atol=1e-6)
+    assert got.shape == (9, 2) and np.isfinite(got).all()
+    assert main(["infer", str(root / "subject" / "subject.usda"), str(tmp_path / "full.json"), "--known",
+                 "nosuch", "--out", str(tmp_path / "z.json")]) == 1
+
+
+def test_eval_propagation_json(tiny, capsys):
+    root, s = tiny
+    rc = main(["eval-propagation", str(root / "subject" / "subject.usda"), str(root / "heldout"), "--known",
+               "corners", "--iterations", "5", "--json", "--report", str(root / "prop")])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["known"] == 4 and out["total"] == 9 and out["iterations"] == 5
+    assert len(out["error_known_px"]) == 5 and len(out["error_unknown_px"]) == 5
+    assert set(out["baselines"]) == {"neutral", "global_pca"}
+    assert out["synthesis_psnr_known_only"] is not None
+    assert (root / "prop" / "propagation.png").is_file()
+
+
+def test_cli_subprocess_usage_error(tiny):
+    root, _ = tiny
+    r = subprocess.run([sys.executable, "-m", "usdexpr", "eval-propagation", str(root / "subject" / "subject.usda"),
+                        str(root / "heldout"), "--iterations", "1"], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert "--iterations" in r.stderr
+
+
+@pytest.mark.slow
+def test_eval_ordering_on_small_sample(small_sample, small_subject, capsys):
+    rc = main(["eval", str(small_subject), str(small_sample / "heldout"), "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["frames"] >= 6
+    assert out["methods"]["usdexpr"]["psnr"] > out["methods"]["warp_only"]["psnr"]
