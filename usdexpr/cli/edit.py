@@ -13,6 +13,7 @@ its page, its assets and the one subject.
 """
 
 import ipaddress
+import socket
 import sys
 import threading
 from pathlib import Path
@@ -47,6 +48,22 @@ def is_loopback(host):
         return False
 
 
+def _listen(host, port):
+    """A bound, listening TCP socket, or :class:`InputError`."""
+    from ..errors import InputError
+
+    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((host, port))
+        sock.listen(64)
+    except OSError as exc:
+        sock.close()
+        raise InputError(f"cannot listen on {host}:{port} ({exc.strerror or exc}); "
+                         "choose another --host or --port") from None
+    return sock
+
+
 def main(args):
     from werkzeug.serving import make_server
 
@@ -62,30 +79,28 @@ def main(args):
     if not loopback:
         print(f"usdexpr edit: warning: listening on {args.host}, not loopback: anyone who can reach this "
               "machine can use the editor and write into --out", file=sys.stderr)
-    print(f"usdexpr edit: loading {args.subject} ...", file=sys.stderr)
-    subject = read_subject(args.subject)
-    engine = SubjectEngine(subject)
-    app = create_app(engine, Path(args.out), max_sessions=args.max_sessions, loopback_only=loopback,
-                     subject_name=Path(args.subject).stem)
+    sock = _listen(args.host, args.port)
     try:
-        server = make_server(args.host, args.port, app, threaded=True)
-    except OSError as exc:
-        from ..errors import InputError
+        print(f"usdexpr edit: loading {args.subject} ...", file=sys.stderr)
+        subject = read_subject(args.subject)
+        engine = SubjectEngine(subject)
+        app = create_app(engine, Path(args.out), max_sessions=args.max_sessions, loopback_only=loopback,
+                         subject_name=Path(args.subject).stem)
+        server = make_server(args.host, sock.getsockname()[1], app, threaded=True, fd=sock.fileno())
+        host = f"[{args.host}]" if ":" in args.host else args.host
+        url = f"http://{host}:{sock.getsockname()[1]}/"
+        print(f"usdexpr edit: serving {args.subject} at {url} (saves into {Path(args.out).resolve()}); "
+              "Ctrl+C stops", file=sys.stderr)
+        if args.open:
+            import webbrowser
 
-        raise InputError(f"cannot listen on {args.host}:{args.port} ({exc.strerror or exc}); "
-                         "choose another --port") from None
-    host = f"[{args.host}]" if ":" in args.host else args.host
-    url = f"http://{host}:{server.server_port}/"
-    print(f"usdexpr edit: serving {args.subject} at {url} (saves into {Path(args.out).resolve()}); "
-          "Ctrl+C stops", file=sys.stderr)
-    if args.open:
-        import webbrowser
-
-        threading.Timer(0.5, webbrowser.open, args=(url,)).start()
-    try:
-        server.serve_forever()
-    except KeyboardInterrupt:
-        print("usdexpr edit: stopped", file=sys.stderr)
+            threading.Timer(0.5, webbrowser.open, args=(url,)).start()
+        try:
+            server.serve_forever()
+        except KeyboardInterrupt:
+            print("usdexpr edit: stopped", file=sys.stderr)
+        finally:
+            server.server_close()
     finally:
-        server.server_close()
+        sock.close()
     return 0

@@ -63,7 +63,9 @@ class EditorEngine:
     neutral_points : (n, 2) float64
         The geometry of "reset to neutral".
     example_names : list of str
-        Order of the weight vectors.
+        Order of the weight vectors: every example, face and teeth.
+    face_example_names, teeth_example_names : list of str
+        The examples of each role.
     region_names : list of str
     """
 
@@ -71,6 +73,8 @@ class EditorEngine:
     size = None
     neutral_points = None
     example_names = ()
+    face_example_names = ()
+    teeth_example_names = ()
     region_names = ()
 
     def infer(self, known_idx, known_points):
@@ -92,7 +96,11 @@ class EditorEngine:
         raise NotImplementedError
 
     def check_points(self, points, what="points"):
-        """Raise :class:`InputError` unless ``points`` is a finite (n, 2) array inside the image."""
+        """Raise :class:`InputError` unless ``points`` is a finite (n, 2) array near the image.
+
+        Points may lie outside the image (a chin below the frame) but within
+        one image size of it, ``[-W, 2W] x [-H, 2H]``.
+        """
         pts = np.asarray(points, dtype=np.float64)
         n = self.layout.n
         if pts.ndim != 2 or pts.shape != (n, 2):
@@ -101,8 +109,9 @@ class EditorEngine:
         if not np.isfinite(pts).all():
             raise InputError(f"{what}: every point must be finite")
         w, h = self.size
-        if (pts[:, 0] < 0).any() or (pts[:, 0] > w).any() or (pts[:, 1] < 0).any() or (pts[:, 1] > h).any():
-            raise InputError(f"{what}: points must lie inside the {w}x{h} image")
+        if (pts[:, 0] < -w).any() or (pts[:, 0] > 2 * w).any() or (pts[:, 1] < -h).any() or (pts[:, 1] > 2 * h).any():
+            raise InputError(f"{what}: points must lie within one image size of the {w}x{h} image "
+                             f"(-{w} <= x <= {2 * w}, -{h} <= y <= {2 * h})")
         return pts
 
 
@@ -120,48 +129,45 @@ class SubjectEngine(EditorEngine):
 
     def __init__(self, subject, max_iter=None, tol=None):
         from .. import tolerances
+        from ..core.propagation import MotionPropagation
         from ..core.synthesis import Synthesizer
 
         self.subject = subject
         self.layout = subject.layout
         self.size = tuple(int(v) for v in subject.size)
         self.neutral_points = quantize_points(subject.example(subject.neutral).points[:, :2])
-        self.example_names = [e.name for e in subject.face_examples()]
+        self.example_names = [e.name for e in subject.examples]
+        self.face_example_names = [e.name for e in subject.face_examples()]
+        self.teeth_example_names = [e.name for e in subject.teeth_examples()]
         self.region_names = [r.name for r in subject.layout.regions]
         self.max_iter = tolerances.PROPAGATION_MAX_ITER if max_iter is None else max_iter
         self.tol = tolerances.PROPAGATION_TOL if tol is None else tol
         self._synth = Synthesizer(subject)
+        self._propagation = MotionPropagation(subject.layout, subject.bases)
         self._lock = threading.Lock()
 
     def infer(self, known_idx, known_points):
-        from ..core.propagation import propagate
+        """Motion propagation (sec. 10.1) in the subject's own frame.
 
+        Displacements are measured from the subject's neutral example, with
+        no similarity removal: the editor never moves the head, and a
+        similarity fitted to two or three known points would turn a mouth
+        drag into a head roll.
+        """
         idx = np.asarray(known_idx, dtype=np.int64)
         known = np.asarray(known_points, dtype=np.float64).reshape(len(idx), 2)
         if len(idx) == 0:
             return self.neutral_points.copy()
         ref = self.neutral_points
-        res = propagate(idx, known - ref[idx], self.layout, self.subject.bases,
-                        max_iter=self.max_iter, tol=self.tol)
+        res = self._propagation.run(idx, known - ref[idx], max_iter=self.max_iter, tol=self.tol)
         pts = ref + np.asarray(res.disp, dtype=np.float64)
         pts[idx] = known
-        return pts
+        w, h = self.size
+        return np.clip(pts, [-w, -h], [2 * w, 2 * h])
 
     def render(self, points):
         pts = np.asarray(points, dtype=np.float64)
         with self._lock:
             out = self._synth.synthesize(pts)
-        image, weights = _image_and_weights(out)
-        return Frame(points=pts, image=image, weights=weights)
-
-
-def _image_and_weights(out):
-    """Unpack the synthesizer's result: ``(image, {region: weights})``."""
-    image = getattr(out, "image", None)
-    if image is None and isinstance(out, tuple):
-        image = out[0]
-    weights = getattr(out, "weights", None)
-    if weights is None and isinstance(out, tuple) and len(out) > 1:
-        weights = out[1]
-    weights = {str(k): np.asarray(v, dtype=np.float64) for k, v in (weights or {}).items()}
-    return np.asarray(image, dtype=np.float32), weights
+        weights = {str(k): np.asarray(v, dtype=np.float64) for k, v in out.weights.items()}
+        return Frame(points=pts, image=np.asarray(out.image, dtype=np.float32), weights=weights)

@@ -1,13 +1,17 @@
 """Key an edited expression into a shot stage at a time code.
 
-The stage follows the team's shot layout (time-sampled ``expr:points`` and
-``expr:weights:<region>`` on ``/Shot/Expression``, the texture file
-time-sampled on ``/Shot/Looks/Face/Texture.inputs:file``), so ``usdexpr
-render`` plays the keys back. The editor is 2D: the face is a card that
-fills a frontal camera, and the head stays at the identity pose.
-Each key writes ``textures/face.NNNN.png`` (the texture folder is
-``textures_<shot>`` for a shot not named ``shot``) and rewrites the stage
-atomically.
+The stage is written by MAPPING's :class:`usdexpr.io.shot.ShotWriter`, so it
+has exactly the layout ``usdexpr map`` writes and ``usdexpr render`` plays
+back: time-sampled ``expr:points`` and ``expr:weights:<region>`` on
+``/Shot/Expression``, and the texture file time-sampled on
+``/Shot/Looks/Face/Texture.inputs:file`` (``textures/face.NNNN.png``). The
+editor is 2D: the face is a card seen by a frontal camera, and the head stays
+at the identity pose.
+
+Adding a key reads the stage's existing keys (:func:`usdexpr.io.shot.read_shot`)
+and rewrites the whole stage atomically with the new key added (or replaced,
+at the same time code). Shots not named ``shot`` keep their textures in
+``textures_<shot>/`` so that several shots can share one output folder.
 """
 
 from pathlib import Path
@@ -15,21 +19,15 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import StageError
-from ..io.atomic import atomic_path
-from ..io.images import write_image
 
 #: Frame rate of a new shot stage.
 DEFAULT_FPS = 24.0
 
-#: Camera of the card: focal length and horizontal aperture (mm), card distance (cm).
-FOCAL_MM = 50.0
-APERTURE_MM = 36.0
-CARD_DISTANCE = 100.0
-
 
 def texture_folder(stage_path):
+    """The texture folder of a shot stage: ``textures`` for ``shot.usda``, else ``textures_<stem>``."""
     stem = Path(stage_path).stem
-    return "textures" if stem == "shot" else f"textures_{stem}"
+    return Path(stage_path).parent / ("textures" if stem == "shot" else f"textures_{stem}")
 
 
 def key_expression(stage_path, time_code, frame, engine, fps=DEFAULT_FPS):
@@ -38,113 +36,40 @@ def key_expression(stage_path, time_code, frame, engine, fps=DEFAULT_FPS):
     Parameters
     ----------
     stage_path : Path
-        ``.usda`` file; created when missing, else keys are added to it.
+        ``.usda`` file; created when missing, else the key is added to it.
     time_code : int
     frame : usdexpr.editor.engine.Frame
     engine : usdexpr.editor.engine.EditorEngine
-        For the layout, image size and example names.
+        For the layout, the image size and the example names.
+    fps : float
+        Frame rate of a new stage (an existing stage keeps its own).
 
     Returns
     -------
     Path of the stage.
     """
-    from pxr import Gf, Sdf, Usd, UsdShade, Vt
+    from ..io.images import read_image
+    from ..io.shot import ShotWriter, read_shot
 
     stage_path = Path(stage_path)
-    tex_rel = f"{texture_folder(stage_path)}/face.{int(time_code):04d}.png"
-    stage = Usd.Stage.CreateInMemory()
+    region_names = [r.name for r in engine.layout.regions]
+    keys = {}
     if stage_path.exists():
-        old = Sdf.Layer.OpenAsAnonymous(str(stage_path))
-        if old is None or not old.GetPrimAtPath("/Shot"):
-            raise StageError(f"{stage_path}: exists but is not a shot stage with /Shot; "
-                             "choose another shot name")
-        stage.GetRootLayer().TransferContent(old)
-    write_image(stage_path.parent / tex_rel, frame.image)
-
-    w, h = engine.size
-    t = Usd.TimeCode(float(time_code))
-    if not stage.GetPrimAtPath("/Shot"):
-        _build(stage, w, h, engine, fps)
-    times = [float(time_code)]
-    expr = stage.GetPrimAtPath("/Shot/Expression")
-    old_times = expr.GetAttribute("expr:points").GetTimeSamples()
-    times += list(old_times)
-    stage.SetStartTimeCode(min(times))
-    stage.SetEndTimeCode(max(times))
-
-    expr.GetAttribute("expr:points").Set(Vt.Vec2fArray.FromNumpy(np.asarray(frame.points, np.float32)), t)
-    for region, wts in sorted(frame.weights.items()):
-        attr = expr.CreateAttribute(f"expr:weights:{region}", Sdf.ValueTypeNames.FloatArray)
-        attr.Set(Vt.FloatArray([float(v) for v in wts]), t)
-    head = stage.GetPrimAtPath("/Shot/Head")
-    head.GetAttribute("xformOp:translate").Set(Gf.Vec3d(0, 0, 0), t)
-    head.GetAttribute("xformOp:orient").Set(Gf.Quatf(1, 0, 0, 0), t)
-    head.GetAttribute("expr:similarity").Set(Gf.Vec4f(1, 0, 0, 0), t)
-    tex = UsdShade.Shader(stage.GetPrimAtPath("/Shot/Looks/Face/Texture"))
-    tex.GetInput("file").Set(Sdf.AssetPath(tex_rel), t)
-
-    with atomic_path(stage_path) as tmp:
-        if not stage.GetRootLayer().Export(str(tmp)):
-            raise StageError(f"{stage_path}: cannot write the shot stage")
+        old = read_shot(stage_path)
+        if old["region_names"] != region_names or old["example_names"] != list(engine.example_names):
+            raise StageError(f"{stage_path}: is a shot of another subject (regions or examples differ); "
+                             "key into a new shot name")
+        fps = old["fps"]
+        for k, t in enumerate(old["frames"]):
+            keys[int(t)] = (lambda path=old["textures"][k]: read_image(path),
+                            old["points"][k], {r: old["weights"][r][k] for r in region_names})
+    keys[int(time_code)] = (lambda: frame.image, np.asarray(frame.points, dtype=np.float64),
+                            {r: np.asarray(frame.weights[r], dtype=np.float64) for r in region_names})
+    times = sorted(keys)
+    writer = ShotWriter(stage_path, engine.size, fps, (times[0], times[-1]), region_names,
+                        list(engine.example_names), texture_dir=texture_folder(stage_path))
+    with writer:
+        for t in times:
+            image, points, weights = keys[t]
+            writer.write_frame(t, image(), points, weights, similarity=(1.0, 0.0, 0.0, 0.0))
     return stage_path
-
-
-def _build(stage, w, h, engine, fps):
-    from pxr import Gf, Sdf, UsdGeom, UsdShade, Vt
-
-    stage.SetTimeCodesPerSecond(float(fps))
-    stage.SetFramesPerSecond(float(fps))
-    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
-    UsdGeom.SetStageMetersPerUnit(stage, 0.01)
-    shot = UsdGeom.Xform.Define(stage, "/Shot")
-    stage.SetDefaultPrim(shot.GetPrim())
-
-    cam = UsdGeom.Camera.Define(stage, "/Shot/Camera")
-    cam.CreateFocalLengthAttr(FOCAL_MM)
-    cam.CreateHorizontalApertureAttr(APERTURE_MM)
-    cam.CreateVerticalApertureAttr(APERTURE_MM * h / w)
-    cam.CreateClippingRangeAttr(Gf.Vec2f(1.0, 10.0 * CARD_DISTANCE))
-
-    head = UsdGeom.Xform.Define(stage, "/Shot/Head")
-    head.AddTranslateOp()
-    head.AddOrientOp()
-    head.GetPrim().CreateAttribute("expr:similarity", Sdf.ValueTypeNames.Float4)
-
-    # A card exactly filling the camera's view at CARD_DISTANCE.
-    hw = CARD_DISTANCE * 0.5 * APERTURE_MM / FOCAL_MM
-    hh = hw * h / w
-    face = UsdGeom.Mesh.Define(stage, "/Shot/Head/Face")
-    face.CreatePointsAttr(Vt.Vec3fArray([(-hw, -hh, -CARD_DISTANCE), (hw, -hh, -CARD_DISTANCE),
-                                         (hw, hh, -CARD_DISTANCE), (-hw, hh, -CARD_DISTANCE)]))
-    face.CreateFaceVertexCountsAttr(Vt.IntArray([4]))
-    face.CreateFaceVertexIndicesAttr(Vt.IntArray([0, 1, 2, 3]))
-    face.CreateNormalsAttr(Vt.Vec3fArray([(0, 0, 1)] * 4))
-    face.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
-    face.CreateExtentAttr(Vt.Vec3fArray([(-hw, -hh, -CARD_DISTANCE), (hw, hh, -CARD_DISTANCE)]))
-    st = UsdGeom.PrimvarsAPI(face).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray,
-                                                 UsdGeom.Tokens.vertex)
-    st.Set(Vt.Vec2fArray([(0, 0), (1, 0), (1, 1), (0, 1)]))
-
-    UsdGeom.Scope.Define(stage, "/Shot/Looks")
-    mat = UsdShade.Material.Define(stage, "/Shot/Looks/Face")
-    surf = UsdShade.Shader.Define(stage, "/Shot/Looks/Face/Surface")
-    surf.CreateIdAttr("UsdPreviewSurface")
-    surf.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(1.0)
-    reader = UsdShade.Shader.Define(stage, "/Shot/Looks/Face/StReader")
-    reader.CreateIdAttr("UsdPrimvarReader_float2")
-    reader.CreateInput("varname", Sdf.ValueTypeNames.Token).Set("st")
-    tex = UsdShade.Shader.Define(stage, "/Shot/Looks/Face/Texture")
-    tex.CreateIdAttr("UsdUVTexture")
-    tex.CreateInput("file", Sdf.ValueTypeNames.Asset)
-    tex.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set("sRGB")
-    tex.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(reader.ConnectableAPI(), "result")
-    tex.CreateOutput("rgb", Sdf.ValueTypeNames.Float3)
-    surf.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(tex.ConnectableAPI(), "rgb")
-    mat.CreateSurfaceOutput().ConnectToSource(surf.ConnectableAPI(), "surface")
-    UsdShade.MaterialBindingAPI.Apply(face.GetPrim()).Bind(mat)
-
-    expr = stage.DefinePrim("/Shot/Expression", "Scope")
-    expr.CreateAttribute("expr:points", Sdf.ValueTypeNames.Float2Array)
-    expr.CreateAttribute("expr:exampleNames", Sdf.ValueTypeNames.StringArray).Set(
-        Vt.StringArray(list(engine.example_names)))
-    expr.CreateAttribute("expr:layout", Sdf.ValueTypeNames.String).Set(engine.layout.name)

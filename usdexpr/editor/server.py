@@ -13,13 +13,14 @@ matching :data:`NAME_RE`. Bad requests get a 4xx JSON error.
 
 import base64
 import io
+import json
 import re
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-from flask import Flask, Response, abort, jsonify, request, send_from_directory
+from flask import Flask, Response, abort, jsonify, request
 
 from ..errors import InputError, UsdExprError
 from .session import TRANSITION_FRAMES, SessionStore
@@ -143,9 +144,15 @@ def create_app(engine, out_dir, max_sessions=8, loopback_only=True, subject_name
         return jsonify(error=f"internal error: {type(original).__name__}: {original}"), 500
 
     # -- page -----------------------------------------------------------
+    def send_asset(name):
+        resp = Response((STATIC_DIR / name).read_bytes(), mimetype=ASSETS[name])
+        resp.headers["Cache-Control"] = "no-cache"
+        resp.headers["X-Content-Type-Options"] = "nosniff"
+        return resp
+
     @app.get("/")
     def index():
-        return send_from_directory(STATIC_DIR, "index.html", mimetype=ASSETS["index.html"], max_age=0)
+        return send_asset("index.html")
 
     @app.get("/favicon.ico")
     def favicon():
@@ -155,11 +162,16 @@ def create_app(engine, out_dir, max_sessions=8, loopback_only=True, subject_name
     def asset(name):
         if name not in ASSETS:
             abort(404, description=f"no asset {name!r}")
-        return send_from_directory(STATIC_DIR, name, mimetype=ASSETS[name], max_age=0)
+        return send_asset(name)
 
     # -- helpers --------------------------------------------------------
     def body():
-        data = request.get_json(silent=True)
+        data = None
+        if request.is_json:
+            try:
+                data = json.loads(request.get_data(cache=True))
+            except (ValueError, RecursionError):  # bad JSON, bad UTF-8, absurd nesting
+                data = None
         if not isinstance(data, dict):
             raise RequestError("the request body must be a JSON object (Content-Type: application/json)")
         return data
@@ -196,7 +208,7 @@ def create_app(engine, out_dir, max_sessions=8, loopback_only=True, subject_name
         return out
 
     def state_json(state, **extra):
-        return frame_json(state, state.points, pinned=sorted(state.pinned), mirror=state.mirror,
+        return frame_json(state, state.points, pinned=sorted(state.pinned), mirror=state.mirror, hold=state.hold,
                           can_undo=state.pos > 0, can_redo=state.pos < len(state.history) - 1, **extra)
 
     def point_arg(data):
@@ -280,16 +292,18 @@ def create_app(engine, out_dir, max_sessions=8, loopback_only=True, subject_name
             state.set_pin(index, on)
             return jsonify(pinned=sorted(state.pinned))
 
-    @app.post("/api/mirror")
-    def mirror():
+    def toggle(attr):
         data = body()
         state = session(data)
         on = data.get("on")
         if not isinstance(on, bool):
             raise RequestError(f"'on' must be true or false, got {on!r}")
         with state.lock:
-            state.mirror = on
-            return jsonify(mirror=state.mirror)
+            setattr(state, attr, on)
+            return jsonify({attr: on})
+
+    app.add_url_rule("/api/mirror", "mirror", lambda: toggle("mirror"), methods=["POST"])
+    app.add_url_rule("/api/hold", "hold", lambda: toggle("hold"), methods=["POST"])
 
     def load_points_file(path, label):
         from ..io.points import read_points
@@ -360,7 +374,7 @@ def create_app(engine, out_dir, max_sessions=8, loopback_only=True, subject_name
             out_dir.mkdir(parents=True, exist_ok=True)
             write_points(pts_path, frame.points, layout=layout.name)
             write_image(img_path, frame.image)
-        return jsonify(points=pts_path.name, image=img_path.name)
+        return jsonify(points_file=pts_path.name, image_file=img_path.name)
 
     @app.post("/api/key")
     def key():

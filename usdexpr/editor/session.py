@@ -25,6 +25,27 @@ FRAME_CACHE = 16
 TRANSITION_FRAMES = 6
 
 
+def held_points(layout, index):
+    """Points a local edit of ``index`` holds still: the other level-1 feature sets' points.
+
+    The points of every level-1 set (eye regions, nose region, mouth region:
+    paper Fig. 4) that does not contain ``index``, minus the points of the
+    sets that do (and of the mirror partner's sets). Points in no level-1 set
+    stay free.
+
+    Returns
+    -------
+    list of int
+    """
+    partner = int(layout.mirror[index])
+    level1 = [set(np.asarray(f.points).tolist()) for f in layout.feature_sets if f.level == 1]
+    mine = [s for s in level1 if index in s or partner in s]
+    if not mine:
+        return []
+    others = set().union(*[s for s in level1 if s not in mine]) if len(mine) < len(level1) else set()
+    return sorted(others - set().union(*mine))
+
+
 class EditorState:
     """One tab's editing state over an :class:`~usdexpr.editor.engine.EditorEngine`.
 
@@ -38,6 +59,7 @@ class EditorState:
         self.pos = 0
         self.pinned = set()
         self.mirror = False
+        self.hold = False  # hold the points of the other level-1 feature sets (a local edit)
         self.transition = None  # (from_points, to_points)
         self.shown = self.history[0]  # the geometry the client shows now
         self._cache = OrderedDict()
@@ -76,6 +98,8 @@ class EditorState:
         target = self._target(xy)
         cur = self.points
         known = {j: cur[j] for j in self.pinned}
+        if self.hold:
+            known.update({j: cur[j] for j in held_points(self.engine.layout, i)})
         known[i] = target
         if self.mirror:
             j = int(self.engine.layout.mirror[i])

@@ -54,6 +54,7 @@ function showState(st) {
   if (st.pinned) ed.pinned = new Set(st.pinned);
   if ("can_undo" in st) { $("undo").disabled = !st.can_undo; $("redo").disabled = !st.can_redo; }
   if ("mirror" in st) $("mirror").checked = st.mirror;
+  if ("hold" in st) $("hold").checked = st.hold;
   drawHandles();
   ed.version += 1;
   document.body.dataset.version = String(ed.version);
@@ -254,12 +255,13 @@ async function playTransition(st) {
 }
 
 // ---- commands -----------------------------------------------------------------
-async function command(path, payload, transition) {
+// mode: "transition" (play the change), "state" (show the new state), "none" (no new state)
+async function command(path, payload, mode) {
   setBusy(+1);
   try {
     const st = await api(path, payload || {});
-    if (transition && st.changed !== false) await playTransition(st);
-    else showState(st);
+    if (mode === "transition" && st.changed !== false) await playTransition(st);
+    else if (mode !== "none") showState(st);
     return st;
   } catch (e) {
     status(path + ": " + e.message, true);
@@ -312,34 +314,36 @@ function readFileBase64(file) {
 }
 
 function bind() {
-  $("undo").onclick = () => command("undo", {}, true);
-  $("redo").onclick = () => command("redo", {}, true);
-  $("reset").onclick = () => command("reset", {}, true);
+  $("undo").onclick = () => command("undo", {}, "transition");
+  $("redo").onclick = () => command("redo", {}, "transition");
+  $("reset").onclick = () => command("reset", {}, "transition");
   $("pin").onclick = () => togglePin(ed.selected);
-  $("mirror").onchange = async (ev) => {
-    try { await api("mirror", {on: ev.target.checked}); } catch (e) { status(e.message, true); }
-  };
+  for (const name of ["mirror", "hold"]) {
+    $(name).onchange = async (ev) => {
+      try { await api(name, {on: ev.target.checked}); } catch (e) { status(e.message, true); }
+    };
+  }
   $("load").onchange = async (ev) => {
     const file = ev.target.files[0];
     if (!file) return;
     const data = await readFileBase64(file);
-    const st = await command("load", {filename: file.name, data: data}, true);
+    const st = await command("load", {filename: file.name, data: data}, "transition");
     if (st) status("loaded " + file.name);
     ev.target.value = "";
   };
   $("save").onclick = async () => {
-    const st = await command("save", {name: $("name").value});
-    if (st) { status("saved " + st.points + " and " + st.image); refreshSaved(); }
+    const st = await command("save", {name: $("name").value}, "none");
+    if (st) { status("saved " + st.points_file + " and " + st.image_file); refreshSaved(); }
   };
   $("saved").onchange = async (ev) => {
     const name = ev.target.value;
     if (!name) return;
-    const st = await command("open", {name: name}, true);
+    const st = await command("open", {name: name}, "transition");
     if (st) status("opened " + name);
     ev.target.value = "";
   };
   $("key").onclick = async () => {
-    const st = await command("key", {shot: $("shot").value, time: Number($("time").value)});
+    const st = await command("key", {shot: $("shot").value, time: Number($("time").value)}, "none");
     if (st) {
       status("keyed " + st.stage + " @ " + st.time);
       $("time").value = String(st.time + 1);
@@ -359,7 +363,7 @@ function bind() {
     if (ev.target.tagName === "INPUT") return;
     if ((ev.ctrlKey || ev.metaKey) && ev.key.toLowerCase() === "z") {
       ev.preventDefault();
-      command(ev.shiftKey ? "redo" : "undo", {}, true);
+      command(ev.shiftKey ? "redo" : "undo", {}, "transition");
     }
   });
 }
