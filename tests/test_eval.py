@@ -135,3 +135,21 @@ def test_eval_ordering_on_small_sample(small_sample, small_subject, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["frames"] >= 6
     assert out["methods"]["usdexpr"]["psnr"] > out["methods"]["warp_only"]["psnr"]
+
+
+def test_points_of_another_layout_are_mapped_or_refused(tmp_path):
+    from usdexpr.cli.infer import read_known_points
+    from usdexpr.errors import PointsFormatError
+    from usdexpr.io.layouts import load_layout
+
+    lay = load_layout("ict134")
+    rng = np.random.default_rng(0)
+    rows = np.asarray(lay.correspondences["ibug68"]["indices"])
+    pts = rng.uniform(100, 500, (len(rows), 2))
+    write_points(tmp_path / "i.json", pts, layout="ibug68")
+    idx, got = read_known_points(tmp_path / "i.json", lay)
+    assert np.array_equal(idx, rows)
+    np.testing.assert_allclose(got, pts, atol=1e-6)   # JSON keeps 6 decimals
+    write_points(tmp_path / "m.json", pts, layout="mediapipe478")
+    with pytest.raises(PointsFormatError, match="ict134"):
+        read_known_points(tmp_path / "m.json", lay)

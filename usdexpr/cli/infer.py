@@ -4,7 +4,9 @@ The known points are the layout indices given by --known: a named subset of the
 subject's layout (track17, interior27, track40, ibug68, ...) or comma-separated
 indices. POINTS holds either all layout points (the known rows are used) or just
 the known points, in --known order; a JSON file with an "indices" key says
-itself which points its rows are (then --known is optional). The 2D similarity
+itself which points its rows are (then --known is optional), and a file of
+another layout with a correspondence into the subject's (ibug68 into ict134)
+is mapped by it. The 2D similarity
 between the known points and the subject's neutral is removed first (sec. 12)
 and put back after, so head motion does not leak into the expression. The
 output has every point; the known ones exactly as given.
@@ -82,10 +84,23 @@ def read_known_points(path, layout, known=None):
     """
     from ..io.layouts import complete_points
 
-    pts, _ = read_points(path)
+    pts, named = read_points(path)
     if pts.shape[1] != 2:
         raise PointsFormatError(f"{path}: needs 2D points, got {pts.shape[1]} coordinates per point")
     fidx = _file_indices(path)
+    if named is not None and named != layout.name:
+        corr = (layout.correspondences or {}).get(named)
+        if corr is None:
+            raise PointsFormatError(f"{path}: points are for layout {named!r}, the subject's layout is "
+                                    f"{layout.name!r}; valid: {layout.name!r}"
+                                    + "".join(f" or {k!r}" for k in sorted(layout.correspondences or {})))
+        rows = np.asarray(corr["indices"], dtype=np.int64)
+        if fidx is not None:          # a subset of the other layout's points
+            fidx = rows[fidx]
+        elif len(pts) == len(rows):
+            fidx = rows
+        else:
+            raise PointsFormatError(f"{path}: layout {named!r} has {len(rows)} points, the file {len(pts)}")
     if fidx is not None:
         if len(fidx) != len(pts):
             raise PointsFormatError(f"{path}: 'indices' lists {len(fidx)} points but the file has {len(pts)} rows")
