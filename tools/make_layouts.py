@@ -224,11 +224,12 @@ def margin_points(points, outline, scale):
     return c + scale * (ring - c)
 
 
-def near_outline(ref, outline, fraction):
-    """Indices of non-outline points closer than ``fraction`` of the face width to the outline polygon."""
+def near_outline(ref, outline, fraction, width_of=None):
+    """Indices of non-outline points closer than ``fraction`` of the face width to the polygon ``outline``."""
     P = ref[outline]
     Q = np.roll(P, -1, axis=0)
-    width = P[:, 0].max() - P[:, 0].min()
+    W = ref[width_of if width_of is not None else outline]
+    width = W[:, 0].max() - W[:, 0].min()
     out = set()
     for i in range(len(ref)):
         if i in outline:
@@ -266,15 +267,20 @@ def mirror_list(lst, mirror):
 
 def finish_layout(name, point_names, ref, *, skin, outline, region_polys, teeth_points, natural, sets,
                   subsets, stable, pose, mirror, vertex_ids=None, correspondences=None, notice=None,
-                  extra_constraints=(), derived=None, collapsible_pairs=()):
+                  extra_constraints=(), derived=None, collapsible_pairs=(), collapsible_sets=()):
     """Triangulate, compute region points and checks; return the JSON dict."""
     n = len(point_names)
     marg = margin_points(ref, outline, MARGIN_SCALE)
     allp = np.concatenate([ref, marg])
     ring = np.arange(n, n + len(outline))
     constraints = []
-    for poly in region_polys.values():
-        constraints += polygon_edges(poly)
+    # constraint edges: the natural contours (eye openings, lip lines: region polygons bordered by
+    # natural edges) and the outline. Blended region boundaries are not forced into the warp: there
+    # Delaunay's better-shaped triangles fold less (a forced edge from the mouth corner to the chin
+    # made a sliver that folded with every lip stretch).
+    for rname, poly in region_polys.items():
+        if rname in ("mouth", "teeth") or rname.startswith("eye_"):
+            constraints += polygon_edges(poly)
     constraints += polygon_edges(outline)
     constraints += list(extra_constraints)
     # margin ring edges keep the outer boundary convex-free of crossings
@@ -311,6 +317,7 @@ def finish_layout(name, point_names, ref, *, skin, outline, region_polys, teeth_
     # collapsible triangles: all vertices on one closed natural contour (eye openings, mouth opening)
     collapsible = []
     loops = [set(region_polys[r]) for r in region_polys if r.startswith("eye_")] + [set(region_polys[teeth_name])]
+    loops += [set(int(i) for i in c) for c in collapsible_sets]
     for ti, t in enumerate(tris):
         tset = set(t.tolist())
         if any(tset <= lp for lp in loops) or any(set(pr) <= tset for pr in collapsible_pairs):
@@ -385,6 +392,9 @@ def ict134(model_path):
     outline_tmp = [*range(17), idx["temple_l"], idx["hairline_2_l"], idx["hairline_1_l"], idx["hairline_c"],
                    idx["hairline_1_r"], idx["hairline_2_r"], idx["temple_r"]]
     near = near_outline(ref, outline_tmp, 0.02)
+    # Likewise points within 4.5% of the face width of the outer lip line (philtrum_r/l, mentolabial_*):
+    # lip movements (pucker, funnel, lower lip down) push the lip line over them.
+    near |= near_outline(ref, list(range(48, 60)), 0.045, width_of=outline_tmp) - set(range(48, 68))
     warp_skin = [i for i in skin if i not in near]
     groups = [np.array(skin), np.array(teeth)]
     mirror = mirror_map(ref, groups)
@@ -464,7 +474,7 @@ def ict134(model_path):
         "ict134", names, ref, skin=warp_skin, outline=outline, region_polys=regions, teeth_points=teeth,
         natural=natural, sets=sets, subsets=subsets, stable=stable, pose=pose, mirror=mirror,
         vertex_ids=vid, correspondences={"ibug68": {"indices": list(range(68))}}, notice=ICT_NOTICE,
-        collapsible_pairs=[(48, 60), (54, 64)])
+        collapsible_pairs=[(48, 60), (54, 64)], collapsible_sets=[range(48, 68)])
 
 
 def design_frame(xy):
@@ -571,7 +581,7 @@ def ibug68(model_path):
         "ibug68", names, ref, skin=list(range(len(names))), outline=outline, region_polys=regions,
         teeth_points=[], natural=natural, sets=sets, subsets=subsets, stable=stable, pose=pose, mirror=mirror,
         vertex_ids=vid, correspondences={"ibug68": {"indices": list(range(68))}}, notice=ICT_NOTICE,
-        derived=derived, collapsible_pairs=[(48, 60), (54, 64)])
+        derived=derived, collapsible_pairs=[(48, 60), (54, 64)], collapsible_sets=[range(48, 68)])
 
 
 # ---------------------------------------------------------------- mediapipe478
@@ -791,7 +801,8 @@ def mediapipe478(model_path, obj_path):
         "mediapipe478", names, ref, skin=list(range(n_mesh)), outline=outline, region_polys=regions,
         teeth_points=[], natural=natural, sets=sets, subsets=subsets, stable=stable, pose=pose, mirror=mirror,
         vertex_ids=None, correspondences={}, notice=MP_NOTICE,
-        extra_constraints=[e for loop in MP_LOOPS.values() for e in polygon_edges(loop)])
+        extra_constraints=[e for loop in MP_LOOPS.values() for e in polygon_edges(loop)],
+        collapsible_sets=[MP_LOOPS["lips_outer"] + MP_LOOPS["lips_inner"]])
 
 
 # ---------------------------------------------------------------- debug rendering
