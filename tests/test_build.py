@@ -388,3 +388,31 @@ def test_ibug68_examples_get_their_forehead(raw, tmp_path):
     s = read_subject(out, load_textures=False)
     assert s.layout.name == "ibug68" and s.standard.shape == (80, 2)
     assert main(["validate", str(out)]) == 0
+
+
+def test_mediapipe478_subject(tmp_path):
+    """A 478-point MediaPipe example set builds, validates and round-trips (no teeth points in the layout)."""
+    layout = load_layout("mediapipe478")
+    rng = np.random.default_rng(11)
+    ref = layout.reference * (SIZE[0] / 600.0)
+    base = _texture(SIZE)
+    ex = tmp_path / "mp"
+    ex.mkdir()
+    for i in range(4):
+        d = np.zeros_like(ref)
+        if i:
+            for _ in range(3):
+                k = rng.normal(0, 1, 2) / 40.0
+                d += rng.normal(0, 1.0, 2) * np.sin(ref @ k + rng.uniform(0, 6.3))[:, None]
+        p = ref + d
+        img, cov = warp_image(base, layout.with_margin(ref), layout.with_margin(p), layout.triangles, SIZE)
+        img[~cov] = base[~cov]
+        name = "neutral" if i == 0 else f"ex{i}"
+        write_image(ex / f"{name}.png", img)
+        np.save(ex / f"{name}.npy", p)  # .npy points: the layout comes from --layout
+    out = tmp_path / "mps" / "subject.usda"
+    assert main(["build", str(ex), "--layout", "mediapipe478", "--out", str(out)]) == 0
+    s = read_subject(out)
+    assert s.layout.n == 478 and len(s.layout.regions) == 14
+    assert regions.region_masks_consistent(s.mask, s.blend_weight, s.blend_a, s.blend_b, s.layout) == []
+    assert main(["validate", str(out)]) == 0
