@@ -441,3 +441,26 @@ def test_cli_warns_when_not_on_loopback_and_reports_bind_errors(small_subject, t
     with pytest.raises(SystemExit) as exc:
         main(["edit", str(small_subject), "--port", "70000"])
     assert exc.value.code == 2
+
+
+def test_affine_propagation_equals_motion_propagation(engine):
+    from usdexpr.core.propagation import MotionPropagation
+    from usdexpr.editor.propagation_map import AffinePropagation
+    from usdexpr.editor.session import held_points
+
+    subject = engine.subject
+    mp = MotionPropagation(subject.layout, subject.bases)
+    ap = AffinePropagation(mp, engine.max_iter, engine.tol, cache_size=2)
+    rng = np.random.default_rng(7)
+    iterations = set()
+    for T in ([48], [48, 54], [8, 30, 51, 62], sorted([48] + held_points(subject.layout, 48))):
+        T = np.array(T)
+        for _ in range(3):
+            dv = rng.normal(0.0, 3.0, (len(T), 2))
+            ref = mp.run(T, dv, max_iter=engine.max_iter, tol=engine.tol)
+            iterations.add(ref.converged)
+            got = ap.run(T, dv)
+            assert np.abs(got - ref.disp).max() < 1e-9
+            assert np.array_equal(got[T], dv)
+    assert iterations == {True, False}, "both stop rules (tol, max_iter) should be exercised"
+    assert len(ap._cache) == 2

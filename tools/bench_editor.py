@@ -12,6 +12,7 @@ Every drag position differs, so the per-session frame cache never answers.
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -47,14 +48,18 @@ def main(argv=None):
         path = p0 + scale * np.stack([-np.sin(np.pi * s) * (1 + 0.3 * s), np.sin(2 * np.pi * s) * 0.6 + s * 0.1], 1)
         for warm in path[:3] + 0.0123:  # warm-up (imports, first allocations)
             client.post("/api/drag", json={"sid": sid, "index": args.point, "x": warm[0], "y": warm[1]})
-        times, sizes = [], []
+        times, cpu, sizes = [], [], []
+        load0 = os.getloadavg()[0]
         for x, y in path:
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             r = client.post("/api/drag", json={"sid": sid, "index": args.point, "x": float(x), "y": float(y)})
             times.append(time.perf_counter() - t)
+            cpu.append(time.process_time() - c)
             assert r.status_code == 200, r.json
             sizes.append(len(r.data))
         times = 1e3 * np.array(times)
+        cpu = 1e3 * np.array(cpu)
+        load1 = os.getloadavg()[0]
 
         # stage breakdown of one request, repeated
         state = client.application.extensions["usdexpr_editor"]["store"].get(sid)
@@ -81,6 +86,8 @@ def main(argv=None):
         "subject": args.subject, "size": [w, h], "steps": args.steps, "jpeg_quality": JPEG_QUALITY,
         "drag_ms": {"p50": float(np.percentile(times, 50)), "p95": float(np.percentile(times, 95)),
                     "max": float(times.max()), "mean": float(times.mean())},
+        "drag_cpu_ms": {"p50": float(np.percentile(cpu, 50)), "p95": float(np.percentile(cpu, 95))},
+        "load_average": [load0, load1], "cpus": os.cpu_count(),
         "stage_ms_median": {"propagation": 1e3 * float(np.median(tin)), "synthesis": 1e3 * float(np.median(tre)),
                             "jpeg": 1e3 * float(np.median(tjp))},
         "response_kb_median": float(np.median(sizes)) / 1024,
@@ -88,7 +95,10 @@ def main(argv=None):
     }
     d = res["drag_ms"]
     print(f"editor drag latency at {w}x{h}, {args.steps} drag events, JPEG q{JPEG_QUALITY}: "
-          f"p50 {d['p50']:.1f} ms, p95 {d['p95']:.1f} ms, max {d['max']:.1f} ms")
+          f"p50 {d['p50']:.1f} ms, p95 {d['p95']:.1f} ms, max {d['max']:.1f} ms (wall)")
+    c = res["drag_cpu_ms"]
+    print(f"  process CPU time per drag: p50 {c['p50']:.1f} ms, p95 {c['p95']:.1f} ms; "
+          f"load average {load0:.1f} -> {load1:.1f} on {os.cpu_count()} CPUs")
     st = res["stage_ms_median"]
     print(f"  median stages: propagation {st['propagation']:.1f} ms, synthesis {st['synthesis']:.1f} ms, "
           f"jpeg {st['jpeg']:.1f} ms; response {res['response_kb_median']:.0f} kB")

@@ -131,6 +131,7 @@ class SubjectEngine(EditorEngine):
         from .. import tolerances
         from ..core.propagation import MotionPropagation
         from ..core.synthesis import Synthesizer
+        from .propagation_map import AffinePropagation
 
         self.subject = subject
         self.layout = subject.layout
@@ -143,7 +144,8 @@ class SubjectEngine(EditorEngine):
         self.max_iter = tolerances.PROPAGATION_MAX_ITER if max_iter is None else max_iter
         self.tol = tolerances.PROPAGATION_TOL if tol is None else tol
         self._synth = Synthesizer(subject)
-        self._propagation = MotionPropagation(subject.layout, subject.bases)
+        self._propagation = AffinePropagation(MotionPropagation(subject.layout, subject.bases),
+                                              self.max_iter, self.tol)
         self._lock = threading.Lock()
 
     def infer(self, known_idx, known_points):
@@ -152,15 +154,16 @@ class SubjectEngine(EditorEngine):
         Displacements are measured from the subject's neutral example, with
         no similarity removal: the editor never moves the head, and a
         similarity fitted to two or three known points would turn a mouth
-        drag into a head roll.
+        drag into a head roll. Evaluated through
+        :class:`~usdexpr.editor.propagation_map.AffinePropagation` (equal to
+        ``MotionPropagation.run`` up to rounding, a few ms per drag event).
         """
         idx = np.asarray(known_idx, dtype=np.int64)
         known = np.asarray(known_points, dtype=np.float64).reshape(len(idx), 2)
         if len(idx) == 0:
             return self.neutral_points.copy()
         ref = self.neutral_points
-        res = self._propagation.run(idx, known - ref[idx], max_iter=self.max_iter, tol=self.tol)
-        pts = ref + np.asarray(res.disp, dtype=np.float64)
+        pts = ref + self._propagation.run(idx, known - ref[idx])
         pts[idx] = known
         w, h = self.size
         return np.clip(pts, [-w, -h], [2 * w, 2 * h])
