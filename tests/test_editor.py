@@ -464,3 +464,30 @@ def test_affine_propagation_equals_motion_propagation(engine):
             assert np.array_equal(got[T], dv)
     assert iterations == {True, False}, "both stop rules (tol, max_iter) should be exercised"
     assert len(ap._cache) == 2
+
+
+def test_keys_play_back_with_usdexpr_render(client, engine, tmp_path):
+    from usdexpr.cli.main import main
+    from usdexpr.io.images import read_image
+    from usdexpr.io.shot import read_shot
+
+    sid = new_session(client)
+    post(client, "key", sid, time=1)
+    post(client, "release", sid, **corner_target(engine, dx=-6.0, dy=5.0))
+    post(client, "key", sid, time=3, shot="take_2")
+    post(client, "key", sid, time=1, shot="take_2")
+    shot = read_shot(tmp_path / "out" / "take_2.usda")
+    assert shot["frames"].tolist() == [1, 3]
+    assert shot["texture_paths"] == ["textures_take_2/face.0001.png", "textures_take_2/face.0003.png"]
+    assert np.allclose(shot["points"][0], shot["points"][1], atol=1e-3)  # keyed twice at the same geometry
+    assert rc_render(main, tmp_path / "out" / "shot.usda", tmp_path / "frames") == 0
+    assert rc_render(main, tmp_path / "out" / "take_2.usda", tmp_path / "frames2") == 0
+    f1 = read_image(tmp_path / "frames" / "shot.0001.png")
+    g1 = read_image(tmp_path / "frames2" / "take_2.0001.png")
+    g3 = read_image(tmp_path / "frames2" / "take_2.0003.png")
+    assert np.array_equal(g1, g3)  # the same expression keyed twice renders the same
+    assert np.abs(f1 - g1).mean() > 1e-3  # neutral vs edited
+
+
+def rc_render(main, stage, out):
+    return main(["render", str(stage), "--out", str(out)])
