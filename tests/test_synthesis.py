@@ -163,6 +163,7 @@ def test_labels_and_bad_points(teeth_subject):
     syn = Synthesizer(teeth_subject)
     res = syn.synthesize(GRID, labels=True)
     np.testing.assert_array_equal(res.labels, teeth_subject.mask)
+    np.testing.assert_array_equal(syn.labels(GRID), teeth_subject.mask)
     with pytest.raises(InputError):
         syn.synthesize(GRID[:5])
     bad = GRID.copy()

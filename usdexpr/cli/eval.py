@@ -151,7 +151,7 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all"):
     names = [r.name for r in lay.regions]
     per = {m: [] for m in METHODS}
     regions = {m: {n: {"sse": [], "count": [], "ssim": []} for n in names} for m in METHODS}
-    roundtrip, times = [], []
+    roundtrip, times = [], {m: [] for m in METHODS}
     keep = set(np.linspace(0, len(frames) - 1, min(sheet_frames, len(frames))).round().astype(int).tolist()) \
         if sheet_frames > 0 else set()
     sheet = []
@@ -160,18 +160,17 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all"):
         face = face_mask(lay, pts, subject.size)
         box = crop_box(face, pad=8)
         images = {}
-        labels = None
         for m in METHODS:
             t0 = time.perf_counter()
-            res = syn.synthesize(pts, method=m, labels=(m == "usdexpr"))
-            if m == "usdexpr":
-                times.append(time.perf_counter() - t0)
-                labels = res.labels
+            res = syn.synthesize(pts, method=m)
+            times[m].append(time.perf_counter() - t0)
             images[m] = res.image
+        labels = syn.labels(pts)
         for m in METHODS:
             img = images[m]
             smap = ssim_on(img, gt, box)
-            per[m].append({"name": name, "psnr": masked_psnr(img, gt, face), "ssim": masked_mean(smap, face, box)})
+            entry = {"name": name, "psnr": masked_psnr(img, gt, face), "ssim": masked_mean(smap, face, box),
+                     "seconds": times[m][-1], "regions": {}}
             for k, n in enumerate(names):
                 rm = face & (labels == k + 1)
                 if rm.any():
@@ -179,6 +178,9 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all"):
                     regions[m][n]["sse"].append(float((d ** 2).sum()))
                     regions[m][n]["count"].append(d.size)
                     regions[m][n]["ssim"].append(masked_mean(smap, rm, box))
+                    entry["regions"][n] = {"psnr": masked_psnr(img, gt, rm), "ssim": regions[m][n]["ssim"][-1],
+                                           "pixels": int(rm.sum())}
+            per[m].append(entry)
         # misalignment: the ground truth aligned to the standard shape and warped back
         aligned = to_std.apply(gt, lay.with_margin(pts))[0].reshape(-1, 3)
         base = syn.base.copy()
@@ -203,6 +205,7 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all"):
             "regions": {n: {"psnr": _pooled_psnr(regions[m][n]["sse"], regions[m][n]["count"]),
                             "ssim": mean(regions[m][n]["ssim"]), "frames": len(regions[m][n]["count"])}
                         for n in names},
+            "seconds_per_frame": float(np.mean(times[m])),
             "per_frame": per[m],
         }
     mse_rt = np.mean([10 ** (-p / 10) for p in roundtrip])
@@ -210,7 +213,7 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all"):
     summary = {
         "frames": len(frames),
         "methods": methods,
-        "seconds_per_frame": float(np.mean(times)),
+        "seconds_per_frame": float(np.mean(times["usdexpr"])),
         "teeth_from": teeth_from,
         "misalignment": {
             "roundtrip_psnr": mean(roundtrip),

@@ -327,6 +327,27 @@ class Synthesizer:
             lab = lab.reshape(h, w)
         return out.reshape(h, w, 3), warp.covered, lab
 
+    def labels(self, points):
+        """Region id of each pixel of the geometry ``points`` (the standard-image mask carried by the warp).
+
+        Parameters
+        ----------
+        points : (n, 2) float64
+
+        Returns
+        -------
+        (H, W) int16
+            1-based region ids, 0 outside every region.
+        """
+        w, h = self.width, self.height
+        warp = Warp(self.layout.with_margin(self.check_points(points)), self.triangles, (w, h))
+        pos = warp.positions(self.std_m)
+        col = np.clip(np.floor(pos[:, 0]).astype(np.int64), 0, w - 1)
+        row = np.clip(np.floor(pos[:, 1]).astype(np.int64), 0, h - 1)
+        lab = np.zeros(h * w, dtype=np.int16)
+        lab[warp.flat] = self.mask.reshape(-1)[row * w + col]
+        return lab.reshape(h, w)
+
     def check_points(self, points):
         """``(n, 2) float64`` finite input points, or an :class:`InputError`."""
         pts = np.asarray(points, dtype=np.float64)
