@@ -68,3 +68,12 @@ COMPARE_MAX_FLIP = 0.05
 #: between examples that coincide on the region's points (ties), far below
 #: any real difference in the fit.
 MESH_TIE_BREAK = 1e-3
+
+#: QP weights below this (problem normalised to unit spread) are treated as
+#: zero before the exact re-solve on the support: quadprog's dual method
+#: leaves ~1e-11 on examples that belong to the active set (core/qp.py).
+QP_ACTIVE_WEIGHT = 1e-9
+
+#: A non-support example whose KKT multiplier is below minus this still
+#: improves eq. 2 and is added back to the support (core/qp.py).
+QP_DUAL_SLACK = 1e-12

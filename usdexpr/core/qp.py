@@ -32,14 +32,8 @@ import quadprog
 from .. import tolerances
 from ..errors import SolverError
 
-#: Weights quadprog returns below this (in a problem normalised to unit
-#: spread) are taken as zero: its dual method leaves ~1e-11 on examples of
-#: the active set; the exact re-solve decides.
-_ACTIVE = 1e-9
-
-#: A non-support example whose KKT multiplier is below -_DUAL_SLACK improves
-#: the objective and is added back to the support.
-_DUAL_SLACK = 1e-12
+_ACTIVE = tolerances.QP_ACTIVE_WEIGHT
+_DUAL_SLACK = tolerances.QP_DUAL_SLACK
 
 __all__ = ["convex_weights", "kkt_residuals", "ConvexProjector", "RegionSolver", "region_weights"]
 
