@@ -159,7 +159,7 @@ def test_upload_checks_points_and_writes_nothing(client, engine, tmp_path):
     r = upload("../../good.json", json.dumps({"layout": engine.layout.name, "points": good}))
     assert r.status_code == 200, r.json
     assert np.array_equal(r.json["points"], quantize_points(good))
-    assert not (tmp_path / "out").exists()
+    assert [p for p in (tmp_path / "out").rglob("*")] == []  # the temporary upload files are gone
 
 
 # -- state ---------------------------------------------------------------------------

@@ -102,7 +102,8 @@ def main(argv=None):
     st = res["stage_ms_median"]
     print(f"  median stages: propagation {st['propagation']:.1f} ms, synthesis {st['synthesis']:.1f} ms, "
           f"jpeg {st['jpeg']:.1f} ms; response {res['response_kb_median']:.0f} kB")
-    print(f"  release + {frames - 1 if frames else 0} transition frames: {release_ms:.0f} ms; subject load {load_s:.1f} s")
+    print(f"  release + {frames - 1 if frames else 0} transition frames: {release_ms:.0f} ms; "
+          f"subject load {load_s:.1f} s")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=2)

@@ -8,12 +8,17 @@ the exact 8-bit PNG of the current expression.
 Safety: the only files read are the page's three assets, the subject (loaded
 before the app is made) and points files the client uploads or names inside
 the ``out`` folder; the only files written are inside ``out``, under names
-matching :data:`NAME_RE`. Bad requests get a 4xx JSON error.
+matching :data:`NAME_RE` (plus a hidden temporary copy of an upload while it
+is parsed). Requests must be JSON (so a foreign web page cannot post them
+without a CORS preflight, which is refused), carry a valid session id, and,
+when serving loopback, a loopback ``Host`` (DNS rebinding). Bad requests get a
+4xx JSON error and change nothing.
 """
 
 import base64
 import io
 import json
+import os
 import re
 import tempfile
 import time
@@ -330,13 +335,18 @@ def create_app(engine, out_dir, max_sessions=8, loopback_only=True, subject_name
         except (ValueError, TypeError):
             raise RequestError("'data' must be the file's bytes in base64") from None
         label = Path(filename).name
-        with tempfile.TemporaryDirectory(prefix="usdexpr-edit-") as tmp:
-            path = Path(tmp) / ("upload" + Path(filename).suffix.lower())
-            path.write_bytes(raw)
-            try:
-                pts = load_points_file(path, label)
-            except UsdExprError as exc:
-                raise RequestError(str(exc).replace(str(path), label)) from None
+        # parsed by usdexpr.io.points from a private temporary file inside the output folder
+        # (nothing outside --out is touched), removed right after
+        out_dir.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".upload-", suffix=Path(filename).suffix.lower(), dir=out_dir)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(raw)
+            pts = load_points_file(Path(tmp), label)
+        except UsdExprError as exc:
+            raise RequestError(str(exc).replace(str(tmp), label)) from None
+        finally:
+            os.unlink(tmp)
         with state.lock:
             state.commit(pts)
             return jsonify(state_json(state, frames=state.transition_frames()))
