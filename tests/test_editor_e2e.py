@@ -96,6 +96,14 @@ def test_drag_undo_save_reopen_in_a_browser(server, browser):
     pts0 = np.array(page.evaluate("editor.points"))
     assert np.allclose(pts0, engine.neutral_points)
 
+    # shift-click pins a point (drawn pinned, known to the server), shift-click again unpins
+    for expect in (True, False):
+        version = page.evaluate("document.body.dataset.version")
+        page.locator("#pt-30").click(modifiers=["Shift"])
+        wait_idle_after(page, version)
+        assert ("pinned" in (page.get_attribute("#pt-30", "class") or "")) is expect
+        assert page.evaluate("[...editor.pinned]") == ([30] if expect else [])
+
     # drag the mouth corner: outwards and down by (-5, +4) image pixels
     box = page.locator(f"#pt-{MOUTH_CORNER}").bounding_box()
     img_box = page.locator("#image").bounding_box()
