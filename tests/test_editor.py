@@ -417,12 +417,27 @@ def test_cli_serves_the_subject_and_warns_off_loopback(small_subject, tmp_path):
             if " at http://" in line:
                 url = line.split(" at ", 1)[1].split(" ", 1)[0]
         assert url, "the editor did not report its URL"
+        import urllib.error
         import urllib.request
 
         with urllib.request.urlopen(url + "api/subject", timeout=10) as resp:
             info = json.load(resp)
         assert info["layout"] == "ict134"
         assert len(info["point_names"]) == len(info["neutral"]) == 134
+
+        def status(path, data):
+            req = urllib.request.Request(url + path, data=data, method="POST",
+                                         headers={"Content-Type": "application/json"})
+            try:
+                with urllib.request.urlopen(req, timeout=10) as resp:
+                    return resp.status
+            except urllib.error.HTTPError as exc:
+                return exc.code
+
+        # over real HTTP: oversized and malformed bodies are refused, the server keeps serving
+        assert status("api/drag", b"x" * (3 * MAX_CONTENT_LENGTH)) == 413
+        assert status("api/drag", b"{bad json") == 400
+        assert status("api/session", b"{}") == 200
     finally:
         proc.terminate()
         proc.wait(timeout=10)

@@ -177,6 +177,7 @@ function onPointerMove(ev) {
   const [x, y] = imageCoords(ev);
   if (!drag.moved && Math.hypot(x - drag.start[0], y - drag.start[1]) < 0.5) return;
   drag.moved = true;
+  drag.last = [x, y];
   ed.points[drag.index] = [x, y];
   drawHandles();
   pending = {index: drag.index, x: x, y: y};
@@ -216,7 +217,7 @@ async function pump() {
       const r = await api("drag", req);
       if (drag || releaseWanted) {
         showFrame(r);
-        if (drag) drawHandles();
+        if (drag && drag.last) { ed.points[drag.index] = drag.last; drawHandles(); }  // the handle follows the cursor
       }
       ed.lastDragMs = performance.now() - t0;
       status("drag: " + ed.lastDragMs.toFixed(0) + " ms round trip (server " + r.server_ms + " ms)");
