@@ -81,9 +81,9 @@ def vertex_normals(positions, vfaces, n_vertices):
     p = positions.astype(np.float64)
     a, b, c = p[vfaces[:, 0]], p[vfaces[:, 1]], p[vfaces[:, 2]]
     fn = np.cross(b - a, c - a)
-    n = np.zeros((n_vertices, 3))
-    for k in range(3):
-        np.add.at(n, vfaces[:, k], fn)
+    idx = vfaces.ravel()
+    rep = np.repeat(fn, 3, axis=0)
+    n = np.stack([np.bincount(idx, weights=rep[:, j], minlength=n_vertices) for j in range(3)], axis=1)
     norm = np.linalg.norm(n, axis=1, keepdims=True)
     return (n / np.maximum(norm, 1e-12)).astype(np.float32)
 
@@ -130,25 +130,33 @@ def raster_uv(st, faces, size):
     bary = np.zeros((size, size, 3), dtype=np.float32)
     p = st.astype(np.float64) * size - 0.5  # texel-centre coordinates
     a, b, c = p[faces[:, 0]], p[faces[:, 1]], p[faces[:, 2]]
-    lo = np.floor(np.minimum(np.minimum(a, b), c)).astype(np.int64)
-    hi = np.ceil(np.maximum(np.maximum(a, b), c)).astype(np.int64)
-    lo = np.clip(lo, 0, size - 1)
-    hi = np.clip(hi, 0, size - 1)
+    lo = np.clip(np.floor(np.minimum(np.minimum(a, b), c)).astype(np.int64), 0, size - 1)
+    hi = np.clip(np.ceil(np.maximum(np.maximum(a, b), c)).astype(np.int64), 0, size - 1)
     det = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
-    for i in np.flatnonzero(np.abs(det) > 1e-12):
-        xs = np.arange(lo[i, 0], hi[i, 0] + 1)
-        ys = np.arange(lo[i, 1], hi[i, 1] + 1)
-        gx, gy = np.meshgrid(xs, ys)
-        dx, dy = gx - a[i, 0], gy - a[i, 1]
-        l1 = (dx * (c[i, 1] - a[i, 1]) - (c[i, 0] - a[i, 0]) * dy) / det[i]
-        l2 = ((b[i, 0] - a[i, 0]) * dy - dx * (b[i, 1] - a[i, 1])) / det[i]
+    valid = np.abs(det) > 1e-12
+    dims = hi - lo + 1
+    # Triangles grouped by bounding-box size, each group rasterised at once; later triangles win.
+    keys = dims[:, 0] * (size + 1) + dims[:, 1]
+    for key in np.unique(keys[valid]):
+        ids = np.flatnonzero(valid & (keys == key))
+        bw, bh = int(key // (size + 1)), int(key % (size + 1))
+        oy, ox = np.mgrid[0:bh, 0:bw]
+        gx = lo[ids, 0, None, None] + ox[None]
+        gy = lo[ids, 1, None, None] + oy[None]
+        dx, dy = gx - a[ids, 0, None, None], gy - a[ids, 1, None, None]
+        cx, cy = (c[ids] - a[ids])[:, 0, None, None], (c[ids] - a[ids])[:, 1, None, None]
+        bx, by = (b[ids] - a[ids])[:, 0, None, None], (b[ids] - a[ids])[:, 1, None, None]
+        dd = det[ids, None, None]
+        l1 = (dx * cy - cx * dy) / dd
+        l2 = (bx * dy - dx * by) / dd
         l0 = 1.0 - l1 - l2
-        inside = (l0 >= -1e-9) & (l1 >= -1e-9) & (l2 >= -1e-9)
-        if not inside.any():
-            continue
-        yy, xx = gy[inside], gx[inside]
-        tri[yy, xx] = i
-        bary[yy, xx] = np.stack([l0[inside], l1[inside], l2[inside]], axis=1)
+        inside = (l0 >= -1e-9) & (l1 >= -1e-9) & (l2 >= -1e-9) & (gx < size) & (gy < size)
+        n_i, yy, xx = np.nonzero(inside)
+        order = np.argsort(ids[n_i], kind="stable")
+        n_i, yy, xx = n_i[order], yy[order], xx[order]
+        ty, tx = gy[n_i, yy, xx], gx[n_i, yy, xx]
+        tri[ty, tx] = ids[n_i]
+        bary[ty, tx] = np.stack([l0[n_i, yy, xx], l1[n_i, yy, xx], l2[n_i, yy, xx]], axis=1)
     return UVRaster(size, tri, bary)
 
 

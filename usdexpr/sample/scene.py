@@ -19,9 +19,9 @@ BACKDROP = (0.46, 0.50, 0.54)
 
 #: Flat materials: name -> (sRGB base colour, roughness).
 FLAT = {
-    "mouth_socket": ((0.30, 0.08, 0.08), 0.7),
+    "mouth_socket": ((0.16, 0.04, 0.04), 0.7),
     "eye_sockets": ((0.20, 0.10, 0.09), 0.8),
-    "gums": ((0.78, 0.36, 0.38), 0.45),
+    "gums": ((0.58, 0.22, 0.24), 0.45),
     "teeth": ((0.93, 0.90, 0.82), 0.35),
 }
 
@@ -118,29 +118,34 @@ class FaceRenderer:
     def _texture(self, img, srgb=True):
         arr = np.clip(np.rint(np.asarray(img) * 255), 0, 255).astype(np.uint8)
         sampler = self.pr.Sampler(magFilter=0x2601, minFilter=0x2703)  # LINEAR, LINEAR_MIPMAP_LINEAR
-        return self.pr.Texture(source=arr, source_channels="RGB", sampler=sampler)
+        return self.pr.Texture(source=arr, source_channels="R" if arr.ndim == 2 else "RGB", sampler=sampler)
 
-    def render(self, positions, normal_map, pose=None):
+    def render(self, positions, normal_map, pose=None, occlusion=None):
         """Render one frame.
 
         Parameters
         ----------
         positions : (V, 3) float32   all model vertices (cm)
         normal_map : (size, size, 3) float32 tangent-space normals encoded in [0, 1], for the skin
+        occlusion : (size, size) float32 in [0, 1] or None   skin cavity term (multiplies the shading)
         pose : (4, 4) or None        head-to-world rigid transform
 
         Returns
         -------
-        (H, W, 3) uint8
+        color : (H, W, 3) uint8
+        depth : (H, W) float32   camera distance along the view axis (0 = background)
         """
         pr = self.pr
         normals = vertex_normals(positions, np.concatenate(
             [self.groups[g].vfaces for g in ("skin", "head")]), len(positions))
         other = {g: vertex_normals(positions, self.groups[g].vfaces, len(positions))
                  for g in self.groups if g not in ("skin", "head")}
+        occ = None
+        if occlusion is not None:
+            occ = self._texture(occlusion)
         skin_mat = pr.MetallicRoughnessMaterial(
             baseColorTexture=self.textures["skin"], normalTexture=self._texture(normal_map, srgb=False),
-            metallicFactor=0.0, roughnessFactor=0.55)
+            occlusionTexture=occ, metallicFactor=0.0, roughnessFactor=0.55)
         prims = []
         for name, g in self.groups.items():
             n = normals if name in ("skin", "head") else other[name]
@@ -152,8 +157,14 @@ class FaceRenderer:
         if self._node is not None:
             self.scene.remove_node(self._node)
         self._node = self.scene.add(pr.Mesh(prims), pose=np.eye(4) if pose is None else pose)
-        color, _ = self.renderer.render(self.scene)
-        return color
+        color, depth = self.renderer.render(self.scene)
+        return color, depth
+
+    def set_textures(self, textures):
+        """Replace the albedo textures (another identity); the scene and GL context are kept."""
+        self.textures = {k: self._texture(v) for k, v in textures.items()}
+        self.materials["head"].baseColorTexture = self.textures["head"]
+        self.materials["eyes"].baseColorTexture = self.textures["eyes"]
 
     def close(self):
         self.renderer.close()

@@ -44,20 +44,30 @@ def _smoothstep(e0, e1, x):
     return t * t * (3 - 2 * t)
 
 
-def _polyline_distance(p, line):
-    """Distance of points p (..., 2) to a polyline (k, 2), and the arc parameter in [0, 1] of the nearest point."""
+def _polyline_distance(p, line, reach=3.0):
+    """Distance of points p (..., 2) to a polyline (k, 2), and the arc parameter in [0, 1] of the nearest point.
+
+    Only points within ``reach`` of the polyline's bounding box are computed; the others get inf.
+    """
     best = np.full(p.shape[:-1], np.inf)
     arc = np.zeros(p.shape[:-1])
+    lo, hi = line.min(axis=0) - reach, line.max(axis=0) + reach
+    near = np.all((p >= lo) & (p <= hi), axis=-1)
+    q = p[near]
+    qbest = np.full(len(q), np.inf)
+    qarc = np.zeros(len(q))
     seg_len = np.linalg.norm(np.diff(line, axis=0), axis=1)
     cum = np.concatenate([[0], np.cumsum(seg_len)]) / max(seg_len.sum(), 1e-9)
     for i in range(len(line) - 1):
         a, b = line[i], line[i + 1]
         ab = b - a
-        t = np.clip(((p - a) @ ab) / max(ab @ ab, 1e-12), 0, 1)
-        d = np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
-        closer = d < best
-        best = np.where(closer, d, best)
-        arc = np.where(closer, cum[i] + t * (cum[i + 1] - cum[i]), arc)
+        t = np.clip(((q - a) @ ab) / max(ab @ ab, 1e-12), 0, 1)
+        d = np.linalg.norm(q - (a + t[:, None] * ab), axis=-1)
+        closer = d < qbest
+        qbest = np.where(closer, d, qbest)
+        qarc = np.where(closer, cum[i] + t * (cum[i + 1] - cum[i]), qarc)
+    best[near] = qbest
+    arc[near] = qarc
     return best, arc
 
 
@@ -150,7 +160,7 @@ def skin_albedo(pos, covered, lm, look, rng, size):
     alpha = _smoothstep(-0.05, 0.08, sd) * lip_z
     img = _mix(img, lip_col[None, None] * (1 + 0.06 * lines[..., None]), alpha)
     # Hairline and scalp: hair above a line that runs down the sides and back of the head.
-    hairline_front = lm[19:25, 1].max() + 3.6 + 0.02 * xy[..., 0] ** 2
+    hairline_front = lm[19:25, 1].max() + 5.9 + 0.02 * xy[..., 0] ** 2
     hl = 4.2 + (hairline_front - 4.2) * _smoothstep(-1.0, 6.0, z)
     strands = band_noise(rng, size, 2.0, 0.0, length_ratio=8.0)
     hair_a = _smoothstep(hl, hl + 0.5, xy[..., 1])
