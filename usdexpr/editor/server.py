@@ -28,7 +28,7 @@ import numpy as np
 from flask import Flask, Response, abort, jsonify, request
 
 from ..errors import InputError, UsdExprError
-from .session import TRANSITION_FRAMES, SessionStore
+from .session import TRANSITION_FRAMES, SessionStore, to_uint8
 
 STATIC_DIR = Path(__file__).parent / "static"
 
@@ -63,20 +63,20 @@ class RequestError(Exception):
 
 
 def encode_jpeg(image, quality=JPEG_QUALITY):
-    """JPEG bytes of a [0, 1] float image, (H, W, 3)."""
+    """JPEG bytes of an (H, W, 3) image: uint8, or [0, 1] float."""
     from PIL import Image
 
-    data = np.clip(np.rint(np.clip(image, 0.0, 1.0) * 255.0), 0, 255).astype(np.uint8)
+    data = image if image.dtype == np.uint8 else to_uint8(image)
     buf = io.BytesIO()
     Image.fromarray(data, "RGB").save(buf, "JPEG", quality=quality)
     return buf.getvalue()
 
 
 def encode_png(image):
-    """Exact 8-bit PNG bytes of a [0, 1] float image (rounding as ``write_image``)."""
+    """Exact 8-bit PNG bytes of an (H, W, 3) image: uint8, or [0, 1] float (rounded as ``write_image``)."""
     from PIL import Image
 
-    data = np.clip(np.rint(np.clip(image, 0.0, 1.0) * 255.0), 0, 255).astype(np.uint8)
+    data = image if image.dtype == np.uint8 else to_uint8(image)
     buf = io.BytesIO()
     Image.fromarray(data, "RGB").save(buf, "PNG", compress_level=1)
     return buf.getvalue()
@@ -204,11 +204,10 @@ def create_app(engine, out_dir, max_sessions=8, loopback_only=True, subject_name
         return v
 
     def frame_json(state, points, image=True, **extra):
-        frame = state.render(points)
-        out = {"points": np.asarray(frame.points).tolist(),
-               "weights": {k: v.tolist() for k, v in frame.weights.items()}}
+        _, weights = state.render_u8(points)
+        out = {"points": np.asarray(points).tolist(), "weights": {k: v.tolist() for k, v in weights.items()}}
         if image:
-            out["image"] = "data:image/jpeg;base64," + base64.b64encode(encode_jpeg(frame.image)).decode("ascii")
+            out["image"] = "data:image/jpeg;base64," + base64.b64encode(state.jpeg(points, encode_jpeg)).decode("ascii")
         out.update(extra)
         return out
 
@@ -406,8 +405,8 @@ def create_app(engine, out_dir, max_sessions=8, loopback_only=True, subject_name
         if state is None:
             raise RequestError("unknown or expired session", 404)
         with state.lock:
-            frame = state.render(state.points)
-        return Response(encode_png(frame.image), mimetype="image/png")
+            u8, _ = state.render_u8(state.points)
+        return Response(encode_png(u8), mimetype="image/png")
 
     return app
 

@@ -13,13 +13,13 @@ from collections import OrderedDict
 import numpy as np
 
 from ..errors import InputError
-from .engine import quantize_points
+from .engine import Frame, quantize_points
 
 #: History entries kept per session (older ones are dropped from undo).
 MAX_HISTORY = 200
 
-#: Rendered frames cached per session (undo/redo and transitions hit it).
-FRAME_CACHE = 16
+#: Rendered frames cached per session (undo/redo and transitions hit it); 8-bit, ~1.5 MB at 600x800.
+FRAME_CACHE = 12
 
 #: Intermediate frames of the smooth transition after a release (sec. 13).
 TRANSITION_FRAMES = 6
@@ -186,18 +186,45 @@ class EditorState:
         return quantize_points((1.0 - t) * a + t * b)
 
     # -- rendering ------------------------------------------------------
-    def render(self, points):
-        """The engine's frame for ``points``, cached by the exact geometry."""
+    def _entry(self, points):
         key = np.ascontiguousarray(points, dtype=np.float64).tobytes()
-        frame = self._cache.get(key)
-        if frame is None:
+        entry = self._cache.get(key)
+        if entry is None:
             frame = self.engine.render(points)
-            self._cache[key] = frame
+            entry = {"points": np.asarray(frame.points), "u8": to_uint8(frame.image), "weights": frame.weights,
+                     "jpeg": None}
+            self._cache[key] = entry
             if len(self._cache) > FRAME_CACHE:
                 self._cache.popitem(last=False)
         else:
             self._cache.move_to_end(key)
-        return frame
+        return entry
+
+    def render_u8(self, points):
+        """``(image (H, W, 3) uint8, weights)`` of the expression at ``points``, cached by the exact geometry.
+
+        The 8-bit image is what every output (PNG, JPEG, texture) is made of:
+        ``write_image`` rounds a float image to exactly these values.
+        """
+        e = self._entry(points)
+        return e["u8"], e["weights"]
+
+    def render(self, points):
+        """The :class:`~usdexpr.editor.engine.Frame` of ``points`` (image: the 8-bit values as float32)."""
+        e = self._entry(points)
+        return Frame(points=e["points"], image=e["u8"].astype(np.float32) / np.float32(255.0), weights=e["weights"])
+
+    def jpeg(self, points, encode):
+        """JPEG bytes of the expression at ``points``: ``encode(uint8 image)``, cached with the frame."""
+        e = self._entry(points)
+        if e["jpeg"] is None:
+            e["jpeg"] = encode(e["u8"])
+        return e["jpeg"]
+
+
+def to_uint8(image):
+    """8-bit values of a [0, 1] float image, rounded as :func:`usdexpr.io.images.write_image` does."""
+    return np.clip(np.rint(np.clip(image, 0.0, 1.0) * 255.0), 0, 255).astype(np.uint8)
 
 
 class SessionStore:
