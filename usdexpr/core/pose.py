@@ -219,9 +219,12 @@ def estimate_pose(points2d, model3d, intrinsics, init=None, max_drop=2):
     """Head pose of one frame from 2D points and their generic 3D model points.
 
     Robust to up to ``max_drop`` bad points: when the robust fit on all
-    points leaves some points beyond three robust scales, every subset that
-    leaves out one (then two) points is fitted and the pose that explains the
-    most points (then the smallest error) is refined on its inliers.
+    points leaves a point beyond three robust scales, every subset that leaves
+    out ``max_drop`` points is fitted (least trimmed squares: the pose whose
+    best-fitting ``k - max_drop`` points fit best wins), and the pose is
+    refined on the points it explains (within three robust sigmas of it, and
+    never fewer than those within two robust scales: a uniform misfit of the
+    generic model is not an outlier).
 
     Parameters
     ----------
@@ -274,7 +277,8 @@ def estimate_pose(points2d, model3d, intrinsics, init=None, max_drop=2):
                             "(degenerate points, or intrinsics that do not match the image)")
     x = x_all
     drop = min(max_drop, n - POSE_MIN_POINTS - 1)  # keep one point more than the minimum
-    if drop > 0 and errors(x_all).max() > scale_px:
+    e_all = errors(x_all)
+    if drop > 0 and e_all.max() > 2.0 * scale_px:
         # Least trimmed squares over every subset that leaves ``drop`` points out.
         h = n - drop
         best_cost = np.sort(errors(x_all) ** 2)[:h].sum()
@@ -287,7 +291,9 @@ def estimate_pose(points2d, model3d, intrinsics, init=None, max_drop=2):
                 cost = np.sort(errors(xs) ** 2)[:h].sum()
                 if cost < best_cost:
                     best_cost, x = cost, xs
-        thr = max(3.0 * np.sqrt(best_cost / h), scale_px)
+        # outliers: beyond three robust sigmas (dof-corrected: 2h residuals, 6 unknowns),
+        # never closer than two robust scales (generic-model mismatch is not an outlier)
+        thr = max(3.0 * np.sqrt(best_cost / max(2 * h - 6, 1)), 2.0 * scale_px)
         inl = errors(x) <= thr
         if inl.sum() >= POSE_MIN_POINTS:
             xr = _refine(x, p[inl], xn[inl], "linear", f_scale)
