@@ -159,3 +159,12 @@ def test_inspect_and_validate_understand_driver_stages(tmp_path, capsys):
     assert main(["inspect", str(tmp_path / "d.usda")]) == 0
     out = capsys.readouterr().out
     assert "driver stage" in out and "neutral: frame 1 (given)" in out
+
+
+def test_auto_neutral_skips_frames_with_lost_points(tmp_path):
+    lay, base = toy_layout()
+    seq = np.array([base + [f, 0.0] for f in range(6)])  # every frame is the neutral shape, moved
+    seq[[0, 1, 2], 5] = np.nan
+    write_sequence(tmp_path / "s.json", seq, layout="toy")
+    r = import_curves(tmp_path / "s.json", lay, tmp_path / "d.usda")
+    assert r["neutral_frame"] == 4  # the first frame with nothing interpolated (ties go to the earliest)

@@ -63,11 +63,14 @@ def self_mapping(sample, subject_path, subject, out, smooth):
     direct = []
     images = [read_image(sample / "heldout" / f"{n}.png") for n in names]
     masks = [face_mask(p, lay, subject.size) for p in gt]
+    nothing = []
     for p, img, m in zip(gt, images, masks):
         r = syn.synthesize(p).image
         direct.append((psnr(r[m], img[m]), psnr(r, img)))
+        nothing.append(psnr(subject.neutral_image[m], img[m]))
     res = {"expressions": names, "direct_face_db": float(np.mean([d[0] for d in direct])),
-           "direct_image_db": float(np.mean([d[1] for d in direct]))}
+           "direct_image_db": float(np.mean([d[1] for d in direct])),
+           "neutral_photo_face_db": float(np.mean(nothing))}
     for label, idx in (("all", np.arange(lay.n)), ("track40", np.asarray(lay.subsets["track40"]))):
         d = out / f"self_{label}"
         write_sequence(d / "seq.json", seq[:, idx], layout=lay.name, indices=idx, fps=24)
