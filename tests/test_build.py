@@ -165,7 +165,9 @@ def test_align_and_unwarp_reproduces_examples(raw, built):
         inner = regions.polygon_mask(e.points[layout.teeth_region().polygon], s.size)
         keep = face & cov & ~ndimage.binary_dilation(inner, iterations=2)
         worst = min(worst, _psnr(back, photo, keep))
-    assert worst > 33.0, worst
+    # measured: 58.8 dB worst on this smooth synthetic texture (the sample subject: 36-42 dB at 150x200,
+    # 40-45 dB at 600x800, where pore-scale detail loses more to the two bilinear resamplings)
+    assert worst > 50.0, worst
 
 
 def test_mask_and_weight_map_consistent_with_layout(built):
