@@ -168,3 +168,10 @@ def test_installed_script(card, tmp_path):
                         "--frames", "1"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "shot.0001.png").is_file()
+
+
+def test_a_frame_renders_the_same_alone_or_in_sequence(card, tmp_path):
+    """Frames don't depend on what was rendered before (chunked farm renders match a full one)."""
+    full = render_shot(card, tmp_path / "full")
+    alone = render_shot(card, tmp_path / "alone", frame_range=(3, 3))
+    assert alone[0].read_bytes() == full[2].read_bytes()

@@ -184,6 +184,8 @@ class ShotRenderer:
             size = (int(round(height * aspect)), int(height))
         self.width, self.height = int(size[0]), int(size[1])
         self._renderer = None
+        self._pr_scene = None
+        self._topology = {}
 
     # -- stage queries -------------------------------------------------
 
@@ -293,23 +295,33 @@ class ShotRenderer:
 
         name = mesh.GetPath()
         pts = mesh.GetPointsAttr().Get(time)
-        counts = mesh.GetFaceVertexCountsAttr().Get(time)
-        idx = mesh.GetFaceVertexIndicesAttr().Get(time)
-        if pts is None or counts is None or idx is None:
-            raise StageError(f"{self.path}: mesh {name} lacks points, faceVertexCounts or faceVertexIndices")
+        if pts is None:
+            raise StageError(f"{self.path}: mesh {name} has no points")
         pts = np.asarray(pts, dtype=np.float64)
-        counts = np.asarray(counts, dtype=np.int64)
-        idx = np.asarray(idx, dtype=np.int64)
-        if counts.sum() != len(idx) or (len(idx) and (idx.min() < 0 or idx.max() >= len(pts))):
-            raise StageError(f"{self.path}: mesh {name} has inconsistent topology "
-                             f"({counts.sum()} corners counted, {len(idx)} indices, {len(pts)} points)")
+        topo = self._topology.get(name)
+        if topo is None:
+            ca, ia = mesh.GetFaceVertexCountsAttr(), mesh.GetFaceVertexIndicesAttr()
+            counts, idx = ca.Get(time), ia.Get(time)
+            if counts is None or idx is None:
+                raise StageError(f"{self.path}: mesh {name} lacks faceVertexCounts or faceVertexIndices")
+            counts = np.asarray(counts, dtype=np.int64)
+            idx = np.asarray(idx, dtype=np.int64)
+            if counts.sum() != len(idx) or (len(idx) and (idx.min() < 0 or idx.max() >= len(pts))):
+                raise StageError(f"{self.path}: mesh {name} has inconsistent topology "
+                                 f"({counts.sum()} corners counted, {len(idx)} indices, {len(pts)} points)")
+            # corner ids of the fan triangulation: triangulate over corner numbers, then map to vertices
+            corners = triangulate(counts, np.arange(len(idx)))
+            if mesh.GetOrientationAttr().Get(time) == UsdGeom.Tokens.leftHanded:
+                corners = corners[:, ::-1]
+            topo = (idx, corners, idx[corners])
+            if ca.GetNumTimeSamples() == 0 and ia.GetNumTimeSamples() == 0:
+                self._topology[name] = topo
+        idx, corners, tris_v = topo
+        if len(idx) and idx.max() >= len(pts):
+            raise StageError(f"{self.path}: mesh {name} has {len(pts)} points at time {time} but its faces "
+                             f"index vertex {int(idx.max())}")
         xf = _gf_to_np(UsdGeom.Xformable(mesh.GetPrim()).ComputeLocalToWorldTransform(time))
         world = pts @ xf[:3, :3].T + xf[:3, 3]
-        # corner ids of the fan triangulation: triangulate over corner numbers, then map to vertices
-        corners = triangulate(counts, np.arange(len(idx)))
-        if mesh.GetOrientationAttr().Get(time) == UsdGeom.Tokens.leftHanded:
-            corners = corners[:, ::-1]
-        tris_v = idx[corners]
         normals = None
         nattr = mesh.GetNormalsAttr()
         if nattr and nattr.HasValue():
@@ -344,13 +356,24 @@ class ShotRenderer:
     # -- rendering -----------------------------------------------------
 
     def _scene(self, time):
+        """The pyrender scene at ``time``: one scene per renderer, its meshes replaced each frame.
+
+        Camera and lights are re-added only when the camera changes, so a
+        static camera costs nothing per frame.
+        """
+        from pxr import UsdGeom
+
         from ..render.offscreen import import_pyrender
 
         pyrender = import_pyrender()
-        scene = pyrender.Scene(bg_color=[*BACKGROUND, 1.0], ambient_light=[0.0, 0.0, 0.0])
+        if self._pr_scene is None:
+            self._pr_scene = pyrender.Scene(bg_color=[*BACKGROUND, 1.0], ambient_light=[0.0, 0.0, 0.0])
+            self._mesh_nodes, self._view_nodes, self._view_key = [], [], None
+        scene = self._pr_scene
+        for node in self._mesh_nodes:
+            scene.remove_node(node)
+        self._mesh_nodes = []
         for mesh in self.meshes:
-            from pxr import UsdGeom
-
             if UsdGeom.Imageable(mesh.GetPrim()).ComputeVisibility(time) == UsdGeom.Tokens.invisible:
                 continue
             pos, nrm, st, faces = self._mesh_arrays(mesh, time)
@@ -368,24 +391,28 @@ class ShotRenderer:
             prim = pyrender.Primitive(positions=pos.astype(np.float32), normals=nrm.astype(np.float32),
                                       texcoord_0=None if st is None or not kw else st.astype(np.float32),
                                       indices=faces.astype(np.uint32), material=material)
-            scene.add(pyrender.Mesh([prim]))
+            self._mesh_nodes.append(scene.add(pyrender.Mesh([prim])))
         cam = self._camera(time, self._bounds(time) if self._cam_prim is None else None)
         fy = cam.fy_per_height * self.height
         cx = self.width / 2.0 - cam.offset[0] * self.width
         cy = self.height / 2.0 + cam.offset[1] * self.height
-        camera = pyrender.IntrinsicsCamera(fx=fy, fy=fy, cx=cx, cy=cy, znear=cam.znear, zfar=cam.zfar)
-        scene.add(camera, pose=cam.pose)
-        for direction, intensity in LIGHTS:
-            d = np.asarray(direction, dtype=np.float64)
-            d /= np.linalg.norm(d)
-            # light travels along -z of its pose: point it from `d` (camera space) toward the scene
-            z = d
-            x = np.cross([0.0, 1.0, 0.0], z)
-            x /= np.linalg.norm(x)
-            y = np.cross(z, x)
-            light_cam = np.eye(4)
-            light_cam[:3, :3] = np.stack([x, y, z], axis=1)
-            scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=intensity), pose=cam.pose @ light_cam)
+        key = (cam.pose.tobytes(), fy, cx, cy, cam.znear, cam.zfar)
+        if key != self._view_key:
+            for node in self._view_nodes:
+                scene.remove_node(node)
+            camera = pyrender.IntrinsicsCamera(fx=fy, fy=fy, cx=cx, cy=cy, znear=cam.znear, zfar=cam.zfar)
+            self._view_nodes = [scene.add(camera, pose=cam.pose)]
+            for direction, intensity in LIGHTS:
+                # a directional light shines along -z of its pose: point +z from the scene towards it
+                z = np.asarray(direction, dtype=np.float64)
+                z = z / np.linalg.norm(z)
+                x = np.cross([0.0, 1.0, 0.0], z)
+                x /= np.linalg.norm(x)
+                light_cam = np.eye(4)
+                light_cam[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+                self._view_nodes.append(scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=intensity),
+                                                  pose=cam.pose @ light_cam))
+            self._view_key = key
         return scene
 
     def render(self, time):
