@@ -21,7 +21,13 @@ Phases (each timed, each a plain library call):
 in under a minute; the default (360x480, 72 frames) takes a few minutes.
 """
 
+import json
 import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
 
 NAME = "demo"
 HELP = "the whole pipeline on the sample: shot.usda, shot.mp4, side_by_side.mp4, report.html"
@@ -76,13 +82,6 @@ def main(args):
 
 
 # ---------------------------------------------------------------- the pipeline (library API)
-
-import json  # noqa: E402
-import time  # noqa: E402
-from dataclasses import asdict, dataclass  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
 
 
 @dataclass
