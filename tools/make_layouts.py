@@ -408,7 +408,9 @@ def ict134(model_path):
     brow_r = I(17, 18, 19, 20, 21, "procerus_r", "nose_bridge_side_r", 39, 38, 37, 36)
     eye_r = I(36, 37, 38, 39, 40, 41)
     undereye_r = I(36, 41, 40, 39, "nose_bridge_side_r", "nose_side_r", "cheek_1_r", 1, 0, "temple_r", 17)
-    cheek_r = I(1, "cheek_1_r", "nose_side_r", 31, "philtrum_r", 50, 49, 48, "chin_r", 6, 5, 4, 3, 2)
+    # the cheek/chin boundary leaves the mouth corner medially (via the mentolabial point): the lower
+    # end of the nasolabial fold and the marionette lines run down and out from the corner
+    cheek_r = I(1, "cheek_1_r", "nose_side_r", 31, "philtrum_r", 50, 49, 48, "mentolabial_r", "chin_r", 6, 5, 4, 3, 2)
     regions = {
         "forehead": I("temple_r", 17, 18, 19, 20, 21, "glabella", 22, 23, 24, 25, 26, "temple_l",
                       "hairline_2_l", "hairline_1_l", "hairline_c", "hairline_1_r", "hairline_2_r"),
@@ -420,7 +422,7 @@ def ict134(model_path):
                   "philtrum_r", 31, "nose_side_r"),
         "cheek_r": cheek_r, "cheek_l": mirror_list(cheek_r, mirror),
         "mouth": list(range(48, 60)),
-        "chin": I(48, 59, 58, 57, 56, 55, 54, "chin_l", 10, 9, 8, 7, 6, "chin_r"),
+        "chin": I(48, 59, 58, 57, 56, 55, 54, "mentolabial_l", "chin_l", 10, 9, 8, 7, 6, "chin_r", "mentolabial_r"),
         "teeth": list(range(60, 68)),
     }
     natural = [("eye_r", "brow_r"), ("eye_r", "undereye_r"), ("eye_l", "brow_l"), ("eye_l", "undereye_l"),
@@ -858,7 +860,9 @@ def main():
         layout = builders[name]()
         out = Path(args.out_dir) / f"{name}.json"
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(layout, separators=(",", ":")) + "\n")
+        tmp = out.with_name(f".{out.name}.tmp")
+        tmp.write_text(json.dumps(layout, separators=(",", ":")) + "\n")
+        tmp.replace(out)  # atomic: tests elsewhere may be reading the layout
         print(f"wrote {out}: {len(layout['point_names'])} points, {len(layout['triangles'])} triangles, "
               f"{len(layout['regions'])} regions, {len(layout['feature_sets'])} feature sets", file=sys.stderr)
         if args.debug:
