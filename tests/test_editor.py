@@ -506,3 +506,27 @@ def test_keys_play_back_with_usdexpr_render(client, engine, tmp_path):
 
 def rc_render(main, stage, out):
     return main(["render", str(stage), "--out", str(out)])
+
+
+def test_a_geometry_the_engine_refuses_is_a_4xx_and_leaves_the_history_alone(engine, tmp_path):
+    from usdexpr.errors import GeometryError
+
+    class Refusing:
+        """The real engine, refusing geometries with the mouth corner far left (as a fold would)."""
+
+        def __getattr__(self, name):
+            return getattr(engine, name)
+
+        def render(self, points):
+            if points[MOUTH_CORNER][0] < engine.neutral_points[MOUTH_CORNER][0] - 10:
+                raise GeometryError("triangles fold over")
+            return engine.render(points)
+
+    client = create_app(Refusing(), tmp_path).test_client()
+    sid = new_session(client)
+    before = png(client, sid)
+    r = client.post("/api/release", json={"sid": sid, **corner_target(engine, dx=-20.0)})
+    assert r.status_code == 400 and "fold" in r.json["error"]
+    st = post(client, "state", sid)
+    assert st["can_undo"] is False and png(client, sid) == before
+    assert post(client, "release", sid, **corner_target(engine, dx=-3.0))["can_undo"] is True

@@ -126,6 +126,7 @@ class EditorState:
     def commit(self, points):
         """Push ``points`` as a new history entry (drops the redo branch)."""
         new = quantize_points(self.engine.check_points(points))
+        self._entry(new)  # synthesize first: a geometry the engine refuses never enters the history
         del self.history[self.pos + 1:]
         self.history.append(new)
         if len(self.history) > MAX_HISTORY:

@@ -239,6 +239,7 @@ async function pump() {
       await playTransition(st);
     } catch (e) {
       status(e.message, true);
+      try { showState(await api("state", {})); } catch (e2) { /* the status line already says why */ }
     } finally {
       inflight = false;
       setBusy(-1);
