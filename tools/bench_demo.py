@@ -4,6 +4,9 @@
     python tools/bench_demo.py --quick              # the README's first-impression run
     python tools/bench_demo.py                      # the default demo
     python tools/bench_demo.py --out /tmp/d --keep  # reuse a folder (sample generated once)
+    python tools/bench_demo.py --measure out/sample # issue-7 numbers on a sample folder, no demo run:
+        3D head pose vs the performer's true pose (40-point noisy track, and all 134 points),
+        3D synthesis on the held-out meshes (usdexpr vs global vs neutral)
 
 Without --keep a fresh temporary folder is used, so the first run includes
 generating the sample; ``--runs 2`` then times a second run that reuses it.
@@ -28,8 +31,18 @@ def main():
     p.add_argument("--out", default=None, help="demo folder (default: a fresh temporary one)")
     p.add_argument("--keep", action="store_true", help="keep and reuse --out")
     p.add_argument("--runs", type=int, default=1, help="runs in the same folder (2: the second reuses the sample)")
+    p.add_argument("--measure", default=None, metavar="SAMPLE_DIR", help="print the pose and 3D synthesis numbers")
     a = p.parse_args()
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    if a.measure:
+        import json
+
+        from usdexpr.cli.demo import sample_mesh_evaluation, sample_pose_evaluation
+
+        for track in ("tracked40", "points"):
+            print(f"head pose from {track}:", json.dumps(sample_pose_evaluation(a.measure, track)))
+        print("3D synthesis on held-out meshes:", json.dumps(sample_mesh_evaluation(a.measure)))
+        return 0
     from usdexpr.cli.demo import DemoConfig, run_demo
 
     cfg = DemoConfig.quick() if a.quick else DemoConfig()

@@ -240,6 +240,59 @@ def mesh_evaluation(subject, sample_dir):
             "ms_per_frame": 1000.0 * float(np.mean(times)), "examples_own_points_max_error_cm": own}
 
 
+def sample_mesh_evaluation(sample_dir):
+    """:func:`mesh_evaluation` straight from a sample folder's meshes (no subject build needed).
+
+    Face examples are ``examples/``, teeth examples ``teeth/``, held-out ``heldout/``.
+    """
+    from types import SimpleNamespace
+
+    from pxr import Usd, UsdGeom
+
+    from ..core.model import Example
+    from ..io.layouts import load_layout
+
+    sample_dir = Path(sample_dir)
+
+    def names(folder):
+        return sorted(p.stem for p in (sample_dir / folder).glob("*.json"))
+
+    examples = [Example(n, "face", None) for n in names("examples")] + \
+        [Example(n, "teeth", None) for n in names("teeth")]
+    stage = Usd.Stage.Open(str(sample_dir / "meshes" / "neutral.usdc"))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Face"))
+    meshes = {"points": {e.name: _read_usd_mesh(sample_dir / "meshes" / f"{e.name}.usdc") for e in examples},
+              "face_vertex_counts": np.asarray(mesh.GetFaceVertexCountsAttr().Get()),
+              "face_vertex_indices": np.asarray(mesh.GetFaceVertexIndicesAttr().Get())}
+    subject = SimpleNamespace(layout=load_layout("ict134"), examples=examples, meshes=meshes, neutral="neutral",
+                              example=lambda n: next(e for e in examples if e.name == n),
+                              teeth_examples=lambda: [e for e in examples if e.role == "teeth"])
+    return mesh_evaluation(subject, sample_dir)
+
+
+def sample_pose_evaluation(sample_dir, track="tracked40", smooth=1.5):
+    """:func:`pose_errors` of the performer's head pose from its track (``tracked40`` or ``points``)."""
+    from ..core.pose import estimate_head_poses, smooth_poses
+    from ..io.headmodel import generic_model_points
+    from ..io.layouts import load_layout
+
+    sample_dir = Path(sample_dir)
+    layout = load_layout("ict134")
+    doc = json.loads((sample_dir / "performer" / f"{track}.json").read_text())
+    rows = np.array([[[np.nan, np.nan] if p is None else p for p in fr] for fr in doc["frames"]], dtype=np.float64)
+    seq = np.full((len(rows), layout.n, 2), np.nan)
+    seq[:, doc.get("indices", list(range(layout.n)))] = rows[..., :2]
+    truth_doc = json.loads((sample_dir / "performer" / "pose.json").read_text())
+    truth = np.array([np.block([[np.array(fr["rotation"]), np.array(fr["translation"])[:, None]],
+                                [np.zeros((1, 3)), np.ones((1, 1))]]) for fr in truth_doc["frames"]])
+    model = generic_model_points(layout)
+    t0 = time.perf_counter()
+    poses = smooth_poses(estimate_head_poses(seq, layout, model, truth_doc["camera"]), smooth)
+    res = pose_errors(poses, truth[: len(poses)], 0, head_size_cm(model[:119]))
+    res["ms_per_frame"] = 1000.0 * (time.perf_counter() - t0) / len(poses)
+    return res
+
+
 def project_st(shot_path, camera):
     """Time-sample the Face mesh's ``primvars:st`` from its time-sampled points, atomically.
 
