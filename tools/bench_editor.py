@@ -87,6 +87,7 @@ def main(argv=None):
         "drag_ms": {"p50": float(np.percentile(times, 50)), "p95": float(np.percentile(times, 95)),
                     "max": float(times.max()), "mean": float(times.mean())},
         "drag_cpu_ms": {"p50": float(np.percentile(cpu, 50)), "p95": float(np.percentile(cpu, 95))},
+        "drag_ms_all": [round(float(v), 2) for v in times], "drag_cpu_ms_all": [round(float(v), 2) for v in cpu],
         "load_average": [load0, load1], "cpus": os.cpu_count(),
         "stage_ms_median": {"propagation": 1e3 * float(np.median(tin)), "synthesis": 1e3 * float(np.median(tre)),
                             "jpeg": 1e3 * float(np.median(tjp))},
