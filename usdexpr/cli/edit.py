@@ -3,10 +3,12 @@
 Serves a page that shows the subject's synthesized expression with its
 feature points as handles. Dragging a point infers all the others by motion
 propagation (sec. 10.1) from the dragged and pinned points, and re-synthesizes
-the image with its expression details while you drag. Undo/redo, reset to
-neutral, per-point pins, a mirror (symmetric) toggle, loading a points file,
-saving the expression (points file + image, into --out only) and keying it
-into a shot stage at a time code (``usdexpr render`` plays the keys back).
+the image with its expression details while you drag; "hold other regions"
+makes an edit local (the other eye/nose/mouth regions stay put). Undo/redo,
+reset to neutral, per-point pins (shift-click), a mirror (symmetric) toggle,
+loading a points file, saving the expression (points file + image, into --out
+only) and keying it into a shot stage at a time code (``usdexpr render``
+plays the keys back).
 
 The server listens on 127.0.0.1 unless --host says otherwise; it serves only
 its page, its assets and the one subject.
@@ -33,9 +35,9 @@ def add_arguments(parser):
                         help="address to listen on (default 127.0.0.1; anything else is reachable by others)")
     parser.add_argument("--port", type=int, default=8765, help="TCP port (default 8765; 0 picks a free one)")
     parser.add_argument("--open", action="store_true", help="open the page in the default web browser")
-    parser.add_argument("--out", default="edits",
+    parser.add_argument("--out", default="edits", metavar="DIR",
                         help="folder for saved expressions and shot stages (default ./edits)")
-    parser.add_argument("--max-sessions", type=int, default=8,
+    parser.add_argument("--max-sessions", type=int, default=8, metavar="N",
                         help="browser tabs kept at once; the least recently used is dropped (default 8)")
 
 
