@@ -167,7 +167,8 @@ def test_installed_script(card, tmp_path):
     r = subprocess.run([sys.executable, "-m", "usdexpr", "render", str(card), "--out", str(tmp_path),
                         "--frames", "1"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    assert (tmp_path / "shot.0001.png").is_file()
+    in_process = render_shot(card, tmp_path / "here", frame_range=(1, 1))[0]
+    assert (tmp_path / "shot.0001.png").read_bytes() == in_process.read_bytes()  # same pixels across processes
 
 
 def test_a_frame_renders_the_same_alone_or_in_sequence(card, tmp_path):
