@@ -191,8 +191,12 @@ def create_app(engine, out_dir, max_sessions=8, loopback_only=True, subject_name
 
     def number(data, key, lo=None, hi=None):
         v = data.get(key)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-            raise RequestError(f"{key!r} must be a finite number, got {v!r}")
+        try:
+            ok = not isinstance(v, bool) and isinstance(v, (int, float)) and np.isfinite(float(v))
+        except OverflowError:  # an integer beyond float range
+            ok = False
+        if not ok:
+            raise RequestError(f"{key!r} must be a finite number, got {str(v)[:40]!r}")
         if (lo is not None and v < lo) or (hi is not None and v > hi):
             raise RequestError(f"{key!r} = {v!r} is out of range; valid: {lo}..{hi}")
         return v
@@ -207,7 +211,8 @@ def create_app(engine, out_dir, max_sessions=8, loopback_only=True, subject_name
         _, weights = state.render_u8(points)
         out = {"points": np.asarray(points).tolist(), "weights": {k: v.tolist() for k, v in weights.items()}}
         if image:
-            out["image"] = "data:image/jpeg;base64," + base64.b64encode(state.jpeg(points, encode_jpeg)).decode("ascii")
+            jpeg = state.jpeg(points, encode_jpeg)
+            out["image"] = "data:image/jpeg;base64," + base64.b64encode(jpeg).decode("ascii")
         out.update(extra)
         return out
 
