@@ -538,3 +538,24 @@ def test_a_geometry_the_engine_refuses_is_a_4xx_and_leaves_the_history_alone(eng
     st = post(client, "state", sid)
     assert st["can_undo"] is False and png(client, sid) == before
     assert post(client, "release", sid, **corner_target(engine, dx=-3.0))["can_undo"] is True
+
+
+def test_random_requests_never_crash_the_server_or_write_outside_out(client, engine, tmp_path):
+    import random
+
+    rng = random.Random(1)
+    sid = new_session(client)
+    values = [None, True, False, 0, 1, -1, 47, MOUTH_CORNER, engine.layout.n - 1, engine.layout.n, 1.5, -1e9, 1e9,
+              "", "x", "../a", "48", [], [1, 2], {}, {"a": 1}, float("nan"), 2 ** 70, "a" * 200]
+    paths = ["drag", "release", "transition", "undo", "redo", "reset", "pin", "mirror", "hold", "load", "open",
+             "save", "key", "state"]
+    keys = ["index", "x", "y", "k", "pinned", "on", "filename", "data", "name", "shot", "time"]
+    for _ in range(150):
+        payload = {"sid": sid if rng.random() < 0.9 else rng.choice(values)}
+        for k in rng.sample(keys, rng.randint(0, 5)):
+            payload[k] = rng.choice(values)
+        r = client.post("/api/" + rng.choice(paths), data=json.dumps(payload), content_type="application/json")
+        assert r.status_code < 500, (payload, r.json)
+    outside = [p for p in tmp_path.rglob("*") if p.is_file() and (tmp_path / "out") not in p.parents]
+    assert outside == []
+    assert post(client, "state", sid)["points"]  # still serving this session
