@@ -278,6 +278,10 @@ class ShotRenderer:
             if not Path(path).is_file():
                 raise StageError(f"{self.path}: texture {path} does not exist")
             rgb = read_image(path)
+            if Path(path).suffix.lower() in (".exr", ".hdr"):
+                # linear data: encode to sRGB, which is what pyrender decodes base colour textures from
+                rgb = np.clip(rgb, 0.0, None)
+                rgb = np.where(rgb <= 0.0031308, 12.92 * rgb, 1.055 * np.power(rgb, 1 / 2.4) - 0.055)
             # RGBA: 4-byte texels keep every row 4-byte aligned (GL's default unpack
             # alignment), whatever the width; RGB rows of odd widths would shear.
             img = np.full(rgb.shape[:2] + (4,), 255, dtype=np.uint8)
