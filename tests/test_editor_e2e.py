@@ -171,6 +171,16 @@ def test_drag_undo_save_reopen_in_a_browser(server, browser):
     assert np.array_equal(current_png(url, sid2), img1)
     assert page2.get_attribute("#image", "src") == src1
     assert np.allclose(page2.evaluate("editor.points"), pts1)
+    # reset, then load the saved points file through the file input: identical again
+    version = page2.evaluate("document.body.dataset.version")
+    page2.click("#reset")
+    wait_idle_after(page2, version)
+    assert np.array_equal(current_png(url, sid2), img0)
+    version = page2.evaluate("document.body.dataset.version")
+    page2.set_input_files("#load", str(out / "e2e_smile.json"))
+    wait_idle_after(page2, version)
+    assert np.array_equal(current_png(url, sid2), img1)
+    assert page2.get_attribute("#image", "src") == src1
     # the first tab is untouched by the second
     assert np.array_equal(current_png(url, sid), img1)
     assert errors == [] and errors2 == []
