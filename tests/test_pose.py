@@ -121,3 +121,14 @@ def test_errors():
         P.estimate_pose(np.zeros((6, 2)), POSE_MODEL, K)
     with pytest.raises(InputError, match="fx, fy, cx, cy"):
         P.intrinsics_matrix({"fx": 1.0})
+
+
+def test_generic_model_of_ict134_is_the_ict_neutral():
+    from usdexpr.io.headmodel import generic_model_points
+    from usdexpr.io.layouts import load_layout
+
+    lay = load_layout("ict134")
+    model = generic_model_points(lay)
+    assert model.shape == (lay.n, 3) and np.isfinite(model).all()
+    assert np.allclose(model[list(lay.pose)], POSE_MODEL, atol=1e-4)
+    assert list(lay.pose) == [68, 69, 70, 71, 72, 39, 42]  # hairline + inner eye corners (the paper's choice)
