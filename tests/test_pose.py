@@ -132,3 +132,18 @@ def test_generic_model_of_ict134_is_the_ict_neutral():
     assert model.shape == (lay.n, 3) and np.isfinite(model).all()
     assert np.allclose(model[list(lay.pose)], POSE_MODEL, atol=1e-4)
     assert list(lay.pose) == [68, 69, 70, 71, 72, 39, 42]  # hairline + inner eye corners (the paper's choice)
+
+
+def test_mediapipe_generic_model_recovers_pose():
+    from usdexpr.io import headmodel
+    from usdexpr.io.layouts import load_layout
+
+    if headmodel._mediapipe_obj() is None:
+        pytest.skip("MediaPipe's canonical_face_model.obj is not available")
+    lay = load_layout("mediapipe478")
+    model = headmodel.generic_model_points(lay)
+    assert model.shape == (478, 3) and np.isnan(model).any(axis=1).sum() == 10   # irises have no generic point
+    truth = _random_pose(np.random.default_rng(7))
+    seq = P.project(np.nan_to_num(model), truth, K)[None]
+    pose = P.estimate_head_poses(seq, lay, model, K)[0]
+    assert np.allclose(pose, truth, atol=1e-5)
