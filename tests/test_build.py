@@ -293,7 +293,8 @@ def test_bad_input(case, raw, tmp_path, capsys):
         _edit_points(w / "examples" / "ex2.json", lambda p: [[None, None]] + p[1:])
 
     def outside(w):
-        _edit_points(w / "examples" / "ex0.json", lambda p: [[151.0, 10.0]] + p[1:])
+        # 5% beyond the border is a face cropped by the frame (accepted); 200 in a 150-wide image is not
+        _edit_points(w / "examples" / "ex0.json", lambda p: [[200.0, 10.0]] + p[1:])
 
     def unreadable(w):
         (w / "examples" / "ex3.png").write_bytes(b"not a png at all")
@@ -317,7 +318,7 @@ def test_bad_input(case, raw, tmp_path, capsys):
 
     expect = {"count": ("ex1.json", "has 133 points, the layout needs 134"),
               "nan": ("ex2.json", "NaN"),
-              "outside": ("ex0.json", "outside the 150x200 image"),
+              "outside": ("ex0.json", "point 0 at (200.0, 10.0) is outside the 150x200 image", "x <= 157.5"),
               "unreadable": ("ex3.png", "cannot read image"),
               "sizes": ("t0.png", "150x198"),
               "fold": ("ex1.json", "fold over"),
@@ -417,4 +418,14 @@ def test_mediapipe478_subject(tmp_path):
     s = read_subject(out)
     assert s.layout.n == 478 and len(s.layout.regions) == 14
     assert regions.region_masks_consistent(s.mask, s.blend_weight, s.blend_a, s.blend_b, s.layout) == []
+    assert main(["validate", str(out)]) == 0
+
+
+def test_points_slightly_off_the_frame_are_a_cropped_face(raw, tmp_path):
+    """A chin 2% below the bottom edge (a yawn in a tight frame) builds; the warp samples edge pixels."""
+    work = tmp_path / "crop"
+    shutil.copytree(raw, work)
+    _edit_points(work / "examples" / "ex0.json", lambda p: p[:8] + [[p[8][0], 204.0]] + p[9:])
+    out = tmp_path / "crop_out" / "subject.usda"
+    assert main(["build", str(work / "examples"), "--layout", "ict134", "--out", str(out)]) == 0
     assert main(["validate", str(out)]) == 0

@@ -77,3 +77,11 @@ QP_ACTIVE_WEIGHT = 1e-9
 #: A non-support example whose KKT multiplier is below minus this still
 #: improves eq. 2 and is added back to the support (core/qp.py).
 QP_DUAL_SLACK = 1e-12
+
+#: How far (as a fraction of the image width and height) an example's feature
+#: points may lie beyond the photo's border before ``usdexpr build`` rejects
+#: them as out-of-image. A face cropped by the frame (a yawning chin) puts a
+#: few points a little outside, and the warp handles them (it samples the edge
+#: pixels there); points further out than this are wrong coordinates, not
+#: cropping (normalised [0, 1] values, swapped axes, another image's points).
+POINTS_OFF_IMAGE_FRACTION = 0.05

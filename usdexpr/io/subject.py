@@ -6,8 +6,9 @@ expressions for PCA, ``meshes/`` optional 3D examples and ``camera.json``.
 
 :func:`build_subject` (the offline part of paper Fig. 1):
 
-1. reads and checks every example (point count, NaN, points inside the image,
-   one image size for all);
+1. reads and checks every example (point count, NaN, points inside the image
+   give or take ``tolerances.POINTS_OFF_IMAGE_FRACTION`` for a face cropped by
+   the frame, one image size for all);
 2. defines the standard shape (sec. 5.2): the neutral geometry, with the
    mouth taken from the teeth standard (the teeth example with the widest
    mouth opening, mapped onto the neutral by the 2D similarity of the stable
@@ -108,8 +109,35 @@ def _read_layout_points(path, layout, size=None):
     if named is not None and named != layout.name:
         raise PointsFormatError(f"{path}: points are for layout {named!r}, building with layout {layout.name!r}")
     pts = complete_points(layout, pts[:, :2])
-    check_points(pts, path, layout.n, image_size=size)
+    check_points(pts, path, layout.n)
+    if size is not None:
+        check_in_image(pts, path, size)
     return pts
+
+
+def check_in_image(points, path, size):
+    """Raise unless every point lies in the image, give or take ``POINTS_OFF_IMAGE_FRACTION``.
+
+    Parameters
+    ----------
+    points : (n, 2) float64
+    path : str or Path
+        Named in the message.
+    size : (int, int)
+        (width, height) of the image.
+    """
+    from ..tolerances import POINTS_OFF_IMAGE_FRACTION as frac
+
+    w, h = size
+    mx, my = frac * w, frac * h
+    pts = np.asarray(points, dtype=np.float64)
+    out = np.flatnonzero((pts[:, 0] < -mx) | (pts[:, 0] > w + mx) | (pts[:, 1] < -my) | (pts[:, 1] > h + my))
+    if len(out):
+        i = int(out[0])
+        raise PointsFormatError(
+            f"{path}: point {i} at ({pts[i, 0]:.1f}, {pts[i, 1]:.1f}) is outside the {w}x{h} image "
+            f"({len(out)} such points); valid: {-mx:g} <= x <= {w + mx:g}, {-my:g} <= y <= {h + my:g} "
+            f"(the image plus {100 * frac:g}% for faces cropped by the frame)")
 
 
 def _bits(path):

@@ -142,6 +142,7 @@ def check_examples(stage, out):
     readable at the subject's size, and no example's triangles fold against the standard shape."""
     from ..core.warp import folded_triangles
     from .images import image_size
+    from .subject import check_in_image
 
     root = _root(stage)
     layout = _layout(stage, _Collector(stage)) if root is not None else None
@@ -174,8 +175,10 @@ def check_examples(stage, out):
         if not np.isfinite(pts).all():
             out.error(f"example {name!r} has NaN or infinite points", path)
             continue
-        if (pts < 0).any() or (pts[:, 0] > w).any() or (pts[:, 1] > h).any():
-            out.error(f"example {name!r} has points outside the {w}x{h} image", path)
+        try:
+            check_in_image(pts, f"example {name!r}", (w, h))
+        except UsdExprError as exc:
+            out.error(str(exc), path)
         if len(std) == layout.n:
             f = np.setdiff1d(folded_triangles(layout.with_margin(pts), layout.triangles, layout.with_margin(std)),
                              layout.collapsible)
