@@ -21,7 +21,7 @@ from usdexpr.core.pca import fit_basis, project
 from usdexpr.core.warp import warp_image
 from usdexpr.io.images import read_image, write_image
 from usdexpr.io.layouts import load_layout
-from usdexpr.io.subject import build_subject, read_subject, write_subject
+from usdexpr.io.subject import read_subject, write_subject
 
 SIZE = (150, 200)
 
