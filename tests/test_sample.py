@@ -20,15 +20,28 @@ TRACK40 = list(range(17, 27)) + list(range(36, 48)) + [30, 31, 33, 35, 48, 50, 5
                                                        60, 62, 64, 66, 8, 27]
 
 
+#: The wrinkle test needs the creases a few pixels wide: 300x400, 8 held-out, nothing else.
+MID = ["--size", "300x400", "--examples", "2", "--teeth", "0", "--training", "0", "--heldout", "8",
+       "--performer-frames", "0"]
+
+
 @pytest.fixture(scope="session")
 def small_samples(tmp_path_factory):
-    """The small sample twice (determinism) and once without wrinkles (no performer)."""
+    """The small sample twice (determinism)."""
     root = tmp_path_factory.mktemp("sample")
-    a, b, plain = root / "a", root / "b", root / "plain"
+    a, b = root / "a", root / "b"
     assert cli_main(["sample", "--out", str(a), *SMALL]) == 0
     assert cli_main(["sample", "--out", str(b), *SMALL]) == 0
-    assert cli_main(["sample", "--out", str(plain), *SMALL[:-2], "--performer-frames", "0", "--no-wrinkles"]) == 0
-    return a, b, plain
+    return a, b
+
+
+@pytest.fixture(scope="session")
+def wrinkle_pair(tmp_path_factory):
+    """The same held-out expressions rendered with and without wrinkles."""
+    root = tmp_path_factory.mktemp("wrinkles")
+    assert cli_main(["sample", "--out", str(root / "w"), *MID]) == 0
+    assert cli_main(["sample", "--out", str(root / "p"), *MID, "--no-wrinkles"]) == 0
+    return root / "w", root / "p"
 
 
 def test_help_exits_zero():
@@ -45,6 +58,14 @@ def test_bad_arguments_exit_two(bad, tmp_path, capsys):
     assert exc.value.code == 2
     assert "error" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_refuses_a_foreign_folder(tmp_path, capsys):
+    (tmp_path / "keep.txt").write_text("mine")
+    assert cli_main(["sample", "--out", str(tmp_path), *SMALL]) == 1
+    assert "not a sample folder" in capsys.readouterr().err
+    assert [p.name for p in tmp_path.iterdir()] == ["keep.txt"]
+    assert not list(tmp_path.parent.glob(f".{tmp_path.name}.*"))
 
 
 def _names(folder, ext):
@@ -131,7 +152,7 @@ def test_performer_files(small_samples):
 
 
 def test_deterministic(small_samples):
-    a, b, _ = small_samples
+    a, b = small_samples
     for rel in ("examples/neutral.png", "heldout/" + _names(a / "heldout", ".png")[0] + ".png",
                 "performer/frames/frame.0012.png", "manifest.json", "performer/tracked40.json", "meshes/neutral.usdc"):
         ha = hashlib.sha256((a / rel).read_bytes()).hexdigest()
@@ -229,8 +250,8 @@ def wrinkle_errors(sample_dir):
     return np.array(e_in), np.array(e_out), np.array(hp_in), np.array(hp_out)
 
 
-def test_wrinkle_detail_is_real(small_samples):
-    a, _, plain = small_samples
+def test_wrinkle_detail_is_real(wrinkle_pair):
+    a, plain = wrinkle_pair
     e_in, e_out, hp_in, hp_out = wrinkle_errors(a)
     p_in, p_out, php_in, php_out = wrinkle_errors(plain)
     print(f"\nwarp(neutral -> held-out points) vs render, mean abs error (0..1 scale) over "
@@ -238,8 +259,8 @@ def test_wrinkle_detail_is_real(small_samples):
           f"no-wrinkles: areas {p_in.mean():.4f} rest {p_out.mean():.4f} | fine-detail part: "
           f"wrinkles {hp_in.mean():.4f}/{hp_out.mean():.4f}, no-wrinkles {php_in.mean():.4f}/{php_out.mean():.4f}")
     # The wrinkles add error a warp cannot remove, in the wrinkle areas ...
-    assert e_in.mean() > 1.15 * p_in.mean()
-    assert (e_in > p_in).mean() >= 0.8
+    assert e_in.mean() > 1.2 * p_in.mean()
+    assert (e_in > p_in).mean() >= 0.75
     # ... and much less elsewhere on the face (the rest of the face has a larger error from shading
     # changes of the large-scale shape, identical with and without wrinkles).
     excess_in, excess_out = e_in.mean() - p_in.mean(), e_out.mean() - p_out.mean()

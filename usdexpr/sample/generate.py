@@ -7,11 +7,14 @@ arguments -> byte-identical files: every random choice comes from
 """
 
 import json
+import shutil
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
 from ..io.atomic import write_text
 from ..io.images import write_image
 from ..io.points import write_points, write_sequence
@@ -131,7 +134,10 @@ def _select(model, cfg, vids, rng):
     pool = [random_expression(rng, names) for _ in range(max(400, 3 * n_total))]
     w = np.array([e.weights for e in pool])
     disp = np.tensordot(w, model.expressions[:, vids], 1)  # (m, 134, 3)
-    feats = disp[:, :FACE_POINTS].reshape(len(pool), -1)
+    # Each point's displacement in units of its typical motion, so the brows and eyes count as much as the jaw.
+    face = disp[:, :FACE_POINTS]
+    rms = np.sqrt((face ** 2).sum(axis=2).mean(axis=0))
+    feats = (face / np.maximum(rms, 0.05)[None, :, None]).reshape(len(pool), -1)
     gap = np.linalg.norm((model.neutral[vids[62]] + disp[:, 62]) - (model.neutral[vids[66]] + disp[:, 66]), axis=1)
     feats0 = np.vstack([np.zeros(feats.shape[1]), feats])
     ex = farthest_points(feats0, cfg.examples, 0)[1:] - 1
@@ -169,6 +175,9 @@ def _visible(pts, z, depth, tol=0.6):
 def generate_sample(out, cfg=None, progress=None):
     """Write the sample subject under ``out``.
 
+    ``out`` must be new, empty, or an earlier sample (it is replaced as a whole, at the end,
+    so a failed run leaves no half-written sample and no stale files).
+
     Parameters
     ----------
     out : str or Path
@@ -181,7 +190,29 @@ def generate_sample(out, cfg=None, progress=None):
     """
     cfg = cfg or SampleConfig()
     out = Path(out)
-    report = progress or (lambda *a: None)
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "manifest.json").is_file())):
+        raise InputError(f"{out}: exists and is not a sample folder (no manifest.json); valid: a new or "
+                         "empty folder, or one an earlier 'usdexpr sample' wrote (it is replaced)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # Write everything into a hidden sibling and swap it in at the end: no half-written sample is left.
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    tmp.chmod(0o755)
+    try:
+        manifest = _generate(tmp, cfg, progress or (lambda *a: None))
+        if out.exists():
+            old = out.with_name(f".{out.name}.old-{tmp.name.rsplit('.', 1)[-1]}")
+            out.rename(old)
+            tmp.rename(out)
+            shutil.rmtree(old)
+        else:
+            tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return manifest
+
+
+def _generate(out, cfg, report):
     model = load_model()
     names = model.expression_names
     vids, point_names = layout_vertices()

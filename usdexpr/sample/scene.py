@@ -116,7 +116,9 @@ class FaceRenderer:
         self._node = None
 
     def _texture(self, img, srgb=True):
-        arr = np.clip(np.rint(np.asarray(img) * 255), 0, 255).astype(np.uint8)
+        arr = np.asarray(img)
+        if arr.dtype != np.uint8:
+            arr = np.clip(np.rint(arr * 255), 0, 255).astype(np.uint8)
         sampler = self.pr.Sampler(magFilter=0x2601, minFilter=0x2703)  # LINEAR, LINEAR_MIPMAP_LINEAR
         return self.pr.Texture(source=arr, source_channels="R" if arr.ndim == 2 else "RGB", sampler=sampler)
 
@@ -126,7 +128,7 @@ class FaceRenderer:
         Parameters
         ----------
         positions : (V, 3) float32   all model vertices (cm)
-        normal_map : (size, size, 3) float32 tangent-space normals encoded in [0, 1], for the skin
+        normal_map : (size, size, 3) uint8 (or float in [0, 1]) tangent-space normals of the skin
         occlusion : (size, size) float32 in [0, 1] or None   skin cavity term (multiplies the shading)
         pose : (4, 4) or None        head-to-world rigid transform
 

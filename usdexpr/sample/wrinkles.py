@@ -38,7 +38,7 @@ WAVELENGTHS = (13.0, 36.0)
 #: Normal-map slope scale of full-depth wrinkles and of pores.
 WRINKLE_STRENGTH, PORE_STRENGTH = 3.5, 0.10
 #: Cavity darkening at the bottom of a full-depth crease (the occlusion texture: 1 - CAVITY * depth).
-CAVITY = 0.45
+CAVITY = 0.6
 
 
 def _metric(st, p, faces):
@@ -245,7 +245,7 @@ class WrinkleMaps:
 
         Returns
         -------
-        normal : (size, size, 3) float32   tangent-space normals in [0, 1] (pyrender's normalTexture)
+        normal : (size, size, 3) uint8   tangent-space normals, 8-bit encoded (pyrender's normalTexture)
         occlusion : (size, size) float32   cavity term in [0, 1] (pyrender's occlusionTexture), or None
             when there are no creases
         """
@@ -258,13 +258,17 @@ class WrinkleMaps:
         return self._normals(h), occlusion
 
     def normal_map(self, deformed, wrinkles=True):
-        """Tangent-space normal map (size, size, 3) in [0, 1] for pyrender's normalTexture."""
+        """Tangent-space normal map (size, size, 3) uint8 (8-bit encoded) for pyrender's normalTexture."""
         return self.maps(deformed, wrinkles)[0]
 
     def _normals(self, h):
         gy, gx = np.gradient(h)  # per texel; rows are +t, columns +s
-        # pyrender builds its tangent frame from screen-space derivatives: T along +s and
-        # B = N x T, which on this UV layout points along -t.
-        n = np.stack([-gx, gy, np.ones_like(h)], axis=-1)
-        n /= np.linalg.norm(n, axis=-1, keepdims=True)
-        return (0.5 * n + 0.5).astype(np.float32)
+        # pyrender builds its tangent frame from screen-space derivatives (T along +s, B = N x T).
+        # Signs checked by rendering a raised dome under the key light from the upper left:
+        # its upper-left side comes out brighter .
+        inv = 1.0 / np.sqrt(gx * gx + gy * gy + 1.0)
+        n = np.empty(h.shape + (3,), dtype=np.uint8)
+        n[..., 0] = np.rint(127.5 - 127.5 * gx * inv)
+        n[..., 1] = np.rint(127.5 - 127.5 * gy * inv)
+        n[..., 2] = np.rint(127.5 + 127.5 * inv)
+        return n
