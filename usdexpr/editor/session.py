@@ -225,7 +225,10 @@ class EditorState:
 
 def to_uint8(image):
     """8-bit values of a [0, 1] float image, rounded as :func:`usdexpr.io.images.write_image` does."""
-    return np.clip(np.rint(np.clip(image, 0.0, 1.0) * 255.0), 0, 255).astype(np.uint8)
+    t = np.clip(image, 0.0, 1.0)
+    t *= 255.0
+    np.rint(t, out=t)
+    return t.astype(np.uint8)
 
 
 class SessionStore:
