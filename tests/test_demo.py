@@ -24,7 +24,7 @@ def test_pose_errors_measure_rotation_and_translation():
     assert e["relative_to_neutral"]["translation_frac_max"] < 1e-9
 
 
-def test_project_st_follows_time_sampled_points(tmp_path):
+def test_mesh_layer_split_keeps_the_animation_and_projects_st(tmp_path):
     from pxr import Usd, UsdGeom
 
     from usdexpr.io.shot import ShotWriter, project
@@ -37,14 +37,21 @@ def test_project_st_follows_time_sampled_points(tmp_path):
     with ShotWriter(tmp_path / "shot.usda", (40, 60), 24, (1, 2), ["a"], ["n"], camera=cam, mesh=mesh) as w:
         for f in (1, 2):
             w.write_frame(f, img, np.zeros((2, 2)), {"a": [1.0]}, (1, 0, 0, 0), mesh_points=pts * f)
-    assert demo.project_st(tmp_path / "shot.usda", cam) == 2
+    assert demo.split_mesh_layer(tmp_path / "shot.usda", cam) == 2
+    assert "point3f[] points.timeSamples" not in (tmp_path / "shot.usda").read_text()
+    assert (tmp_path / "shot.mesh.usdc").is_file()
     stage = Usd.Stage.Open(str(tmp_path / "shot.usda"))
     face = UsdGeom.Mesh(stage.GetPrimAtPath("/Shot/Head/Face"))
     st = UsdGeom.PrimvarsAPI(face).GetPrimvar("st")
+    assert st.GetInterpolation() == UsdGeom.Tokens.vertex
     for f in (1, 2):
+        assert np.allclose(np.asarray(face.GetPointsAttr().Get(f)), pts * f)
         uv = project(cam, pts * f)
         want = np.stack([uv[:, 0] / 40, 1 - uv[:, 1] / 60], axis=1)
         assert np.allclose(np.asarray(st.Get(f)), want, atol=1e-6)
+    from usdexpr.render.shot import render_shot
+
+    assert len(render_shot(tmp_path / "shot.usda", tmp_path / "r")) == 2   # the split stage renders
 
 
 def test_demo_on_small_sample(small_sample, tmp_path):

@@ -293,32 +293,69 @@ def sample_pose_evaluation(sample_dir, track="tracked40", smooth=1.5):
     return res
 
 
-def project_st(shot_path, camera):
-    """Time-sample the Face mesh's ``primvars:st`` from its time-sampled points, atomically.
+def mesh_layer_path(shot_path):
+    """``shot.usda`` -> ``shot.mesh.usdc``: the binary layer holding the face mesh's time samples."""
+    shot_path = Path(shot_path)
+    return shot_path.with_name(f"{shot_path.stem}.mesh.usdc")
 
-    A deforming face needs texture coordinates that follow it: each frame's
-    vertices projected through the subject's camera into the synthesized
-    image (which has that frame's geometry).
+
+def split_mesh_layer(shot_path, camera):
+    """Move the face mesh's time samples into a binary sublayer, with texture coordinates that follow them.
+
+    ``usdexpr map`` with per-frame meshes writes every frame's points (and
+    normals) of a 24k-vertex mesh into the text stage (about 2.4 MB a frame).
+    This moves them into ``shot.mesh.usdc`` (sublayered by the shot), drops
+    the normals (renderers compute them from the points) and time-samples
+    ``primvars:st`` with each frame's vertices projected through the
+    subject's camera into that frame's synthesized image (a deforming face
+    needs texture coordinates that follow it). Both files are written
+    atomically, the binary layer first.
+
+    Returns
+    -------
+    int : the number of frames moved (0 when the mesh is not time-sampled).
     """
-    from pxr import Sdf, Usd, UsdGeom, Vt
+    from pxr import Sdf, Vt
 
     from ..io.atomic import atomic_path
     from ..io.shot import project
 
-    stage = Usd.Stage.Open(str(shot_path))
-    face = UsdGeom.Mesh(stage.GetPrimAtPath("/Shot/Head/Face"))
-    times = face.GetPointsAttr().GetTimeSamples()
+    shot_path = Path(shot_path)
+    layer = Sdf.Layer.FindOrOpen(str(shot_path))
+    face = Sdf.Path("/Shot/Head/Face")
+    pts_path, st_path, nrm_path = (face.AppendProperty(n) for n in ("points", "primvars:st", "normals"))
+    times = layer.ListTimeSamplesForPath(pts_path)
     if not times:
         return 0
     w, h = float(camera["width"]), float(camera["height"])
-    pv = UsdGeom.PrimvarsAPI(face).GetPrimvar("st")
+    mesh = Sdf.Layer.CreateAnonymous(".usdc")
+    spec = Sdf.CreatePrimInLayer(mesh, face)
+    spec.specifier = Sdf.SpecifierOver
+    Sdf.AttributeSpec(spec, "points", Sdf.ValueTypeNames.Point3fArray)
+    Sdf.AttributeSpec(spec, "primvars:st", Sdf.ValueTypeNames.TexCoord2fArray)
     for t in times:
-        uv = project(camera, np.asarray(face.GetPointsAttr().Get(t), dtype=np.float64))
+        p = np.asarray(layer.QueryTimeSample(pts_path, t), dtype=np.float64)
+        uv = project(camera, p)
         st = np.stack([uv[:, 0] / w, 1.0 - uv[:, 1] / h], axis=1).astype(np.float32)
-        pv.Set(Vt.Vec2fArray.FromNumpy(st), Usd.TimeCode(t))
+        mesh.SetTimeSample(pts_path, t, Vt.Vec3fArray.FromNumpy(p.astype(np.float32)))
+        mesh.SetTimeSample(st_path, t, Vt.Vec2fArray.FromNumpy(st))
+        layer.EraseTimeSample(pts_path, t)
+    # the root layer is stronger than its sublayers: its defaults must go for the samples to show
+    for path in (pts_path, st_path):
+        attr = layer.GetAttributeAtPath(path)
+        if attr is not None:
+            attr.ClearDefaultValue()
+    prim = layer.GetPrimAtPath(face)
+    if nrm_path.name in prim.properties:
+        prim.RemoveProperty(prim.properties[nrm_path.name])
+    sub = mesh_layer_path(shot_path)
+    with atomic_path(sub) as tmp:
+        mesh.Export(str(tmp))
+    if sub.name not in list(layer.subLayerPaths):
+        layer.subLayerPaths.insert(0, sub.name)
     with atomic_path(shot_path) as tmp:
-        stage.GetRootLayer().Export(str(tmp))
-    Sdf.Layer.FindOrOpen(str(shot_path)).Reload()
+        layer.Export(str(tmp))
+    layer.Reload()
     return len(times)
 
 
@@ -395,7 +432,7 @@ def _html(res):
                  f"scale {mp['scale']:.3f}, rotation {mp['rotation_deg']:.1f} deg.</p>")
     parts.append("<h2>Timings (s)</h2><table>" + row(["phase", "seconds"], "th")
                  + "".join(row([k, f(v, 1)]) for k, v in res["timings"].items()) + "</table>")
-    parts.append("<p>Files: <a href='shot.usda'>shot.usda</a>, <a href='shot.mp4'>shot.mp4</a>, "
+    parts.append("<p>Files: <a href='shot.usda'>shot.usda</a> (+ shot.mesh.usdc), <a href='shot.mp4'>shot.mp4</a>, "
                  "<a href='side_by_side.mp4'>side_by_side.mp4</a>, <a href='report.json'>report.json</a>, "
                  "frames/, textures/, subject/, driver.usda, sample/.</p>")
     return "\n".join(parts) + "\n"
@@ -476,7 +513,7 @@ def run_demo(out, cfg=None, progress=None, log=None):
                     subject_path=out / "subject" / "subject.usda", driver_path=out / "driver.usda",
                     progress=wrap("map"), frame_hook=hook)
     if cfg.mesh and subject.camera is not None:
-        project_st(out / "shot.usda", subject.camera)
+        split_mesh_layer(out / "shot.usda", subject.camera)
     done("map")
 
     phase("render")
