@@ -150,6 +150,10 @@ def test_cli_frames_size_movie(card, tmp_path):
     assert names == ["shot.0002.png", "shot.0003.png"]
     assert read_image(tmp_path / "fr" / names[0]).shape == (41, 31, 3)
     assert movie.stat().st_size > 0 and not list(tmp_path.glob(".m.*"))
+    again = tmp_path / "again.mp4"
+    assert main(["render", str(card), "--out", str(tmp_path / "fr2"), "--frames", "2-3", "--size", "31x41",
+                 "--movie", str(again)]) == 0
+    assert again.read_bytes() == movie.read_bytes()  # bit-exact encoding
 
 
 def test_cli_errors(card, tmp_path, capsys):

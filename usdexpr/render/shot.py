@@ -463,7 +463,8 @@ class MovieWriter:
 
             self._w = imageio.get_writer(str(tmp), format="FFMPEG", mode="I", fps=float(fps), codec="libx264",
                                          pixelformat="yuv420p", macro_block_size=1, quality=8,
-                                         ffmpeg_log_level="error", ffmpeg_params=["-threads", "1"])
+                                         ffmpeg_log_level="error",
+                                         ffmpeg_params=["-threads", "1", "-fflags", "+bitexact", "-flags:v", "+bitexact"])
         except Exception as exc:
             self._ctx.__exit__(type(exc), exc, None)
             raise RenderError(f"{self.path}: cannot start the movie encoder ({exc}); "
