@@ -350,3 +350,59 @@ def test_cli_subprocess_exit_codes(tmp_path):
     assert r.returncode == 0 and r.stdout.strip().endswith("PASSED: 1 frame")
     r = subprocess.run(exe + [str(res), str(ref)], capture_output=True, text=True)
     assert r.returncode == 1 and r.stdout.strip().splitlines()[-1].startswith("FAILED")
+
+
+# ---------------------------------------------------------------- the project's own references (tests/ref)
+
+REF = Path(__file__).parent / "ref"
+#: The region whose weights test_perturbed_region_weights_fail_references perturbs.
+PERTURBED_REGION = "mouth"
+
+
+def _make_images():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("usdexpr_ref_make_images", REF / "make_images.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _ref_thresholds():
+    from usdexpr.io import rendertest
+
+    return rendertest.load_manifest(REF).cases[0].thresholds  # one source: tests/ref/rendertest.json
+
+
+def _compare_with_refs(out):
+    from usdexpr.io import rendertest
+
+    frames = rendertest.compare_folders(out, REF / "images", _ref_thresholds(),
+                                        variant=rendertest.current_renderer_key())
+    return frames, "\n".join(rendertest.format_frame(f) for f in frames)
+
+
+def test_reference_thresholds_are_the_documented_defaults():
+    t = _ref_thresholds()
+    assert (t.fail, t.failpercent, t.hardfail) == (0.004, 2, 0.012)
+    readme = (REF / "README.md").read_text()
+    assert all(s in readme for s in ("0.004", "2%", "0.012"))
+
+
+@pytest.mark.slow
+def test_sample_subject_matches_references(small_sample, small_subject, tmp_path):
+    mk = _make_images()
+    mk.produce(small_subject, small_sample, tmp_path)
+    frames, report = _compare_with_refs(tmp_path)
+    assert len(frames) == 2 * mk.N_EXPRESSIONS, report
+    assert all(f.passed for f in frames), report
+
+
+@pytest.mark.slow
+def test_perturbed_region_weights_fail_references(small_sample, small_subject, tmp_path):
+    """5% of another example mixed into one region's weights must fail every reference."""
+    mk = _make_images()
+    mk.produce(small_subject, small_sample, tmp_path, perturb=PERTURBED_REGION)
+    frames, report = _compare_with_refs(tmp_path)
+    assert len(frames) == 2 * mk.N_EXPRESSIONS, report
+    assert all(f.status == "fail" for f in frames), report
