@@ -25,9 +25,9 @@ NAME = "render-test"
 HELP = "render the cases of a test manifest and compare them with reference images"
 ORDER = 81
 EXAMPLES = (
-    "usdexpr render-test tests/rendertest --report out/rendertest",
-    "usdexpr render-test tests/rendertest --update",
-    "usdexpr render-test tests/rendertest/rendertest.toml --case shot --renderer-key llvmpipe",
+    "usdexpr render-test tests/ref --report out/ref-report",
+    "usdexpr render-test tests/ref --update",
+    "usdexpr render-test tests/ref/rendertest.json --case sample --renderer-key llvmpipe --json",
 )
 
 
