@@ -180,3 +180,13 @@ def test_a_frame_renders_the_same_alone_or_in_sequence(card, tmp_path):
     full = render_shot(card, tmp_path / "full")
     alone = render_shot(card, tmp_path / "alone", frame_range=(3, 3))
     assert alone[0].read_bytes() == full[2].read_bytes()
+
+
+def test_lights_are_summed_in_a_fixed_order(card):
+    """pyrender sums lights in set order; the renderer's nodes hash to fixed keys so that order is fixed."""
+    from usdexpr.render.shot import LIGHTS
+
+    with ShotRenderer(card) as r:
+        scene = r._scene(1)
+        order = [n.light.intensity for n in scene.light_nodes]
+    assert order == [i for _, i in LIGHTS]

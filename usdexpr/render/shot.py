@@ -117,6 +117,33 @@ def _gf_to_np(m):
     return np.array(m, dtype=np.float64).reshape(4, 4).T
 
 
+_STABLE_NODE = []
+
+
+def _add_node(scene, key, **kw):
+    """Add a pyrender node whose hash is ``key``.
+
+    pyrender keeps nodes in sets and sums the lights in set order; with the
+    default identity hashes that order (and so the last bit of some pixels)
+    changes from run to run. Fixed small-integer hashes fix the order.
+    """
+    if not _STABLE_NODE:
+        from .offscreen import import_pyrender
+
+        class StableNode(import_pyrender().Node):
+            def __init__(self, key, **kw):
+                super().__init__(**kw)
+                self._key = int(key)
+
+            def __hash__(self):
+                return self._key
+
+        _STABLE_NODE.append(StableNode)
+    node = _STABLE_NODE[0](key, **kw)
+    scene.add_node(node)
+    return node
+
+
 @dataclass
 class _CameraSpec:
     pose: np.ndarray      # (4, 4) camera to world, USD/GL camera axes
@@ -395,7 +422,7 @@ class ShotRenderer:
             prim = pyrender.Primitive(positions=pos.astype(np.float32), normals=nrm.astype(np.float32),
                                       texcoord_0=None if st is None or not kw else st.astype(np.float32),
                                       indices=faces.astype(np.uint32), material=material)
-            self._mesh_nodes.append(scene.add(pyrender.Mesh([prim])))
+            self._mesh_nodes.append(_add_node(scene, 100 + len(self._mesh_nodes), mesh=pyrender.Mesh([prim])))
         cam = self._camera(time, self._bounds(time) if self._cam_prim is None else None)
         fy = cam.fy_per_height * self.height
         cx = self.width / 2.0 - cam.offset[0] * self.width
@@ -405,8 +432,8 @@ class ShotRenderer:
             for node in self._view_nodes:
                 scene.remove_node(node)
             camera = pyrender.IntrinsicsCamera(fx=fy, fy=fy, cx=cx, cy=cy, znear=cam.znear, zfar=cam.zfar)
-            self._view_nodes = [scene.add(camera, pose=cam.pose)]
-            for direction, intensity in LIGHTS:
+            self._view_nodes = [_add_node(scene, 1, camera=camera, matrix=cam.pose)]
+            for k, (direction, intensity) in enumerate(LIGHTS):
                 # a directional light shines along -z of its pose: point +z from the scene towards it
                 z = np.asarray(direction, dtype=np.float64)
                 z = z / np.linalg.norm(z)
@@ -414,8 +441,8 @@ class ShotRenderer:
                 x /= np.linalg.norm(x)
                 light_cam = np.eye(4)
                 light_cam[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
-                self._view_nodes.append(scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=intensity),
-                                                  pose=cam.pose @ light_cam))
+                light = pyrender.DirectionalLight(color=np.ones(3), intensity=intensity)
+                self._view_nodes.append(_add_node(scene, 2 + k, light=light, matrix=cam.pose @ light_cam))
             self._view_key = key
         return scene
 
