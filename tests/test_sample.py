@@ -11,11 +11,11 @@ import pytest
 from scipy import ndimage
 from scipy.spatial import Delaunay
 
+from conftest import SMALL_SAMPLE_ARGS as SMALL  # the session's small sample (tests/conftest.py)
 from usdexpr.cli.main import main as cli_main
 from usdexpr.io.images import read_image
 from usdexpr.io.points import read_points, read_sequence
 
-SMALL = ["--size", "150x200", "--heldout", "6", "--training", "20", "--performer-frames", "12"]
 TRACK40 = list(range(17, 27)) + list(range(36, 48)) + [30, 31, 33, 35, 48, 50, 51, 52, 54, 56, 57, 58,
                                                        60, 62, 64, 66, 8, 27]
 
@@ -26,13 +26,11 @@ MID = ["--size", "300x400", "--examples", "2", "--teeth", "0", "--training", "0"
 
 
 @pytest.fixture(scope="session")
-def small_samples(tmp_path_factory):
-    """The small sample twice (determinism)."""
-    root = tmp_path_factory.mktemp("sample")
-    a, b = root / "a", root / "b"
-    assert cli_main(["sample", "--out", str(a), *SMALL]) == 0
+def small_samples(small_sample, tmp_path_factory):
+    """The session's small sample (conftest) and a second run with the same arguments (determinism)."""
+    b = tmp_path_factory.mktemp("sample_again") / "b"
     assert cli_main(["sample", "--out", str(b), *SMALL]) == 0
-    return a, b
+    return small_sample, b
 
 
 @pytest.fixture(scope="session")
@@ -137,18 +135,20 @@ def test_performer_files(small_samples):
     assert 0.5 < noise.std() < 1.5
     pose = json.loads((a / "pose.json").read_text())
     assert pose["fps"] == 24 and len(pose["frames"]) == 12
-    cam = pose["camera"]
-    ids = [p["vertex"] for p in json.loads(
-        (Path(__file__).parents[1] / "usdexpr/layouts/ict134_points.json").read_text())["points"]]
-    from pxr import Usd, UsdGeom
-
-    # Frame 1 is neutral: the performer's neutral points under frame 1's pose give frame 1's points.
-    # (The subject's neutral mesh has another identity, so check with the pose alone: rotation is orthonormal.)
+    assert pose["camera"] == json.loads((a.parent / "meshes" / "camera.json").read_text())
     for fr in pose["frames"]:
         r = np.array(fr["rotation"])
         np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-6)
-        assert max(abs(v) for v in fr["euler_deg"]) <= 15.0
-    del Usd, UsdGeom, ids, cam
+        assert np.linalg.det(r) > 0 and max(abs(v) for v in fr["euler_deg"]) <= 15.0
+    # Frame 1 has no head motion: the head pose is the camera's own world-to-camera transform.
+    w2c = np.array(pose["camera"]["world_to_camera"])
+    np.testing.assert_allclose(np.array(pose["frames"][0]["rotation"]), w2c[:3, :3], atol=1e-9)
+    np.testing.assert_allclose(np.array(pose["frames"][0]["translation"]), w2c[:3, 3], atol=1e-6)
+    # The head moves: points of later frames differ from frame 1 by more than expression alone would
+    # move the stable nose bridge.
+    assert np.abs(seq["frames"][-1, 27] - seq["frames"][0, 27]).max() > 1.0
+    frames = sorted((a / "frames").glob("*.png"))
+    assert not np.array_equal(read_image(frames[0]), read_image(frames[-1]))
 
 
 def test_deterministic(small_samples):

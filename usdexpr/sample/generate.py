@@ -21,6 +21,7 @@ from ..io.points import write_points, write_sequence
 from . import mesh, textures
 from .expressions import Expression, farthest_points, random_expression
 from .model import load_model
+from .pngio import write_png
 from .performer import PIVOT, animate, head_matrix
 from .scene import Camera, FaceRenderer
 from .usdmesh import MeshTopology, write_mesh
@@ -146,7 +147,8 @@ def _select(model, cfg, vids, rng):
     teeth = []
     if cfg.teeth:
         if len(open_ids) < cfg.teeth:
-            raise RuntimeError("too few open-mouth expressions in the pool")
+            raise InputError(f"--teeth {cfg.teeth}: only {len(open_ids)} open-mouth expressions in the pool of "
+                             f"{len(pool)}; valid: fewer teeth examples")
         start = int(np.argmax(gap[open_ids]))
         teeth = open_ids[farthest_points(feats[open_ids], cfg.teeth, start)].tolist()
     used |= set(teeth)
@@ -246,7 +248,7 @@ def _generate(out, cfg, report):
                 nmap, occ = subject.wrinkles.maps(pos, cfg.wrinkles)
                 color, depth = renderer.render(pos, nmap, occlusion=occ)
                 pts, z = cam.project(pos[vids].astype(np.float64))
-                write_image(out / folder / f"{name}.png", color.astype(np.float32) / 255.0)
+                write_png(out / folder / f"{name}.png", color)
                 write_points(out / folder / f"{name}.json", pts, layout="ict134")
                 write_mesh(out / "meshes" / f"{name}.usdc", pos, topo)
                 entries[name] = {"base": e.base, "variant": e.variant, "weights": _weights_dict(names, e.weights),
@@ -295,7 +297,7 @@ def _performer(out, cfg, model, groups, uv, renderer, cam, vids, report):
         poses.append({"rotation": [[round(float(v), 9) for v in row] for row in mc[:3, :3]],
                       "translation": [round(float(v), 6) for v in mc[:3, 3]],
                       "euler_deg": [round(float(v), 6) for v in euler[f]]})
-        write_image(out / "performer" / "frames" / f"frame.{f + 1:04d}.png", color.astype(np.float32) / 255.0)
+        write_png(out / "performer" / "frames" / f"frame.{f + 1:04d}.png", color)
         report("performer", f + 1, n)
     frames_pts = np.array(frames_pts)
     write_sequence(out / "performer" / "points.json", frames_pts, layout="ict134", fps=cfg.fps)

@@ -233,11 +233,19 @@ class WrinkleMaps:
             return h
         up = self._upsampler(wl.shape[1])
         for k in range(N_ORIENT):
-            if not wl[k].any():
+            # Only the bounding box of where this orientation has creases (weights below 1e-3 deepen
+            # a crease by under 0.4% of its full depth; they are dropped).
+            rows = np.flatnonzero((wl[k] > 1e-3).any(axis=1))
+            if len(rows) == 0:
                 continue
-            wk = up @ wl[k] @ up.T
-            wk *= self.patterns[k]
-            h += wk
+            cols = np.flatnonzero((wl[k] > 1e-3).any(axis=0))
+            r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+            out_r = np.flatnonzero(up[:, r0:r1].any(axis=1))
+            out_c = np.flatnonzero(up[:, c0:c1].any(axis=1))
+            R, C = slice(out_r[0], out_r[-1] + 1), slice(out_c[0], out_c[-1] + 1)
+            wk = up[R, r0:r1] @ wl[k, r0:r1, c0:c1] @ up[C, c0:c1].T
+            wk *= self.patterns[k][R, C]
+            h[R, C] += wk
         return h
 
     def maps(self, deformed, wrinkles=True):
