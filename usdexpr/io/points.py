@@ -114,7 +114,8 @@ def check_points(points, path, n_expected, image_size=None, allow_nan=False):
     n_expected : int
         The layout's point count.
     image_size : (width, height) or None
-        When given, 2D points must lie inside ``[0, width] x [0, height]``.
+        When given, 2D points must lie inside the image, give or take
+        ``tolerances.POINTS_OFF_IMAGE_FRACTION`` (a face cropped by the frame).
     """
     pts = np.asarray(points)
     if pts.shape[0] != n_expected:
@@ -124,13 +125,18 @@ def check_points(points, path, n_expected, image_size=None, allow_nan=False):
         raise PointsFormatError(f"{path}: point {int(bad[0])} is NaN or infinite "
                                 f"({len(bad)} such points); every point must be finite")
     if image_size is not None and pts.shape[1] == 2:
+        from ..tolerances import POINTS_OFF_IMAGE_FRACTION as frac
+
         w, h = image_size
+        mx, my = frac * w, frac * h
         fin = np.isfinite(pts).all(axis=1)
-        out = np.flatnonzero(fin & ((pts[:, 0] < 0) | (pts[:, 0] > w) | (pts[:, 1] < 0) | (pts[:, 1] > h)))
+        out = np.flatnonzero(fin & ((pts[:, 0] < -mx) | (pts[:, 0] > w + mx) | (pts[:, 1] < -my) | (pts[:, 1] > h + my)))
         if len(out):
             i = int(out[0])
-            raise PointsFormatError(f"{path}: point {i} at ({pts[i, 0]:.1f}, {pts[i, 1]:.1f}) is outside the "
-                                    f"{w}x{h} image; valid: 0 <= x <= {w}, 0 <= y <= {h}")
+            raise PointsFormatError(
+                f"{path}: point {i} at ({pts[i, 0]:.1f}, {pts[i, 1]:.1f}) is outside the {w}x{h} image "
+                f"({len(out)} such points); valid: {-mx:g} <= x <= {w + mx:g}, {-my:g} <= y <= {h + my:g} "
+                f"(the image plus {100 * frac:g}% for faces cropped by the frame)")
 
 
 def read_sequence(path):

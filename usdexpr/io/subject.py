@@ -116,7 +116,7 @@ def _read_layout_points(path, layout, size=None):
 
 
 def check_in_image(points, path, size):
-    """Raise unless every point lies in the image, give or take ``POINTS_OFF_IMAGE_FRACTION``.
+    """Raise unless every point lies in the image (see :func:`usdexpr.io.points.check_points`).
 
     Parameters
     ----------
@@ -126,18 +126,7 @@ def check_in_image(points, path, size):
     size : (int, int)
         (width, height) of the image.
     """
-    from ..tolerances import POINTS_OFF_IMAGE_FRACTION as frac
-
-    w, h = size
-    mx, my = frac * w, frac * h
-    pts = np.asarray(points, dtype=np.float64)
-    out = np.flatnonzero((pts[:, 0] < -mx) | (pts[:, 0] > w + mx) | (pts[:, 1] < -my) | (pts[:, 1] > h + my))
-    if len(out):
-        i = int(out[0])
-        raise PointsFormatError(
-            f"{path}: point {i} at ({pts[i, 0]:.1f}, {pts[i, 1]:.1f}) is outside the {w}x{h} image "
-            f"({len(out)} such points); valid: {-mx:g} <= x <= {w + mx:g}, {-my:g} <= y <= {h + my:g} "
-            f"(the image plus {100 * frac:g}% for faces cropped by the frame)")
+    check_points(points, path, len(points), image_size=size)
 
 
 def _bits(path):
