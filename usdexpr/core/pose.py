@@ -16,13 +16,16 @@ Conventions
 Method
 ------
 1. Initial solutions from a weak-perspective (scaled orthographic) linear
-   fit, on all points and on every subset that leaves out one or two points
-   (so one or two bad points cannot spoil every start), each in its two
-   depth-mirror variants, plus the previous frame's pose (temporal warm start).
+   fit, in its two depth-mirror variants, plus the previous frame's pose
+   (temporal warm start).
 2. Each start is refined by :func:`scipy.optimize.least_squares` on the full
    perspective reprojection error with a robust loss (``soft_l1``, scale
    :data:`usdexpr.tolerances.POSE_ROBUST_SCALE_FRACTION` of the 2D points'
-   extent), and the lowest robust cost wins.
+   extent); the best fit wins.
+3. If a point is still off by more than two robust scales, least trimmed
+   squares over every subset that leaves out up to two points (so one or two
+   bad points cannot spoil the pose), then a final fit on the points the
+   winner explains.
 
 The generic model faces +z (out of the face, as ICT-FaceKit and MediaPipe's
 canonical mesh do): solutions that turn it away from the camera (whose
@@ -219,7 +222,7 @@ def estimate_pose(points2d, model3d, intrinsics, init=None, max_drop=2):
     """Head pose of one frame from 2D points and their generic 3D model points.
 
     Robust to up to ``max_drop`` bad points: when the robust fit on all
-    points leaves a point beyond three robust scales, every subset that leaves
+    points leaves a point beyond two robust scales, every subset that leaves
     out ``max_drop`` points is fitted (least trimmed squares: the pose whose
     best-fitting ``k - max_drop`` points fit best wins), and the pose is
     refined on the points it explains (within three robust sigmas of it, and
@@ -257,7 +260,7 @@ def estimate_pose(points2d, model3d, intrinsics, init=None, max_drop=2):
     f = 0.5 * (k[0, 0] + k[1, 1])
     extent = float(np.linalg.norm(np.ptp(points2d[used], axis=0)))
     scale_px = max(1.0, POSE_ROBUST_SCALE_FRACTION * extent)
-    f_scale, thr = scale_px / f, 3.0 * scale_px
+    f_scale = scale_px / f
     n = len(used)
     warm = []
     if init is not None:
