@@ -37,3 +37,20 @@ def test_unknown_command_exits_2(capsys):
         cli_main.main(["no-such-command"])
     assert exc.value.code == 2
     assert "invalid choice" in capsys.readouterr().err
+
+
+def test_image_writes_are_byte_identical(tmp_path):
+    import time
+
+    import numpy as np
+
+    from usdexpr.io.images import read_image, write_image
+
+    img = np.random.default_rng(0).random((9, 7, 3)).astype(np.float32)
+    for ext in ("png", "exr"):
+        a, b = tmp_path / f"a.{ext}", tmp_path / f"b.{ext}"
+        write_image(a, img, bits=32 if ext == "exr" else None)
+        time.sleep(1.1)  # a timestamp in the header would now differ
+        write_image(b, img, bits=32 if ext == "exr" else None)
+        assert a.read_bytes() == b.read_bytes(), ext
+        assert np.abs(read_image(a) - img).max() <= (0.5 / 255 if ext == "png" else 0)

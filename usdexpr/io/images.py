@@ -99,6 +99,9 @@ def write_image(path, image, bits=None):
     spec = oiio.ImageSpec(w, h, c, fmt)
     if ext == ".exr":
         spec.attribute("compression", "zip")
+        # OpenImageIO stamps EXRs with the current time (capDate) unless DateTime
+        # is set; an empty value omits it, so the same pixels give the same bytes.
+        spec.attribute("DateTime", "")
     with atomic_path(path) as tmp:
         out = oiio.ImageOutput.create(str(tmp))
         if out is None:
