@@ -16,17 +16,12 @@ import numpy as np
 
 from ..errors import LayoutError
 
-_MEDIAPIPE_OBJ = ("canonical_face_model.obj",)
+#: MediaPipe's canonical face (Apache-2.0, see layouts/NOTICE.txt), shipped with the layouts.
+_MEDIAPIPE_OBJ = Path(__file__).resolve().parents[1] / "layouts" / "canonical_face_model.obj"
 
 
 def _mediapipe_obj():
-    here = Path(__file__).resolve()
-    for folder in (here.parents[1] / "layouts", here.parents[2] / "samples",
-                   here.parents[3] / "shared" / "data" / "mediapipe"):
-        for name in _MEDIAPIPE_OBJ:
-            if (folder / name).is_file():
-                return folder / name
-    return None
+    return _MEDIAPIPE_OBJ if _MEDIAPIPE_OBJ.is_file() else None
 
 
 def _read_obj_vertices(path):
