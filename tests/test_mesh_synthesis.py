@@ -94,3 +94,29 @@ def test_bad_points(setup):
     lay, synth, _, _ = setup
     with pytest.raises(InputError, match="finite"):
         synth(np.full((lay.n, 3), np.nan))
+
+
+def test_synth_cli_writes_a_mesh_from_3d_points(small_subject, tmp_path):
+    """`usdexpr synth` with 3D points: an example's own 3D points give back its mesh."""
+    import json
+
+    from pxr import Usd, UsdGeom
+
+    from usdexpr.cli.main import main
+    from usdexpr.io.subject import read_subject
+
+    subject = read_subject(small_subject, load_textures=False)
+    ex = next(e for e in subject.face_examples() if e.name != subject.neutral)
+    pts = tmp_path / "p3.json"
+    pts.write_text(json.dumps({"layout": "ict134", "points": ex.points3d.tolist()}))
+    out, wout = tmp_path / "mesh.usdc", tmp_path / "w.json"
+    assert main(["synth", str(small_subject), str(pts), "--out", str(out), "--weights-out", str(wout)]) == 0
+    stage = Usd.Stage.Open(str(out))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Face"))
+    got = np.asarray(mesh.GetPointsAttr().Get(), np.float64)
+    assert np.abs(got - subject.meshes["points"][ex.name]).max() < 1e-4
+    assert len(mesh.GetNormalsAttr().Get()) == len(got)
+    w = json.loads(wout.read_text())
+    for row in w["weights"].values():
+        assert min(row) >= 0 and abs(sum(row) - 1) < 1e-9
+    assert main(["synth", str(small_subject), str(pts), "--out", str(tmp_path / "mesh.png")]) == 1

@@ -9,14 +9,23 @@ composited from the aligned examples, blended along their boundaries, the
 mouth interior comes from the teeth examples, and the result is warped to the
 input geometry and pasted onto the neutral photo. The image is written at the
 subject's size (format by extension); --weights-out writes the weights.
+
+3D (sec. 9): when POINTS holds 3D feature points (n, 3) in the subject's mesh
+units and the subject was built with --meshes, the same per-region QP runs on
+the 3D points and the example meshes are blended; --out is then a USD mesh
+(.usda, .usdc or .usd) with points and normals.
 """
 
 import json
 import sys
 
 from ..core.synthesis import METHODS, Synthesizer
+from ..errors import InputError
 from ..io.atomic import write_text
 from ..io.images import write_image
+from ..io.points import check_points, read_points
+
+MESH_EXTENSIONS = (".usda", ".usdc", ".usd")
 
 NAME = "synth"
 HELP = "synthesize an expression image from feature points"
@@ -25,6 +34,7 @@ EXAMPLES = (
     "usdexpr synth subject/subject.usda heldout/smile.json --out smile.png",
     "usdexpr synth subject/subject.usda tracked17.json --out face.exr --weights-out weights.json",
     "usdexpr synth subject/subject.usda smile.json --out smile_global.png --method global",
+    "usdexpr synth subject/subject.usda smile3d.json --out smile.usdc",
 )
 
 
@@ -46,6 +56,9 @@ def main(args):
     from .infer import complete_subject_points, read_known_points
 
     subject = read_subject(args.subject)
+    raw, _ = read_points(args.points)
+    if raw.shape[1] == 3:
+        return _synth_mesh(args, subject, raw)
     idx, pts = read_known_points(args.points, subject.layout)
     full, res = complete_subject_points(subject, idx, pts, source=args.points)
     syn = Synthesizer(subject, teeth_from=args.teeth_from)
@@ -65,4 +78,34 @@ def main(args):
         write_text(args.weights_out, json.dumps(payload, indent=2) + "\n")
     note = f" ({subject.layout.n - len(idx)} points inferred from {len(idx)})" if res is not None else ""
     print(f"wrote {args.out}{note} in {out.timings['total'] * 1000:.0f} ms", file=sys.stderr)
+    return 0
+
+
+def _synth_mesh(args, subject, points3d):
+    from pathlib import Path
+
+    from ..core.mesh_synthesis import subject_mesh_synthesizer
+    from ..io.subject import write_mesh
+
+    if not subject.meshes:
+        raise InputError(f"{args.points}: 3D points need a subject built with --meshes; {args.subject} has no meshes")
+    if Path(args.out).suffix.lower() not in MESH_EXTENSIONS:
+        raise InputError(f"{args.out}: 3D synthesis writes a USD mesh; valid extensions: {', '.join(MESH_EXTENSIONS)}")
+    check_points(points3d, args.points, subject.layout.n)
+    synth = subject_mesh_synthesizer(subject)
+    points, normals = synth(points3d)
+    write_mesh(args.out, points, subject.meshes["face_vertex_counts"], subject.meshes["face_vertex_indices"],
+               normals=normals)
+    if args.weights_out:
+        import numpy as np
+
+        full = {}
+        for reg, ex, w in zip(synth.regions, synth.region_examples, synth.weights(points3d)):
+            row = np.zeros(len(synth.example_names))
+            row[ex] = w
+            full[reg.name] = [round(float(v), 9) for v in row]
+        payload = {"subject": str(args.subject), "points": str(args.points), "method": "usdexpr-3d",
+                   "examples": list(synth.example_names), "weights": full}
+        write_text(args.weights_out, json.dumps(payload, indent=2) + "\n")
+    print(f"wrote {args.out} ({len(points)} vertices)", file=sys.stderr)
     return 0

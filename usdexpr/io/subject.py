@@ -518,7 +518,7 @@ def _write_subject(subject, path, write_image, created):
             mesh_rel[e.name] = f"meshes/{pname}.usdc"
             if not (out_dir / mesh_rel[e.name]).exists():
                 created.append(out_dir / mesh_rel[e.name])
-            _write_mesh(out_dir / mesh_rel[e.name], subject.meshes["points"][e.name],
+            write_mesh(out_dir / mesh_rel[e.name], subject.meshes["points"][e.name],
                         subject.meshes["face_vertex_counts"], subject.meshes["face_vertex_indices"])
 
     layer = Sdf.Layer.CreateAnonymous(".usda")
@@ -581,10 +581,20 @@ def _write_subject(subject, path, write_image, created):
     return path
 
 
-def _write_mesh(path, points, counts, indices):
+def write_mesh(path, points, counts, indices, normals=None):
+    """Write one ``Mesh`` at ``/Face`` (cm, Y up) atomically; the format follows the extension.
+
+    Parameters
+    ----------
+    points : (V, 3) float
+    counts, indices : int arrays
+        USD ``faceVertexCounts`` and ``faceVertexIndices``.
+    normals : (V, 3) float or None
+        Per-vertex normals.
+    """
     from pxr import Sdf, Usd, UsdGeom, Vt
 
-    layer = Sdf.Layer.CreateAnonymous(".usdc")
+    layer = Sdf.Layer.CreateAnonymous(Path(path).suffix or ".usdc")
     stage = Usd.Stage.Open(layer)
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
     UsdGeom.SetStageMetersPerUnit(stage, 0.01)
@@ -593,6 +603,9 @@ def _write_mesh(path, points, counts, indices):
     mesh.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(np.asarray(points, np.float32)))
     mesh.GetFaceVertexCountsAttr().Set(Vt.IntArray.FromNumpy(np.asarray(counts, np.int32)))
     mesh.GetFaceVertexIndicesAttr().Set(Vt.IntArray.FromNumpy(np.asarray(indices, np.int32)))
+    if normals is not None:
+        mesh.GetNormalsAttr().Set(Vt.Vec3fArray.FromNumpy(np.asarray(normals, np.float32)))
+        mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
     with atomic_path(path) as tmp:
         if not layer.Export(str(tmp)):
             raise StageError(f"{path}: cannot write mesh layer")
