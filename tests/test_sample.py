@@ -259,7 +259,7 @@ def test_wrinkle_detail_is_real(wrinkle_pair):
           f"no-wrinkles: areas {p_in.mean():.4f} rest {p_out.mean():.4f} | fine-detail part: "
           f"wrinkles {hp_in.mean():.4f}/{hp_out.mean():.4f}, no-wrinkles {php_in.mean():.4f}/{php_out.mean():.4f}")
     # The wrinkles add error a warp cannot remove, in the wrinkle areas ...
-    assert e_in.mean() > 1.2 * p_in.mean()
+    assert e_in.mean() > 1.25 * p_in.mean()
     assert (e_in > p_in).mean() >= 0.75
     # ... and much less elsewhere on the face (the rest of the face has a larger error from shading
     # changes of the large-scale shape, identical with and without wrinkles).

@@ -36,9 +36,9 @@ COMPRESSION_START, COMPRESSION_FULL = 0.04, 0.25
 #: Crease spacing in texels of a 1024 face texture (~0.25 mm a texel): fine and coarse.
 WAVELENGTHS = (13.0, 36.0)
 #: Normal-map slope scale of full-depth wrinkles and of pores.
-WRINKLE_STRENGTH, PORE_STRENGTH = 3.5, 0.10
+WRINKLE_STRENGTH, PORE_STRENGTH = 4.5, 0.10
 #: Cavity darkening at the bottom of a full-depth crease (the occlusion texture: 1 - CAVITY * depth).
-CAVITY = 0.6
+CAVITY = 0.7
 
 
 def _metric(st, p, faces):
@@ -134,7 +134,7 @@ class WrinkleMaps:
             coarse = band_noise(rng, self.size, WAVELENGTHS[1] * scale, ang, length_ratio=6.0)
             n = 0.35 * fine + 0.95 * coarse
             # Creases: narrow grooves at the maxima of the noise, flat skin between them.
-            self.patterns[k] = -np.maximum(n - 0.6, 0.0) ** 1.2
+            self.patterns[k] = -np.maximum(n - 0.5, 0.0) ** 1.2
         self.pores = (gaussian_noise(rng, self.size, 0.8 * scale)
                       + 0.5 * gaussian_noise(rng, self.size, 2.5 * scale)).astype(np.float32)
         self.covered = raster.tri >= 0
