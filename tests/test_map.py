@@ -333,3 +333,37 @@ def test_inspect_and_validate_understand_shot_stages(tmp_path, capsys):
     (tmp_path / "textures" / "face.0003.png").unlink()
     assert main(["validate", str(r["path"])]) == 1
     assert "texture files are missing" in capsys.readouterr().out
+
+
+def test_map_writes_3d_head_pose_close_to_truth(small_sample, small_subject, tmp_path):
+    """`usdexpr map` estimates the performer's 3D head pose (sec. 12.1) and writes it as xformOps."""
+    import json
+
+    from pxr import Gf, Usd
+
+    from usdexpr.cli.main import main
+
+    drv, shot = tmp_path / "driver.usda", tmp_path / "shot.usda"
+    # the true 2D points (no tracker noise: at 150x200 a 1 px noise is 4x the 600x800 one)
+    assert main(["import-curves", str(small_sample / "performer/points.json"), "--layout", "ict134",
+                 "--out", str(drv), "--neutral-frame", "1"]) == 0
+    assert main(["map", "--subject", str(small_subject), "--driver", str(drv), "--out", str(shot),
+                 "--camera", str(small_sample / "meshes/camera.json")]) == 0
+    stage = Usd.Stage.Open(str(shot))
+    orient = stage.GetPrimAtPath("/Shot/Head").GetAttribute("xformOp:orient")
+    truth = json.loads((small_sample / "performer/pose.json").read_text())["frames"]
+    r0 = np.asarray(truth[0]["rotation"])
+    errs = []
+    for f in range(1, len(truth) + 1):
+        q = orient.Get(f)
+        est = np.asarray(Gf.Matrix3d(Gf.Rotation(q)).GetTranspose())  # USD row vectors -> column convention
+        rel_true = np.asarray(truth[f - 1]["rotation"]) @ r0.T
+        # compare rotation angles (the frames differ by the model/camera axes, the angle does not)
+        ang_est = np.degrees(np.arccos(np.clip((np.trace(est) - 1) / 2, -1, 1)))
+        ang_true = np.degrees(np.arccos(np.clip((np.trace(rel_true) - 1) / 2, -1, 1)))
+        errs.append(abs(ang_est - ang_true))
+    assert orient.GetNumTimeSamples() == len(truth)
+    assert max(errs) < 1.5, errs
+    assert main(["map", "--subject", str(small_subject), "--driver", str(drv), "--out", str(tmp_path / "s2.usda"),
+                 "--camera", str(tmp_path / "missing.json")]) == 1
+    assert not (tmp_path / "s2.usda").exists()

@@ -11,6 +11,14 @@ as expr:similarity and xformOps). The stage is written last, atomically.
 Frames whose mapped geometry folds a triangle (noisy tracks) are repaired by
 relaxing the folded part's displacement (--no-unfold keeps them as mapped).
 
+3D head pose (sec. 12.1): the performer's head pose is estimated per frame
+from the tracked 2D points with a generic face model (the layout's pose
+points: hairline and inner eye corners) and written as the head's
+translate/orient xformOps, relative to the neutral frame. The performer
+camera's intrinsics come from --camera (a camera.json: width, height, fx, fy,
+cx, cy), else the subject's camera, else --head-pose 2d is the only choice,
+which lifts the 2D similarity to xformOps instead.
+
 --frames A-B writes the chunk OUT.A-B.usda instead, for farms; assemble the
 chunks with `usdexpr stitch OUT`. --smooth SIGMA smooths every trajectory
 with a Gaussian of SIGMA frames before mapping (sec. 14.1).
@@ -41,6 +49,11 @@ def add_arguments(p):
                    help="write folded geometry as mapped (default: relax folded triangles' displacements)")
     p.add_argument("--method", default="usdexpr", choices=("usdexpr", "global", "warp_only"),
                    help="synthesis method (baselines: global, warp_only)")
+    p.add_argument("--head-pose", default="3d", choices=("3d", "2d"),
+                   help="head transform: 3D pose from the 2D points (sec. 12.1) or the 2D similarity "
+                        "(default %(default)s)")
+    p.add_argument("--camera", default=None, metavar="FILE.json",
+                   help="performer camera intrinsics (camera.json); default: the subject's camera")
 
 
 def main(args):
@@ -61,9 +74,12 @@ def main(args):
     def progress(it, n):
         return tqdm(it, total=n, desc="map", unit="frame", file=sys.stderr, disable=None)
 
+    hook = None
+    if args.head_pose == "3d":
+        hook = _pose_hook(args, subject, track)
     r = map_shot(subject, track, args.out, frames=frames, smooth=args.smooth, texture_dir=args.textures,
                  subject_path=args.subject, driver_path=args.driver, progress=progress, method=args.method,
-                 repair=not args.no_unfold)
+                 repair=not args.no_unfold, frame_hook=hook)
     print(f"{r['path']}: {r['frames']} frames ({r['first']}-{r['last']}) in {r['seconds']:.1f} s; "
           f"face scale {r['scale']:.3f}, rotation {r['rotation_deg']:.1f} deg; "
           f"{'propagated from ' + str(len(track.indices)) + ' points' if r['propagated'] else 'all points tracked'}; "
@@ -72,3 +88,26 @@ def main(args):
     if frames is not None:
         print(f"assemble the chunks with: usdexpr stitch {args.out}")
     return 0
+
+
+def _pose_hook(args, subject, track):
+    """The 3D head pose frame hook, with the performer camera from --camera or the subject."""
+    import json
+    from pathlib import Path
+
+    from ..errors import InputError
+    from ..io.headmodel import map_frame_hook
+
+    if args.camera is not None:
+        try:
+            camera = json.loads(Path(args.camera).read_text())
+            camera = {k: float(camera[k]) for k in ("width", "height", "fx", "fy", "cx", "cy")}
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise InputError(f"{args.camera}: not a camera.json with width, height, fx, fy, cx, cy ({exc})") from None
+    elif subject.camera is not None:
+        camera = subject.camera
+    else:
+        raise InputError(f"{args.subject}: has no camera and no --camera was given; 3D head pose needs the "
+                         "performer camera's intrinsics (give --camera FILE.json, or use --head-pose 2d)")
+    hook, _ = map_frame_hook(subject, track, intrinsics=camera, smooth=args.smooth)
+    return hook
