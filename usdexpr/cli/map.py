@@ -60,7 +60,7 @@ def main(args):
     from tqdm import tqdm
 
     from ..io.driver import read_driver
-    from ..io.shot import map_shot, parse_frames
+    from ..io.shot import check_compatible, map_shot, parse_frames
     from ..io.subject import read_subject
 
     if args.smooth < 0:
@@ -74,6 +74,7 @@ def main(args):
     def progress(it, n):
         return tqdm(it, total=n, desc="map", unit="frame", file=sys.stderr, disable=None)
 
+    check_compatible(subject, track)
     hook = None
     if args.head_pose == "3d":
         hook = _pose_hook(args, subject, track)

@@ -144,23 +144,53 @@ def similarity_to_matrix(sim, camera, pivot):
     return np.linalg.inv(w2c) @ mc @ w2c
 
 
+def usd_camera_from_opencv(camera, focal_length=50.0):
+    """USD camera attributes for an OpenCV pinhole camera (the sample's ``camera.json``).
+
+    Parameters
+    ----------
+    camera : mapping
+        ``width``, ``height``, ``fx``, ``fy``, ``cx``, ``cy`` (pixels) and
+        ``world_to_camera`` (4x4 row-major, OpenCV axes).
+    focal_length : float
+        The focal length to author; apertures are scaled to match (only ratios matter).
+
+    Returns
+    -------
+    dict
+        ``focalLength``, ``horizontalAperture``, ``verticalAperture``,
+        ``horizontalApertureOffset``, ``verticalApertureOffset`` (floats) and
+        ``transform`` : (4, 4) float64 camera-to-world (column vectors, USD camera axes).
+        Author ``transform.T`` as the camera's ``xformOp:transform`` (USD matrices are row-vector).
+    """
+    w, h = float(camera["width"]), float(camera["height"])
+    fx, fy, cx, cy = (float(camera[k]) for k in ("fx", "fy", "cx", "cy"))
+    w2c = np.asarray(camera.get("world_to_camera", np.eye(4)), dtype=np.float64).reshape(4, 4)
+    h_ap, v_ap = focal_length * w / fx, focal_length * h / fy
+    return {
+        "focalLength": float(focal_length),
+        "horizontalAperture": h_ap,
+        "verticalAperture": v_ap,
+        "horizontalApertureOffset": (w / 2.0 - cx) / w * h_ap,
+        "verticalApertureOffset": (cy - h / 2.0) / h * v_ap,
+        "transform": np.linalg.inv(np.diag([1.0, -1.0, -1.0, 1.0]) @ w2c),
+    }
+
+
 def _usd_camera(stage, path, camera):
     from pxr import Gf, Sdf, UsdGeom
 
     cam = UsdGeom.Camera.Define(stage, path)
     w, h = camera["width"], camera["height"]
-    ha = 36.0
-    va = ha * h / w
-    cam.CreateHorizontalApertureAttr(ha)
-    cam.CreateVerticalApertureAttr(va)
-    cam.CreateFocalLengthAttr(float(camera["fx"]) * ha / w)
-    cam.CreateHorizontalApertureOffsetAttr(float((camera["cx"] - w / 2.0) / w * ha))
-    cam.CreateVerticalApertureOffsetAttr(float(-(camera["cy"] - h / 2.0) / h * va))
+    attrs = usd_camera_from_opencv(camera)
+    cam.CreateFocalLengthAttr(attrs["focalLength"])
+    cam.CreateHorizontalApertureAttr(attrs["horizontalAperture"])
+    cam.CreateVerticalApertureAttr(attrs["verticalAperture"])
+    cam.CreateHorizontalApertureOffsetAttr(attrs["horizontalApertureOffset"])
+    cam.CreateVerticalApertureOffsetAttr(attrs["verticalApertureOffset"])
     cam.CreateClippingRangeAttr(Gf.Vec2f(1.0, 10000.0))
     w2c = np.asarray(camera["world_to_camera"], dtype=np.float64)
-    flip = np.diag([1.0, -1.0, -1.0, 1.0])  # USD camera looks down -z with y up; OpenCV down +z with y down
-    c2w = np.linalg.inv(w2c) @ flip
-    UsdGeom.Xformable(cam).AddTransformOp().Set(Gf.Matrix4d(c2w.T.tolist()))
+    UsdGeom.Xformable(cam).AddTransformOp().Set(Gf.Matrix4d(attrs["transform"].T.tolist()))
     prim = cam.GetPrim()
     custom = not _apply(prim, "ExprCameraAPI")
     prim.CreateAttribute("expr:intrinsics", Sdf.ValueTypeNames.Double4, custom=custom).Set(

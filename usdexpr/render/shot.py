@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, RenderError, StageError
+from ..io.shot import usd_camera_from_opencv  # noqa: F401  (re-exported: the camera contract lives with the writer)
 
 #: Vertical field of view of the default frontal camera, degrees.
 DEFAULT_CAMERA_YFOV_DEG = 30.0
@@ -77,39 +78,6 @@ def parse_size(spec):
     if w <= 0 or h <= 0:
         raise InputError(f"--size {spec!r}: expected WxH with positive integers (e.g. 600x800)")
     return w, h
-
-
-def usd_camera_from_opencv(camera, focal_length=50.0):
-    """USD camera attributes for an OpenCV pinhole camera (the sample's ``camera.json``).
-
-    Parameters
-    ----------
-    camera : mapping
-        ``width``, ``height``, ``fx``, ``fy``, ``cx``, ``cy`` (pixels) and
-        ``world_to_camera`` (4x4 row-major, OpenCV axes).
-    focal_length : float
-        The focal length to author; apertures are scaled to match (only ratios matter).
-
-    Returns
-    -------
-    dict
-        ``focalLength``, ``horizontalAperture``, ``verticalAperture``,
-        ``horizontalApertureOffset``, ``verticalApertureOffset`` (floats) and
-        ``transform`` : (4, 4) float64 camera-to-world (column vectors, USD camera axes).
-        Author ``transform.T`` as the camera's ``xformOp:transform`` (USD matrices are row-vector).
-    """
-    w, h = float(camera["width"]), float(camera["height"])
-    fx, fy, cx, cy = (float(camera[k]) for k in ("fx", "fy", "cx", "cy"))
-    w2c = np.asarray(camera.get("world_to_camera", np.eye(4)), dtype=np.float64).reshape(4, 4)
-    h_ap, v_ap = focal_length * w / fx, focal_length * h / fy
-    return {
-        "focalLength": float(focal_length),
-        "horizontalAperture": h_ap,
-        "verticalAperture": v_ap,
-        "horizontalApertureOffset": (w / 2.0 - cx) / w * h_ap,
-        "verticalApertureOffset": (cy - h / 2.0) / h * v_ap,
-        "transform": np.linalg.inv(_CV_TO_GL @ w2c),
-    }
 
 
 def _gf_to_np(m):
