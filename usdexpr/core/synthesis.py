@@ -317,7 +317,16 @@ class Synthesizer:
         warp = Warp(dst, self.triangles, (w, h))
         pos = warp.positions(src)
         out = self.neutral_photo.reshape(-1, 3).copy()
-        scatter_rows(out, warp.flat, sample_bilinear(std_image.reshape(h, w, 3), pos))
+        # Margin triangles can reach beyond the standard image (a low, open-mouth
+        # chin pushes its margin points below the frame); clamped samples there
+        # smear the border row, so those pixels keep the neutral photo.
+        inside = (pos[:, 0] >= 0) & (pos[:, 0] <= w) & (pos[:, 1] >= 0) & (pos[:, 1] <= h)
+        flat = warp.flat
+        if not inside.all():
+            flat, pos = flat[inside], pos[inside]
+        scatter_rows(out, flat, sample_bilinear(std_image.reshape(h, w, 3), pos))
+        covered = np.zeros(h * w, dtype=bool)
+        covered[flat] = True
         lab = None
         if labels:
             lab = np.zeros(h * w, dtype=np.int16)
@@ -325,7 +334,7 @@ class Synthesizer:
             row = np.clip(np.floor(pos[:, 1]).astype(np.int64), 0, h - 1)
             lab[warp.flat] = self.mask.reshape(-1)[row * w + col]
             lab = lab.reshape(h, w)
-        return out.reshape(h, w, 3), warp.covered, lab
+        return out.reshape(h, w, 3), covered.reshape(h, w), lab
 
     def labels(self, points):
         """Region id of each pixel of the geometry ``points`` (the standard-image mask carried by the warp).
