@@ -64,6 +64,10 @@ def dense_frame(subject, points, syn):
     cov = tri >= 0
     src = lay.with_margin(subject.standard)[syn.triangles[tri[cov]]]
     pos = np.einsum("pk,pkd->pd", bary[cov].astype(np.float64), src)
+    w, h = subject.size
+    ok = (pos[:, 0] >= 0) & (pos[:, 0] <= w) & (pos[:, 1] >= 0) & (pos[:, 1] <= h)  # beyond: neutral photo
+    cov[cov] = ok
+    pos = pos[ok]
     out = subject.neutral_image.copy()
     coords = np.stack([pos[:, 1] - 0.5, pos[:, 0] - 0.5])
     for c in range(3):
