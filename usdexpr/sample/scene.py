@@ -16,6 +16,8 @@ CAMERA_AIM_Y = 2.2
 #: Focal length as a multiple of the image height (frames the face at ~70% of the height).
 FOCAL_PER_HEIGHT = 2.25
 BACKDROP = (0.46, 0.50, 0.54)
+#: Distance (cm) of the fill and rim lights: far enough to light the head almost evenly.
+FILL_DISTANCE = 400.0
 
 #: Flat materials: name -> (sRGB base colour, roughness).
 FLAT = {
@@ -98,12 +100,20 @@ class FaceRenderer:
         cam = pr.IntrinsicsCamera(camera.fx, camera.fy, camera.cx, camera.cy, znear=5.0, zfar=200.0)
         self.scene.add(cam, pose=camera.pose)
         # Soft key light from the upper left-front, fill from the right, faint rim from above-behind.
+        # One light of each pyrender type: pyrender keeps lights in a set whose order changes from
+        # one process to the next, and the shader's sum over several lights of one type would then
+        # round differently (an odd pixel off by one code value).
         self.scene.add(pr.DirectionalLight(color=[1.0, 0.97, 0.92], intensity=3.2),
                        pose=_light_pose([0.45, -0.55, -0.70]))
-        self.scene.add(pr.DirectionalLight(color=[0.92, 0.95, 1.0], intensity=1.5),
-                       pose=_light_pose([-0.65, -0.10, -0.75]))
-        self.scene.add(pr.DirectionalLight(color=[1.0, 1.0, 1.0], intensity=0.5),
-                       pose=_light_pose([0.0, -0.3, 0.95]))
+        fill = np.array([-0.65, -0.10, -0.75])
+        fill_pose = np.eye(4)
+        fill_pose[:3, 3] = -FILL_DISTANCE * fill / np.linalg.norm(fill)
+        self.scene.add(pr.PointLight(color=[0.92, 0.95, 1.0], intensity=1.5 * FILL_DISTANCE ** 2),
+                       pose=fill_pose)
+        rim_pose = _light_pose([0.0, -0.3, 0.95])
+        rim_pose[:3, 3] = -FILL_DISTANCE * np.array([0.0, -0.3, 0.95]) / np.linalg.norm([0.0, -0.3, 0.95])
+        self.scene.add(pr.SpotLight(color=[1.0, 1.0, 1.0], intensity=0.5 * FILL_DISTANCE ** 2,
+                                    innerConeAngle=0.3, outerConeAngle=0.6), pose=rim_pose)
         self.materials = {}
         for name, (col, rough) in FLAT.items():
             self.materials[name] = pr.MetallicRoughnessMaterial(
