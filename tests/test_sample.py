@@ -160,6 +160,22 @@ def test_deterministic(small_samples):
         assert ha == hb, rel
 
 
+def test_deterministic_across_processes(tmp_path):
+    """Two separate processes (fresh object ids, allocations, GL contexts) write identical files."""
+    root = Path(__file__).parents[1]
+    args = ["--size", "96x128", "--examples", "2", "--teeth", "0", "--training", "2", "--heldout", "2",
+            "--performer-frames", "2"]
+    digests = []
+    for run in ("x", "y"):
+        r = subprocess.run([sys.executable, "-m", "usdexpr", "sample", "--out", str(tmp_path / run), *args],
+                           cwd=root, capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        files = sorted(p for p in (tmp_path / run).rglob("*") if p.is_file())
+        digests.append({str(p.relative_to(tmp_path / run)): hashlib.sha256(p.read_bytes()).hexdigest()
+                        for p in files})
+    assert len(digests[0]) > 10 and digests[0] == digests[1]
+
+
 def _warp(image, src, dst):
     """Piecewise-affine warp: output has geometry ``dst``, sampled from ``image`` at geometry ``src``."""
     h, w = image.shape[:2]
