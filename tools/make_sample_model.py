@@ -37,7 +37,6 @@ def build(src, threshold, n_identity):
     d = np.load(src)
     names = [str(m) for m in d["materials"]]
     counts = d["face_vertex_counts"].astype(np.int64)
-    offsets = np.concatenate([[0], np.cumsum(counts)])
     fvi, fui = d["face_vertex_indices"], d["face_uv_indices"]
     fmat = d["face_material"].astype(np.int64)
     keep_ids = [names.index(m) for m in KEPT_MATERIALS]

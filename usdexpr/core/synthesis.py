@@ -394,7 +394,6 @@ class Synthesizer:
             _, sim = self._normalise(pts)
             tm["weights"] = tm["composite"] = tm["blend"] = 0.0
             t1 = time.perf_counter()
-            h, w = self.height, self.width
             img, covered, lab = self.warp_to(self.neutral_photo.reshape(-1, 3), pts,
                                              src_points=self.layout.with_margin(self.neutral_points), labels=False)
             if labels:

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..errors import InputError, StageError
 from .atomic import atomic_path
+from .stages import open_stage
 
 PRIM = "/Driver"
 
@@ -127,18 +128,7 @@ def write_driver(path, track, neutral_frame, neutral_choice="given"):
 
 
 def _open(path):
-    from pxr import Usd
-
-    path = Path(path)
-    if not path.is_file():
-        raise StageError(f"{path}: driver stage does not exist")
-    try:
-        stage = Usd.Stage.Open(str(path))
-    except Exception as exc:  # pxr raises Tf.ErrorException
-        raise StageError(f"{path}: cannot open as a USD stage ({str(exc).strip().splitlines()[-1]})") from None
-    if stage is None:
-        raise StageError(f"{path}: cannot open as a USD stage")
-    return stage
+    return open_stage(path, "driver stage")
 
 
 def read_driver(path, require_neutral=True):

@@ -45,6 +45,7 @@ import numpy as np
 from ..errors import InputError, StageError
 from .atomic import atomic_path
 from .images import write_image
+from .stages import open_stage
 
 __all__ = ["ShotWriter", "card_camera", "similarity_to_matrix", "stitch", "chunk_path", "parse_frames",
            "read_shot", "describe_shot", "check_shot", "write_movie", "read_movie", "map_shot", "TEXTURE_PATTERN"]
@@ -439,16 +440,8 @@ def _check_writable(folder):
 
 
 def _open(path):
-    from pxr import Usd
-
-    path = Path(path)
-    if not path.is_file():
-        raise StageError(f"{path}: shot stage does not exist")
-    try:
-        stage = Usd.Stage.Open(str(path))
-    except Exception as exc:  # Tf.ErrorException
-        raise StageError(f"{path}: cannot open as a USD stage ({str(exc).strip().splitlines()[-1]})") from None
-    if stage is None or not stage.GetPrimAtPath("/Shot/Expression"):
+    stage = open_stage(path, "shot stage")
+    if not stage.GetPrimAtPath("/Shot/Expression"):
         raise StageError(f"{path}: not a shot stage (no /Shot/Expression); make one with `usdexpr map`")
     return stage
 

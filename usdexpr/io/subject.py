@@ -48,6 +48,7 @@ from .atomic import atomic_path
 from .images import IMAGE_EXTENSIONS, image_size, read_image, write_image
 from .layouts import complete_points, load_layout
 from .points import POINTS_EXTENSIONS, check_points, read_points
+from .stages import open_stage
 
 __all__ = ["build_subject", "write_subject", "read_subject", "find_examples", "standard_shape",
            "align_examples", "stage_kind"]
@@ -614,18 +615,7 @@ def write_mesh(path, points, counts, indices, normals=None):
 # ------------------------------------------------------------------ USD reading
 
 def _open_stage(path):
-    from pxr import Tf, Usd
-
-    path = Path(path)
-    if not path.is_file():
-        raise StageError(f"{path}: stage file does not exist")
-    try:
-        stage = Usd.Stage.Open(str(path))
-    except Tf.ErrorException as exc:
-        raise StageError(f"{path}: cannot open stage ({str(exc).strip().splitlines()[-1]})") from None
-    if stage is None:
-        raise StageError(f"{path}: cannot open stage")
-    return stage
+    return open_stage(path)
 
 
 def stage_kind(path_or_stage):

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import UsdExprError
+from ..errors import StageError, UsdExprError
+from .stages import open_stage
 
 #: OpenUSD's own validators run on every stage (composition, metadata, schema types, asset paths).
 USD_VALIDATORS = ("usdValidation:CompositionErrorTest", "usdValidation:StageMetadataChecker",
@@ -382,19 +383,12 @@ def validate_stage(path):
         'subject', 'driver', 'shot' or 'unknown'.
     findings : list of Finding
     """
-    from pxr import Tf, Usd
-
     from .subject import stage_kind
 
-    path = Path(path)
-    if not path.is_file():
-        return "unknown", [Finding("error", "usdExpr:Open", f"{path}: stage file does not exist")]
     try:
-        stage = Usd.Stage.Open(str(path))
-    except Tf.ErrorException as exc:
-        return "unknown", [Finding("error", "usdExpr:Open", f"{path}: cannot open stage ({str(exc).strip()})")]
-    if stage is None:
-        return "unknown", [Finding("error", "usdExpr:Open", f"{path}: cannot open stage")]
+        stage = open_stage(path)
+    except StageError as exc:
+        return "unknown", [Finding("error", "usdExpr:Open", str(exc))]
     kind = stage_kind(stage)
     findings = _usd_findings(stage, USD_VALIDATORS)
     if kind == "subject":

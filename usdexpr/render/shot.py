@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, RenderError, StageError
+from ..io.stages import open_stage
 from ..io.shot import usd_camera_from_opencv  # noqa: F401  (re-exported: the camera contract lives with the writer)
 
 #: Vertical field of view of the default frontal camera, degrees.
@@ -137,14 +138,7 @@ class ShotRenderer:
         from pxr import Sdf, Usd, UsdGeom
 
         self.path = Path(stage_path)
-        if not self.path.is_file():
-            raise StageError(f"{self.path}: shot stage does not exist")
-        try:
-            self.stage = Usd.Stage.Open(str(self.path))
-        except Exception as exc:
-            raise StageError(f"{self.path}: cannot open the stage ({str(exc).strip().splitlines()[-1]})") from None
-        if self.stage is None:
-            raise StageError(f"{self.path}: cannot open the stage")
+        self.stage = open_stage(self.path, "shot stage")
         self.fps = float(self.stage.GetTimeCodesPerSecond() or 24.0)
         root = self.stage.GetDefaultPrim() or self.stage.GetPseudoRoot()
         self.meshes = [UsdGeom.Mesh(p) for p in Usd.PrimRange(root)
