@@ -45,6 +45,7 @@ import numpy as np
 from ..errors import InputError, StageError
 from .atomic import atomic_path
 from .images import write_image
+from .movie import write_movie  # noqa: F401  (part of this module's API)
 from .stages import open_stage
 
 __all__ = ["ShotWriter", "card_camera", "similarity_to_matrix", "stitch", "chunk_path", "parse_frames",
@@ -630,60 +631,6 @@ def check_shot(path, subject=None):
         if sorted(names) != sorted(s["region_names"]):
             out.append(("error", f"{path}: regions {s['region_names']} differ from the subject's {names}"))
     return out
-
-
-def write_movie(frames, path, fps, crf=18):
-    """Write an iterable of (H, W, 3) float images in [0, 1] as an H.264 movie, atomically.
-
-    Streams raw RGB frames into the ffmpeg binary that imageio-ffmpeg bundles
-    (``imageio_ffmpeg.get_ffmpeg_exe()``); yuv420p needs even sizes, so odd
-    frames are padded by repeating the last row/column. Bit-exact flags keep
-    the file free of timestamps and encoder version strings.
-
-    Returns
-    -------
-    int
-        Number of frames written.
-    """
-    import subprocess
-
-    import imageio_ffmpeg
-
-    path = Path(path)
-    n = 0
-    size = None
-    with atomic_path(path) as tmp:
-        proc = None
-        try:
-            for img in frames:
-                a = np.clip(np.rint(np.asarray(img, dtype=np.float32)[..., :3] * 255), 0, 255).astype(np.uint8)
-                h, w = a.shape[:2]
-                if h % 2 or w % 2:
-                    a = np.pad(a, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
-                if proc is None:
-                    size = a.shape[:2]
-                    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-f", "rawvideo",
-                           "-pix_fmt", "rgb24", "-s", f"{size[1]}x{size[0]}", "-r", f"{float(fps):g}", "-i", "-",
-                           "-an", "-c:v", "libx264", "-preset", "medium", "-crf", str(crf), "-pix_fmt", "yuv420p",
-                           "-fflags", "+bitexact", "-flags:v", "+bitexact", "-map_metadata", "-1",
-                           "-movflags", "+faststart", "-f", "mp4", str(tmp)]
-                    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
-                if a.shape[:2] != size:
-                    raise InputError(f"{path}: frame {n} is {a.shape[1]}x{a.shape[0]}, the first was "
-                                     f"{size[1]}x{size[0]}; a movie needs one size")
-                proc.stdin.write(a.tobytes())
-                n += 1
-            if proc is None:
-                raise InputError(f"{path}: no frames to write")
-        finally:
-            if proc is not None:
-                proc.stdin.close()
-                err = proc.stderr.read()
-                proc.stderr.close()
-                rc = proc.wait()
-        if rc != 0:
-            raise StageError(f"{path}: ffmpeg failed ({err.decode(errors='replace').strip()[-300:]})")
-    return n
 
 
 def read_movie(path):

@@ -31,7 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, RenderError, StageError
+from ..errors import InputError, StageError
+from ..io.movie import MovieWriter, write_movie  # noqa: F401  (re-exported)
 from ..io.stages import open_stage
 from ..io.shot import usd_camera_from_opencv  # noqa: F401  (re-exported: the camera contract lives with the writer)
 
@@ -427,65 +428,6 @@ class ShotRenderer:
 
     def __exit__(self, *exc):
         self.close()
-
-
-class MovieWriter:
-    """Stream frames into an H.264 movie with imageio-ffmpeg (its bundled ffmpeg); atomic.
-
-    The movie appears at ``path`` only when the writer closes without error.
-    Odd frame sizes are padded by one edge row/column (yuv420p needs even sizes).
-
-    Parameters
-    ----------
-    path : path
-    fps : float
-    """
-
-    def __init__(self, path, fps):
-        from ..io.atomic import atomic_path
-
-        self.path = Path(path)
-        self._ctx = atomic_path(self.path)
-        tmp = self._ctx.__enter__()
-        try:
-            import imageio.v2 as imageio
-
-            self._w = imageio.get_writer(str(tmp), format="FFMPEG", mode="I", fps=float(fps), codec="libx264",
-                                         pixelformat="yuv420p", macro_block_size=1, quality=8,
-                                         ffmpeg_log_level="error",
-                                         ffmpeg_params=["-threads", "1", "-fflags", "+bitexact", "-flags:v", "+bitexact"])
-        except Exception as exc:
-            self._ctx.__exit__(type(exc), exc, None)
-            raise RenderError(f"{self.path}: cannot start the movie encoder ({exc}); "
-                              "pip install imageio imageio-ffmpeg") from None
-
-    def append(self, frame):
-        """Add one (H, W, 3) uint8 frame."""
-        f = np.asarray(frame, dtype=np.uint8)
-        if f.shape[0] % 2 or f.shape[1] % 2:
-            f = np.pad(f, ((0, f.shape[0] % 2), (0, f.shape[1] % 2), (0, 0)), mode="edge")
-        self._w.append_data(f)
-
-    def close(self, exc=None):
-        self._w.close()
-        if exc is None:
-            self._ctx.__exit__(None, None, None)
-        else:
-            self._ctx.__exit__(type(exc), exc, None)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, et, ev, tb):
-        self.close(ev)
-
-
-def write_movie(frames, path, fps):
-    """Encode an iterable of (H, W, 3) uint8 frames to an H.264 movie at ``path``."""
-    with MovieWriter(path, fps) as mw:
-        for f in frames:
-            mw.append(f)
-    return Path(path)
 
 
 def render_shot(stage_path, out_dir, frame_range=None, size=None, movie=None, camera=None, progress=None):
