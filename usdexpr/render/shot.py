@@ -34,6 +34,7 @@ import numpy as np
 from ..errors import InputError, StageError
 from ..io.movie import MovieWriter, write_movie  # noqa: F401  (re-exported)
 from ..io.stages import open_stage
+from ..io.shot import parse_frames  # noqa: F401  (re-exported: the same --frames rule as map)
 from ..io.shot import usd_camera_from_opencv  # noqa: F401  (re-exported: the camera contract lives with the writer)
 
 #: Vertical field of view of the default frontal camera, degrees.
@@ -56,19 +57,6 @@ _CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
 def frame_path(out_dir, stem, time):
     """``out_dir / f"{stem}.{time:04d}.png"``, the frame name of time code ``time``."""
     return Path(out_dir) / f"{stem}.{int(round(time)):04d}.png"
-
-
-def parse_frames(spec):
-    """``"A-B"`` or ``"A"`` -> (A, B) ints; raises InputError naming the value."""
-    try:
-        parts = [int(p) for p in str(spec).split("-")]
-    except ValueError:
-        parts = []
-    if len(parts) == 1:
-        parts = parts * 2
-    if len(parts) != 2 or parts[0] > parts[1]:
-        raise InputError(f"--frames {spec!r}: expected A-B with integers A <= B (e.g. 1-24)")
-    return parts[0], parts[1]
 
 
 def parse_size(spec):
