@@ -270,24 +270,37 @@ def sample_mesh_evaluation(sample_dir):
     return mesh_evaluation(subject, sample_dir)
 
 
+def read_true_poses(sample_dir):
+    """The sample performer's camera intrinsics and true head poses ``performer/pose.json``.
+
+    Returns
+    -------
+    camera : dict
+    poses : (F, 4, 4) float64
+        Model to camera transforms.
+    """
+    doc = json.loads((Path(sample_dir) / "performer" / "pose.json").read_text())
+    poses = np.array([np.block([[np.array(fr["rotation"]), np.array(fr["translation"])[:, None]],
+                                [np.zeros((1, 3)), np.ones((1, 1))]]) for fr in doc["frames"]])
+    return doc["camera"], poses
+
+
 def sample_pose_evaluation(sample_dir, track="tracked40", smooth=1.5):
     """:func:`pose_errors` of the performer's head pose from its track (``tracked40`` or ``points``)."""
     from ..core.pose import estimate_head_poses, smooth_poses
     from ..io.headmodel import generic_model_points
     from ..io.layouts import load_layout
+    from ..io.points import read_sequence
 
     sample_dir = Path(sample_dir)
     layout = load_layout("ict134")
-    doc = json.loads((sample_dir / "performer" / f"{track}.json").read_text())
-    rows = np.array([[[np.nan, np.nan] if p is None else p for p in fr] for fr in doc["frames"]], dtype=np.float64)
-    seq = np.full((len(rows), layout.n, 2), np.nan)
-    seq[:, doc.get("indices", list(range(layout.n)))] = rows[..., :2]
-    truth_doc = json.loads((sample_dir / "performer" / "pose.json").read_text())
-    truth = np.array([np.block([[np.array(fr["rotation"]), np.array(fr["translation"])[:, None]],
-                                [np.zeros((1, 3)), np.ones((1, 1))]]) for fr in truth_doc["frames"]])
+    doc = read_sequence(sample_dir / "performer" / f"{track}.json")
+    seq = np.full((len(doc["frames"]), layout.n, 2), np.nan)
+    seq[:, slice(None) if doc["indices"] is None else doc["indices"]] = doc["frames"][..., :2]
+    camera, truth = read_true_poses(sample_dir)
     model = generic_model_points(layout)
     t0 = time.perf_counter()
-    poses = smooth_poses(estimate_head_poses(seq, layout, model, truth_doc["camera"]), smooth)
+    poses = smooth_poses(estimate_head_poses(seq, layout, model, camera), smooth)
     res = pose_errors(poses, truth[: len(poses)], 0, head_size_cm(model[:119]))
     res["ms_per_frame"] = 1000.0 * (time.perf_counter() - t0) / len(poses)
     return res
@@ -498,11 +511,8 @@ def run_demo(out, cfg=None, progress=None, log=None):
     done("import")
 
     phase("pose")
-    truth_doc = json.loads((sample / "performer" / "pose.json").read_text())
-    camera = truth_doc["camera"]
+    camera, truth = read_true_poses(sample)
     hook, poses = map_frame_hook(subject, track, intrinsics=camera, smooth=cfg.smooth, mesh=cfg.mesh)
-    truth = np.array([np.block([[np.array(fr["rotation"]), np.array(fr["translation"])[:, None]],
-                                [np.zeros((1, 3)), np.ones((1, 1))]]) for fr in truth_doc["frames"]])
     nums = np.asarray(track.frame_numbers, dtype=np.int64)
     ref = int(np.flatnonzero(nums == int(track.neutral_frame))[0]) if track.neutral_frame is not None else 0
     pose = pose_errors(poses, truth[nums - 1], ref, head_size_cm(generic_model_points(layout)[:119]))
