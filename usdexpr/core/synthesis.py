@@ -320,6 +320,7 @@ class Synthesizer:
         # Margin triangles can reach beyond the standard image (a low, open-mouth
         # chin pushes its margin points below the frame); clamped samples there
         # smear the border row, so those pixels keep the neutral photo.
+        lab = self._carry_mask(warp, pos) if labels else None
         inside = (pos[:, 0] >= 0) & (pos[:, 0] <= w) & (pos[:, 1] >= 0) & (pos[:, 1] <= h)
         flat = warp.flat
         if not inside.all():
@@ -327,14 +328,16 @@ class Synthesizer:
         scatter_rows(out, flat, sample_bilinear(std_image.reshape(h, w, 3), pos))
         covered = np.zeros(h * w, dtype=bool)
         covered[flat] = True
-        lab = None
-        if labels:
-            lab = np.zeros(h * w, dtype=np.int16)
-            col = np.clip(np.floor(pos[:, 0]).astype(np.int64), 0, w - 1)
-            row = np.clip(np.floor(pos[:, 1]).astype(np.int64), 0, h - 1)
-            lab[warp.flat] = self.mask.reshape(-1)[row * w + col]
-            lab = lab.reshape(h, w)
         return out.reshape(h, w, 3), covered.reshape(h, w), lab
+
+    def _carry_mask(self, warp, pos):
+        """The region mask at the (clamped) source positions ``pos`` of ``warp``'s pixels: ``(H, W) int16``."""
+        w, h = self.width, self.height
+        col = np.clip(np.floor(pos[:, 0]).astype(np.int64), 0, w - 1)
+        row = np.clip(np.floor(pos[:, 1]).astype(np.int64), 0, h - 1)
+        lab = np.zeros(h * w, dtype=np.int16)
+        lab[warp.flat] = self.mask.reshape(-1)[row * w + col]
+        return lab.reshape(h, w)
 
     def labels(self, points):
         """Region id of each pixel of the geometry ``points`` (the standard-image mask carried by the warp).
@@ -348,14 +351,8 @@ class Synthesizer:
         (H, W) int16
             1-based region ids, 0 outside every region.
         """
-        w, h = self.width, self.height
-        warp = Warp(self.layout.with_margin(self.check_points(points)), self.triangles, (w, h))
-        pos = warp.positions(self.std_m)
-        col = np.clip(np.floor(pos[:, 0]).astype(np.int64), 0, w - 1)
-        row = np.clip(np.floor(pos[:, 1]).astype(np.int64), 0, h - 1)
-        lab = np.zeros(h * w, dtype=np.int16)
-        lab[warp.flat] = self.mask.reshape(-1)[row * w + col]
-        return lab.reshape(h, w)
+        warp = Warp(self.layout.with_margin(self.check_points(points)), self.triangles, (self.width, self.height))
+        return self._carry_mask(warp, warp.positions(self.std_m))
 
     def check_points(self, points):
         """``(n, 2) float64`` finite input points, or an :class:`InputError`."""
@@ -395,9 +392,9 @@ class Synthesizer:
             tm["weights"] = tm["composite"] = tm["blend"] = 0.0
             t1 = time.perf_counter()
             img, covered, lab = self.warp_to(self.neutral_photo.reshape(-1, 3), pts,
-                                             src_points=self.layout.with_margin(self.neutral_points), labels=False)
+                                             src_points=self.layout.with_margin(self.neutral_points))
             if labels:
-                _, _, lab = self.warp_to(self.base, pts, labels=True)
+                lab = self.labels(pts)
             tm["warp"] = time.perf_counter() - t1
             onehot = np.eye(self.m)[self.neutral_index]
             weights = {n: onehot.copy() for n in names}
