@@ -68,9 +68,9 @@ def main(args):
 
     from ..io.layouts import load_layout
     from ..io.subject import build_subject, write_subject
+    from ._common import require_usd_out
 
-    if not str(args.out).lower().endswith((".usda", ".usdc", ".usd")):
-        args._parser.error(f"--out must be a .usda, .usdc or .usd file, got {args.out}")
+    require_usd_out(args)
     layout = load_layout(args.layout or _layout_from_files(args.examples))
     subject = build_subject(args.examples, layout, teeth_dir=args.teeth, training_dir=args.training,
                             neutral=args.neutral, size=args.size, meshes_dir=args.meshes)

@@ -37,11 +37,11 @@ def add_arguments(p):
 def main(args):
     from ..io.driver import import_curves
     from ..io.layouts import load_layout
+    from ._common import require_usd_out
 
     if args.fps is not None and not args.fps > 0:
         args._parser.error(f"--fps must be positive, got {args.fps}")
-    if not str(args.out).lower().endswith((".usda", ".usdc", ".usd")):
-        args._parser.error(f"--out must be a .usda, .usdc or .usd file, got {args.out}")
+    require_usd_out(args)
     layout = load_layout(args.layout)
     r = import_curves(args.source, layout, args.out, fps=args.fps, neutral_frame=args.neutral_frame,
                       source_layout=args.source_layout)

@@ -62,11 +62,11 @@ def main(args):
     from ..io.driver import read_driver
     from ..io.shot import check_compatible, map_shot, parse_frames
     from ..io.subject import read_subject
+    from ._common import require_usd_out
 
     if args.smooth < 0:
         args._parser.error(f"--smooth must be >= 0, got {args.smooth}")
-    if not str(args.out).lower().endswith((".usda", ".usdc", ".usd")):
-        args._parser.error(f"--out must be a .usda, .usdc or .usd file, got {args.out}")
+    require_usd_out(args)
     frames = parse_frames(args.frames) if args.frames is not None else None
     track = read_driver(args.driver)
     subject = read_subject(args.subject)
