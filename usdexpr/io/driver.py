@@ -28,8 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, StageError
-from .atomic import atomic_path
-from .stages import open_stage
+from .stages import export_layer, open_stage, set_stage_units
 
 PRIM = "/Driver"
 
@@ -66,7 +65,7 @@ def write_driver(path, track, neutral_frame, neutral_choice="given"):
         0-based index into ``track.frames`` of the performer's neutral.
     neutral_choice : {'given', 'auto'}
     """
-    from pxr import Sdf, Usd, UsdGeom, Vt
+    from pxr import Sdf, Usd, Vt
 
     path = Path(path)
     if not np.isfinite(track.frames).all():
@@ -75,55 +74,52 @@ def write_driver(path, track, neutral_frame, neutral_choice="given"):
     if not 0 <= neutral_frame < F:
         raise InputError(f"neutral frame index {neutral_frame} is outside the {F} frames")
     nums = [int(n) for n in track.frame_numbers]
-    with atomic_path(path) as tmp:
-        layer = Sdf.Layer.CreateAnonymous(".usda")
-        stage = Usd.Stage.Open(layer)
-        stage.SetTimeCodesPerSecond(float(track.fps))
-        stage.SetFramesPerSecond(float(track.fps))
-        stage.SetStartTimeCode(nums[0])
-        stage.SetEndTimeCode(nums[-1])
-        # the points are pixels, not scene units; the metadata is set so that generic USD validators pass
-        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
-        UsdGeom.SetStageMetersPerUnit(stage, 0.01)
-        prim = stage.DefinePrim(PRIM, "Scope")
-        stage.SetDefaultPrim(prim)
-        applied = _apply_schema(prim)
-        U = Sdf.VariabilityUniform
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    stage = Usd.Stage.Open(layer)
+    stage.SetTimeCodesPerSecond(float(track.fps))
+    stage.SetFramesPerSecond(float(track.fps))
+    stage.SetStartTimeCode(nums[0])
+    stage.SetEndTimeCode(nums[-1])
+    # the points are pixels, not scene units; the metadata is set so that generic USD validators pass
+    set_stage_units(stage)
+    prim = stage.DefinePrim(PRIM, "Scope")
+    stage.SetDefaultPrim(prim)
+    applied = _apply_schema(prim)
+    U = Sdf.VariabilityUniform
 
-        def attr(name, tname, value=None, uniform=True):
-            # properties of the ExprDriverAPI schema are created as its (varying, non-custom) properties
-            in_schema = applied is not None and name in SCHEMA_PROPERTIES
-            a = prim.CreateAttribute(name, tname, custom=not in_schema,
-                                     variability=U if uniform and not in_schema else Sdf.VariabilityVarying)
-            if value is not None:
-                a.Set(value)
-            return a
+    def attr(name, tname, value=None, uniform=True):
+        # properties of the ExprDriverAPI schema are created as its (varying, non-custom) properties
+        in_schema = applied is not None and name in SCHEMA_PROPERTIES
+        a = prim.CreateAttribute(name, tname, custom=not in_schema,
+                                 variability=U if uniform and not in_schema else Sdf.VariabilityVarying)
+        if value is not None:
+            a.Set(value)
+        return a
 
-        fill = track.filled if track.filled is not None else np.zeros(track.frames.shape[:2], bool)
-        attr("expr:layoutName", Sdf.ValueTypeNames.String, track.layout or "")
-        attr("expr:sourceLayout", Sdf.ValueTypeNames.String, track.source_layout or "")
-        attr("expr:indices", Sdf.ValueTypeNames.IntArray, Vt.IntArray([int(i) for i in track.indices]))
-        attr("expr:neutralPoints", Sdf.ValueTypeNames.Float2Array,
-             Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(track.frames[neutral_frame, :, :2], dtype=np.float32)))
-        attr("expr:neutralFrame", Sdf.ValueTypeNames.Int, nums[neutral_frame])
-        attr("expr:neutralChoice", Sdf.ValueTypeNames.Token, neutral_choice)
-        attr("expr:filledFrames", Sdf.ValueTypeNames.Int, int(fill.any(axis=1).sum()))
-        attr("expr:lostFrames", Sdf.ValueTypeNames.Int, int(track.lost_frames))
-        attr("expr:lostPoints", Sdf.ValueTypeNames.Int, int(track.lost_points))
-        attr("expr:source", Sdf.ValueTypeNames.String, Path(track.source).name)
-        pts = attr("expr:points", Sdf.ValueTypeNames.Float2Array, uniform=False)
-        p3 = attr("expr:points3d", Sdf.ValueTypeNames.Float3Array, uniform=False) if track.frames.shape[2] == 3 else None
-        filled = attr("expr:filled", Sdf.ValueTypeNames.BoolArray, uniform=False)
-        with Sdf.ChangeBlock():
-            for f, t in enumerate(nums):
-                pts.Set(Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(track.frames[f, :, :2], dtype=np.float32)),
-                        Usd.TimeCode(t))
-                if p3 is not None:
-                    p3.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(track.frames[f], dtype=np.float32)),
-                           Usd.TimeCode(t))
-                filled.Set(Vt.BoolArray([bool(v) for v in fill[f]]), Usd.TimeCode(t))
-        if not layer.Export(str(tmp)):
-            raise StageError(f"{path}: cannot write the driver stage")
+    fill = track.filled if track.filled is not None else np.zeros(track.frames.shape[:2], bool)
+    attr("expr:layoutName", Sdf.ValueTypeNames.String, track.layout or "")
+    attr("expr:sourceLayout", Sdf.ValueTypeNames.String, track.source_layout or "")
+    attr("expr:indices", Sdf.ValueTypeNames.IntArray, Vt.IntArray([int(i) for i in track.indices]))
+    attr("expr:neutralPoints", Sdf.ValueTypeNames.Float2Array,
+         Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(track.frames[neutral_frame, :, :2], dtype=np.float32)))
+    attr("expr:neutralFrame", Sdf.ValueTypeNames.Int, nums[neutral_frame])
+    attr("expr:neutralChoice", Sdf.ValueTypeNames.Token, neutral_choice)
+    attr("expr:filledFrames", Sdf.ValueTypeNames.Int, int(fill.any(axis=1).sum()))
+    attr("expr:lostFrames", Sdf.ValueTypeNames.Int, int(track.lost_frames))
+    attr("expr:lostPoints", Sdf.ValueTypeNames.Int, int(track.lost_points))
+    attr("expr:source", Sdf.ValueTypeNames.String, Path(track.source).name)
+    pts = attr("expr:points", Sdf.ValueTypeNames.Float2Array, uniform=False)
+    p3 = attr("expr:points3d", Sdf.ValueTypeNames.Float3Array, uniform=False) if track.frames.shape[2] == 3 else None
+    filled = attr("expr:filled", Sdf.ValueTypeNames.BoolArray, uniform=False)
+    with Sdf.ChangeBlock():
+        for f, t in enumerate(nums):
+            pts.Set(Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(track.frames[f, :, :2], dtype=np.float32)),
+                    Usd.TimeCode(t))
+            if p3 is not None:
+                p3.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(track.frames[f], dtype=np.float32)),
+                       Usd.TimeCode(t))
+            filled.Set(Vt.BoolArray([bool(v) for v in fill[f]]), Usd.TimeCode(t))
+    export_layer(layer, path, "driver stage")
     return path
 
 

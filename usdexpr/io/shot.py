@@ -46,7 +46,7 @@ from ..errors import InputError, StageError
 from .atomic import atomic_path
 from .images import write_image
 from .movie import write_movie  # noqa: F401  (part of this module's API)
-from .stages import open_stage
+from .stages import export_layer, open_stage, set_stage_units
 
 __all__ = ["ShotWriter", "card_camera", "similarity_to_matrix", "stitch", "chunk_path", "parse_frames",
            "read_shot", "describe_shot", "check_shot", "write_movie", "read_movie", "map_shot", "TEXTURE_PATTERN"]
@@ -263,8 +263,7 @@ class ShotWriter:
         st.SetFramesPerSecond(float(fps))
         st.SetStartTimeCode(first)
         st.SetEndTimeCode(last)
-        UsdGeom.SetStageUpAxis(st, UsdGeom.Tokens.y)
-        UsdGeom.SetStageMetersPerUnit(st, 0.01)
+        set_stage_units(st)
         shot = UsdGeom.Xform.Define(st, "/Shot").GetPrim()
         st.SetDefaultPrim(shot)
         Usd.ModelAPI(shot).SetKind("assembly")
@@ -410,9 +409,7 @@ class ShotWriter:
         """Write the stage file (atomically, last)."""
         if self.closed:
             return self.path
-        with atomic_path(self.path) as tmp:
-            if not self.layer.Export(str(tmp)):
-                raise StageError(f"{self.path}: cannot write the shot stage")
+        export_layer(self.layer, self.path, "shot stage")
         self.closed = True
         return self.path
 
@@ -525,7 +522,7 @@ def stitch(chunks, out, allow_gaps=False):
     ref = read_shot(infos[0][2])
     merged = Sdf.Layer.CreateAnonymous(".usda")
     merged.TransferContent(base_layer)
-    for s, e, c, layer in infos[1:]:
+    for _, _, c, layer in infos[1:]:
         other = read_shot(c)
         for key in ("fps", "region_names", "example_names"):
             if other[key] != ref[key]:
@@ -542,9 +539,7 @@ def stitch(chunks, out, allow_gaps=False):
     if gaps and not allow_gaps:
         raise InputError(f"{out}: frames {gaps[0]}..{gaps[-1]} ({len(gaps)} frames) are in no chunk; "
                          "map the missing range or pass --allow-gaps")
-    with atomic_path(out) as tmp:
-        if not merged.Export(str(tmp)):
-            raise StageError(f"{out}: cannot write the stitched shot stage")
+    export_layer(merged, out, "stitched shot stage")
     return {"frames": len(frames), "start": int(merged.startTimeCode), "end": int(merged.endTimeCode),
             "gaps": gaps, "chunks": [i[2].name for i in infos]}
 

@@ -3,6 +3,7 @@
 from pathlib import Path
 
 from ..errors import StageError
+from .atomic import atomic_path
 
 
 def open_stage(path, what="stage"):
@@ -31,3 +32,25 @@ def open_stage(path, what="stage"):
     if stage is None:
         raise StageError(f"{path}: cannot open as a USD {what}")
     return stage
+
+
+def set_stage_units(stage):
+    """Author the stage metadata usdexpr writes: Y up, centimetres (``metersPerUnit`` 0.01)."""
+    from pxr import UsdGeom
+
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, 0.01)
+
+
+def export_layer(layer, path, what="stage"):
+    """Export ``layer`` to ``path`` atomically (the format follows the extension); returns ``path``.
+
+    Raises
+    ------
+    StageError
+        ``"{path}: cannot write the {what}"`` when USD cannot export the layer.
+    """
+    with atomic_path(path) as tmp:
+        if not layer.Export(str(tmp)):
+            raise StageError(f"{path}: cannot write the {what}")
+    return path

@@ -44,11 +44,10 @@ from ..core import regions as _regions
 from ..core.model import Example, FeatureBasis, Layout, Subject
 from ..core.pca import fit_bases
 from ..errors import GeometryError, ImageReadError, InputError, LayoutError, PointsFormatError, StageError
-from .atomic import atomic_path
 from .images import IMAGE_EXTENSIONS, image_size, read_image, write_image
 from .layouts import complete_points, load_layout
 from .points import POINTS_EXTENSIONS, check_points, read_points
-from .stages import open_stage
+from .stages import export_layer, open_stage, set_stage_units
 
 __all__ = ["build_subject", "write_subject", "read_subject", "find_examples", "standard_shape",
            "align_examples", "stage_kind"]
@@ -524,8 +523,7 @@ def _write_subject(subject, path, write_image, created):
 
     layer = Sdf.Layer.CreateAnonymous(".usda")
     stage = Usd.Stage.Open(layer)
-    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
-    UsdGeom.SetStageMetersPerUnit(stage, 0.01)
+    set_stage_units(stage)
     root = UsdGeom.Xform.Define(stage, "/Subject").GetPrim()
     stage.SetDefaultPrim(root)
     Usd.ModelAPI(root).SetKind(Kind.Tokens.component)
@@ -576,10 +574,7 @@ def _write_subject(subject, path, write_image, created):
         _set(prim, "expr:imageSize", Gf.Vec2i(int(cam["width"]), int(cam["height"])))
         _set(prim, "expr:worldToCamera", Gf.Matrix4d(*[float(v) for row in cam["world_to_camera"] for v in row]))
         prim.SetCustomDataByKey("exprConvention", str(cam.get("convention", "opencv: x right, y down, z forward")))
-    with atomic_path(path) as tmp:
-        if not layer.Export(str(tmp)):
-            raise StageError(f"{path}: cannot write the stage")
-    return path
+    return export_layer(layer, path)
 
 
 def write_mesh(path, points, counts, indices, normals=None):
@@ -597,8 +592,7 @@ def write_mesh(path, points, counts, indices, normals=None):
 
     layer = Sdf.Layer.CreateAnonymous(Path(path).suffix or ".usdc")
     stage = Usd.Stage.Open(layer)
-    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
-    UsdGeom.SetStageMetersPerUnit(stage, 0.01)
+    set_stage_units(stage)
     mesh = UsdGeom.Mesh.Define(stage, "/Face")
     stage.SetDefaultPrim(mesh.GetPrim())
     mesh.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(np.asarray(points, np.float32)))
@@ -607,9 +601,7 @@ def write_mesh(path, points, counts, indices, normals=None):
     if normals is not None:
         mesh.GetNormalsAttr().Set(Vt.Vec3fArray.FromNumpy(np.asarray(normals, np.float32)))
         mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
-    with atomic_path(path) as tmp:
-        if not layer.Export(str(tmp)):
-            raise StageError(f"{path}: cannot write mesh layer")
+    export_layer(layer, path, "mesh layer")
 
 
 # ------------------------------------------------------------------ USD reading
