@@ -108,6 +108,9 @@ class MotionPropagation:
         for i in range(k):
             for j in range(k):
                 self.intersects[i, j] = i != j and bool(self.sets[i]["pset"] & self.sets[j]["pset"])
+        # the sets MotionPropagationFeaturePointSet(F_k) recurses to: hierarchy h - 1, then h + 1, layout order
+        self.neighbours = [[j for lev in (s["level"] - 1, s["level"] + 1) for j, t in enumerate(self.sets)
+                            if t["level"] == lev and self.intersects[k, j]] for k, s in enumerate(self.sets)]
         self.levels = sorted({s["level"] for s in self.sets})
         covered = set()
         for s in self.sets:
@@ -140,11 +143,8 @@ class MotionPropagation:
         dV[s["points"]] = self.project(dV, k)
         processed[k] = True
         order.append(k)
-        h = s["level"]
-        for lev in (h - 1, h + 1):
-            for j, t in enumerate(self.sets):
-                if t["level"] == lev and self.intersects[k, j]:
-                    self._visit(j, dV, processed, order)
+        for j in self.neighbours[k]:
+            self._visit(j, dV, processed, order)
 
     def run(self, known_idx, known_disp, max_iter=tolerances.PROPAGATION_MAX_ITER, tol=tolerances.PROPAGATION_TOL,
             keep_known=True, record=False):
