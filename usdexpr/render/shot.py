@@ -50,9 +50,6 @@ BACKGROUND = (0.16, 0.16, 0.17)
 #: and darkens gently where the surface turns away.
 LIGHTS = (((0.0, 0.0, 1.0), 1.1), ((-0.5, 0.6, 1.0), 1.75), ((0.8, 0.1, 0.8), 0.67))
 
-# OpenCV camera axes (x right, y down, z forward) to USD / OpenGL camera axes.
-_CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
-
 
 def frame_path(out_dir, stem, time):
     """``out_dir / f"{stem}.{time:04d}.png"``, the frame name of time code ``time``."""
