@@ -386,7 +386,7 @@ def _fit_height(img, height):
 def write_side_by_side(performer_frames, rendered_frames, path, fps):
     """performer | result movie (both at the rendered height, a 4-pixel gap)."""
     from ..io.images import read_image
-    from ..render.shot import MovieWriter
+    from ..io.movie import MovieWriter
 
     with MovieWriter(path, fps) as mw:
         for a, b in zip(performer_frames, rendered_frames):
@@ -550,7 +550,7 @@ def run_demo(out, cfg=None, progress=None, log=None):
         rows.append([np.pad(x, ((0, 0), (0, w - x.shape[1]), (0, 0))) for x in (per, tex, ren)])
     write_contact_sheet(out / "report.png", rows, ["performer", "synthesized texture", "rendered shot"],
                         [f"frame {int(nums[k])}" for k in pick], scale=1.0)
-    timings["report"] = time.perf_counter() - timings["report"]
+    done("report")
     timings["total"] = time.perf_counter() - t_all
     res = {"out": str(out), "config": asdict(cfg), "timings": timings, "pose": pose,
            "map": {k: (str(v) if isinstance(v, Path) else v) for k, v in mres.items()},
