@@ -67,7 +67,7 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
     syn = Synthesizer(subject) if synthesis else None
     if synthesis:
         from .eval import face_mask, masked_psnr
-    for name, pts, img in frames:
+    for _name, pts, img in frames:
         sim = similarity_to_neutral(T, pts[T], neutral, lay.stable)
         inv = invert_similarity(sim)
         local = apply_similarity(inv, pts[T])
