@@ -163,14 +163,18 @@ def _raster_ids(points, triangles, width, height):
     return ids, coef
 
 
+def _bary_at(k, x, y):
+    """Barycentrics ``(P, 3) float64`` of positions ``(x, y)`` from per-position coefficients ``k (P, 2, 3)``."""
+    l1 = k[:, 0, 0] * x + k[:, 0, 1] * y + k[:, 0, 2]
+    l2 = k[:, 1, 0] * x + k[:, 1, 1] * y + k[:, 1, 2]
+    return np.stack([1.0 - l1 - l2, l1, l2], axis=1)
+
+
 def _barycentrics(flat, tri_ids, coef, width):
     """Barycentrics ``(P, 3) float64`` of the pixel centres ``flat`` in triangles ``tri_ids``."""
     x = (flat % width).astype(np.float64) + 0.5
     y = (flat // width).astype(np.float64) + 0.5
-    k = coef[tri_ids]
-    l1 = k[:, 0, 0] * x + k[:, 0, 1] * y + k[:, 0, 2]
-    l2 = k[:, 1, 0] * x + k[:, 1, 1] * y + k[:, 1, 2]
-    return np.stack([1.0 - l1 - l2, l1, l2], axis=1)
+    return _bary_at(coef[tri_ids], x, y)
 
 
 def barycentric_coordinates(xy, points, triangles, tri_ids):
@@ -189,11 +193,8 @@ def barycentric_coordinates(xy, points, triangles, tri_ids):
         Weights of the triangles' vertices; ``bary @ vertices`` gives back ``xy``.
     """
     coef, _ = _triangle_coefficients(points, np.asarray(triangles, dtype=np.int64))
-    k = coef[np.asarray(tri_ids)]
     x = np.asarray(xy, dtype=np.float64)
-    l1 = k[:, 0, 0] * x[:, 0] + k[:, 0, 1] * x[:, 1] + k[:, 0, 2]
-    l2 = k[:, 1, 0] * x[:, 0] + k[:, 1, 1] * x[:, 1] + k[:, 1, 2]
-    return np.stack([1.0 - l1 - l2, l1, l2], axis=1)
+    return _bary_at(coef[np.asarray(tri_ids)], x[:, 0], x[:, 1])
 
 
 def raster_triangles(points, triangles, size):
@@ -349,7 +350,7 @@ class Warp:
     @property
     def bary(self):
         """Barycentrics of each covered pixel, ``(P, 3) float64``."""
-        return _barycentrics(self.flat, self.tri, self._coef, self.size[0])
+        return _bary_at(self._coef[self.tri], self._x, self._y)
 
     def positions(self, src_points):
         """Source position of each covered destination pixel, ``(P, 2) float64``.
