@@ -35,7 +35,8 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from ..errors import GeometryError, InputError
-from ..tolerances import MESH_TIE_BREAK, NEGLIGIBLE_WEIGHT
+from ..tolerances import MESH_TIE_BREAK
+from .qp import ConvexProjector, kept_weights
 
 #: Default neighbour-averaging iterations of the per-vertex region weights
 #: (the blend band is about this many edge rings wide on each side).
@@ -199,8 +200,6 @@ class MeshSynthesizer:
     example_names: list
 
     def __post_init__(self):
-        from .qp import ConvexProjector
-
         self._rows = [np.flatnonzero(self.vertex_weights[:, r] > 0) for r in range(len(self.regions))]
         self.projectors = []
         for reg, ex in zip(self.regions, self.region_examples):
@@ -243,10 +242,7 @@ class MeshSynthesizer:
         for r, (ex, c) in enumerate(zip(self.region_examples, weights)):
             rows = self._rows[r]
             c = np.asarray(c, dtype=np.float64)
-            keep = np.flatnonzero(c >= NEGLIGIBLE_WEIGHT)
-            if len(keep) == 0:
-                keep = np.array([int(np.argmax(c))])
-            ck = c[keep] / c[keep].sum()
+            keep, ck = kept_weights(c)
             region_mesh = np.tensordot(ck, self.meshes[ex[keep]][:, rows], 1)
             out[rows] += self.vertex_weights[rows, r, None] * region_mesh
         return out

@@ -170,6 +170,27 @@ class ConvexProjector:
         return float(c @ self.H @ c - 2.0 * q @ c)
 
 
+def kept_weights(weights):
+    """The weights a blend uses: those >= ``tolerances.NEGLIGIBLE_WEIGHT`` (the largest when none is), renormalised.
+
+    Parameters
+    ----------
+    weights : (m,) float array
+
+    Returns
+    -------
+    keep : (k,) int64
+        Indices of the kept weights, ascending.
+    normalised : (k,) float
+        Their values divided by their sum.
+    """
+    w = np.asarray(weights)
+    keep = np.flatnonzero(w >= tolerances.NEGLIGIBLE_WEIGHT)
+    if len(keep) == 0:
+        keep = np.array([int(np.argmax(w))])
+    return keep, w[keep] / w[keep].sum()
+
+
 def convex_weights(G, Gi):
     """Solve eq. 2 exactly for one region.
 

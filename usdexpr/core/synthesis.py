@@ -37,9 +37,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import tolerances
 from ..errors import GeometryError, InputError
-from .qp import RegionSolver
+from .qp import RegionSolver, kept_weights
 from .similarity import apply_similarity, similarity
 from .warp import Warp, _raster_ids, sample_bilinear, scatter_rows
 
@@ -263,10 +262,7 @@ class Synthesizer:
 
     def _combine(self, weights, lo, hi):
         """``sum_i w_i tex_i[lo:hi]`` over the non-negligible weights (renormalised)."""
-        keep = np.flatnonzero(weights >= tolerances.NEGLIGIBLE_WEIGHT)
-        if len(keep) == 0:
-            keep = np.array([int(np.argmax(weights))])
-        wk = weights[keep] / weights[keep].sum()
+        keep, wk = kept_weights(weights)
         out = self.textures[keep[0], lo:hi] * np.float32(wk[0])
         for i, wi in zip(keep[1:], wk[1:]):
             out += self.textures[i, lo:hi] * np.float32(wi)
