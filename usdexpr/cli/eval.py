@@ -59,13 +59,18 @@ def add_arguments(parser):
 
 # ------------------------------------------------------------------ metrics
 
+def _psnr_of_mse(mse):
+    """PSNR (dB, peak 1) of a mean squared error, capped at :data:`PSNR_CAP` for (near-)exact images."""
+    return PSNR_CAP if mse <= 10 ** (-PSNR_CAP / 10) else float(10 * np.log10(1.0 / mse))
+
+
 def masked_psnr(a, b, mask):
     """PSNR (dB, peak 1) of ``a`` vs ``b`` over ``mask`` pixels; NaN for an empty mask."""
     m = np.asarray(mask, bool)
     if not m.any():
         return float("nan")
     mse = float(np.mean((a[m].astype(np.float64) - b[m].astype(np.float64)) ** 2))
-    return PSNR_CAP if mse <= 10 ** (-PSNR_CAP / 10) else float(10 * np.log10(1.0 / mse))
+    return _psnr_of_mse(mse)
 
 
 def _pooled_psnr(sse, count):
@@ -74,7 +79,7 @@ def _pooled_psnr(sse, count):
     if n == 0:
         return float("nan")
     mse = float(np.sum(sse)) / n
-    return PSNR_CAP if mse <= 10 ** (-PSNR_CAP / 10) else float(10 * np.log10(1.0 / mse))
+    return _psnr_of_mse(mse)
 
 
 def crop_box(mask, pad=8):
