@@ -325,10 +325,12 @@ class ShotRenderer:
                                      f"interpolation; valid: vertex ({len(pts)}) or faceVarying ({len(idx)})")
         return world, normals, st, tris_v
 
-    def _bounds(self, time):
+    def _bounds(self, time, arrays=None):
+        """World bounds (lo, hi) of every mesh at ``time``; ``arrays`` holds :meth:`_mesh_arrays` already made."""
+        arrays = arrays or {}
         lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
         for mesh in self.meshes:
-            w = self._mesh_arrays(mesh, time)[0]
+            w = (arrays.get(mesh.GetPath()) or self._mesh_arrays(mesh, time))[0]
             lo, hi = np.minimum(lo, w.min(axis=0)), np.maximum(hi, w.max(axis=0))
         return lo, hi
 
@@ -352,10 +354,11 @@ class ShotRenderer:
         for node in self._mesh_nodes:
             scene.remove_node(node)
         self._mesh_nodes = []
+        arrays = {}
         for mesh in self.meshes:
             if UsdGeom.Imageable(mesh.GetPrim()).ComputeVisibility(time) == UsdGeom.Tokens.invisible:
                 continue
-            pos, nrm, st, faces = self._mesh_arrays(mesh, time)
+            pos, nrm, st, faces = arrays[mesh.GetPath()] = self._mesh_arrays(mesh, time)
             tex, color = self._material_inputs(mesh, time)
             kw = {}
             if tex is not None and st is not None:
@@ -371,7 +374,7 @@ class ShotRenderer:
                                       texcoord_0=None if st is None or not kw else st.astype(np.float32),
                                       indices=faces.astype(np.uint32), material=material)
             self._mesh_nodes.append(_add_node(scene, 100 + len(self._mesh_nodes), mesh=pyrender.Mesh([prim])))
-        cam = self._camera(time, self._bounds(time) if self._cam_prim is None else None)
+        cam = self._camera(time, self._bounds(time, arrays) if self._cam_prim is None else None)
         fy = cam.fy_per_height * self.height
         cx = self.width / 2.0 - cam.offset[0] * self.width
         cy = self.height / 2.0 + cam.offset[1] * self.height
