@@ -34,10 +34,7 @@ def read_image(path, channels=3):
     path = Path(path)
     if not path.is_file():
         raise ImageReadError(f"{path}: image file does not exist")
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise ImageReadError(f"{path}: cannot read image ({oiio.geterror().strip() or 'unknown format'}); "
-                             f"valid: any format OpenImageIO reads, e.g. {', '.join(IMAGE_EXTENSIONS)}")
+    inp = _open_input(path)
     try:
         pixels = inp.read_image(format=oiio.FLOAT)
     finally:
@@ -56,16 +53,35 @@ def read_image(path, channels=3):
     return np.ascontiguousarray(img)
 
 
-def image_size(path):
-    """Return ``(width, height)`` of an image file without reading its pixels."""
+def _open_input(path):
+    """An open OpenImageIO ``ImageInput`` of ``path``, or an :class:`ImageReadError`."""
     import OpenImageIO as oiio
 
     inp = oiio.ImageInput.open(str(path))
     if inp is None:
-        raise ImageReadError(f"{path}: cannot read image ({oiio.geterror().strip()})")
-    spec = inp.spec()
-    inp.close()
+        raise ImageReadError(f"{path}: cannot read image ({oiio.geterror().strip() or 'unknown format'}); "
+                             f"valid: any format OpenImageIO reads, e.g. {', '.join(IMAGE_EXTENSIONS)}")
+    return inp
+
+
+def _spec(path):
+    inp = _open_input(path)
+    try:
+        return inp.spec()
+    finally:
+        inp.close()
+
+
+def image_size(path):
+    """Return ``(width, height)`` of an image file without reading its pixels."""
+    spec = _spec(path)
     return spec.width, spec.height
+
+
+def image_bits(path):
+    """Bits per channel of an image file: 8, 16, or 32 (any other format), without reading its pixels."""
+    fmt = str(_spec(path).format)
+    return 8 if fmt in ("uint8", "int8") else 16 if fmt in ("uint16", "int16") else 32
 
 
 def write_image(path, image, bits=None):

@@ -44,7 +44,7 @@ from ..core import regions as _regions
 from ..core.model import Example, FeatureBasis, Layout, Subject
 from ..core.pca import fit_bases
 from ..errors import GeometryError, ImageReadError, InputError, LayoutError, PointsFormatError, StageError
-from .images import IMAGE_EXTENSIONS, image_size, read_image, write_image
+from .images import IMAGE_EXTENSIONS, image_bits, image_size, read_image, write_image
 from .layouts import complete_points, load_layout
 from .points import POINTS_EXTENSIONS, check_points, read_points
 from .stages import export_layer, open_stage, set_stage_units
@@ -129,18 +129,6 @@ def check_in_image(points, path, size):
     check_points(points, path, len(points), image_size=size)
 
 
-def _bits(path):
-    import OpenImageIO as oiio
-
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise ImageReadError(f"{path}: cannot read image ({oiio.geterror().strip() or 'unknown format'}); "
-                             f"valid: any format OpenImageIO reads, e.g. {', '.join(IMAGE_EXTENSIONS)}")
-    fmt = str(inp.spec().format)
-    inp.close()
-    return 8 if fmt in ("uint8", "int8") else 16 if fmt in ("uint16", "int16") else 32
-
-
 def _resize(img, size):
     import OpenImageIO as oiio
     from OpenImageIO import ImageBuf, ImageBufAlgo
@@ -170,7 +158,7 @@ def _read_set(folder, layout, role, target_size, size_ref):
             pts = pts * np.array([sx, sy])
             img = _resize(img, target_size)
         items.append({"name": name, "role": role, "points": pts, "image": img, "points_path": ppath,
-                      "image_path": ipath, "bits": _bits(ipath)})
+                      "image_path": ipath, "bits": image_bits(ipath)})
     return items
 
 
