@@ -32,6 +32,7 @@ import numpy as np
 
 from .. import tolerances
 from ..errors import SolverError
+from .mapping import stable_rows
 from .similarity import apply_similarity, invert_similarity, similarity
 
 __all__ = ["PropagationResult", "MotionPropagation", "propagate", "infer_points", "global_pca_fit",
@@ -225,7 +226,7 @@ def similarity_to_neutral(known_idx, known_points, neutral, stable):
     """The similarity mapping the neutral onto the known points (sec. 12), estimated on stable points.
 
     Uses the known points that are also ``stable`` when there are at least
-    three of them, else all known points.
+    three of them, else all known points (:func:`~usdexpr.core.mapping.stable_rows`).
 
     Parameters
     ----------
@@ -239,9 +240,7 @@ def similarity_to_neutral(known_idx, known_points, neutral, stable):
     (a, b, tx, ty)
     """
     T = np.asarray(known_idx, dtype=np.int64)
-    sel = np.flatnonzero(np.isin(T, np.asarray(stable)))
-    if len(sel) < 3:
-        sel = np.arange(len(T))
+    sel = stable_rows(T, stable)
     if len(sel) < 2:
         return (1.0, 0.0, 0.0, 0.0)
     return similarity(neutral[T[sel]], np.asarray(known_points, dtype=np.float64)[sel])
