@@ -77,7 +77,8 @@ def polygon_mask(polygon, size):
     return out
 
 
-def _polygon_area(poly):
+def polygon_area(poly):
+    """Unsigned area of a simple polygon, ``poly : (p, 2) float``."""
     x, y = poly[:, 0], poly[:, 1]
     return 0.5 * abs(float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
 
@@ -111,7 +112,7 @@ def rasterize_mask(points, layout, size):
     allp = layout.with_margin(np.asarray(points, dtype=np.float64))
     w, h = int(size[0]), int(size[1])
     mask = np.zeros((h, w), dtype=np.int16)
-    areas = [_polygon_area(allp[r.polygon]) for r in layout.regions]
+    areas = [polygon_area(allp[r.polygon]) for r in layout.regions]
     # paint largest first so that smaller (nested) polygons win
     for k in np.argsort(areas, kind="stable")[::-1]:
         mask[polygon_mask(allp[layout.regions[k].polygon], size)] = k + 1

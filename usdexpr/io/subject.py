@@ -164,11 +164,6 @@ def _read_set(folder, layout, role, target_size, size_ref):
 
 # ------------------------------------------------------------------ geometry
 
-def _polygon_area(p):
-    x, y = p[:, 0], p[:, 1]
-    return 0.5 * abs(float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
-
-
 def _stable_similarity(layout, src, dst):
     from ..core.similarity import similarity
 
@@ -202,7 +197,7 @@ def standard_shape(layout, neutral, teeth_points=()):
     teeth = layout.teeth_region()
     if teeth is None or len(teeth_points) == 0:
         return neutral.copy(), None
-    areas = [_polygon_area(np.asarray(t)[teeth.polygon]) for t in teeth_points]
+    areas = [_regions.polygon_area(np.asarray(t)[teeth.polygon]) for t in teeth_points]
     k = int(np.argmax(areas))
     ts = _apply_sim(_stable_similarity(layout, np.asarray(teeth_points[k], float), neutral),
                     np.asarray(teeth_points[k], float))
