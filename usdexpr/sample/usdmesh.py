@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from ..io.atomic import atomic_path
+from ..io.stages import export_layer, set_stage_units
 from .model import USD_VERTEX_COUNT
 
 
@@ -22,11 +22,10 @@ class MeshTopology:
 
 def write_mesh(path, positions, topology):
     """Write ``positions`` (V, 3) cm (the first :data:`USD_VERTEX_COUNT` are used) as ``/Face``."""
-    from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+    from pxr import Gf, Usd, UsdGeom, Vt
 
     stage = Usd.Stage.CreateInMemory()
-    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
-    UsdGeom.SetStageMetersPerUnit(stage, 0.01)
+    set_stage_units(stage)
     mesh = UsdGeom.Mesh.Define(stage, "/Face")
     stage.SetDefaultPrim(mesh.GetPrim())
     pts = np.ascontiguousarray(positions[:USD_VERTEX_COUNT], dtype=np.float32)
@@ -38,6 +37,4 @@ def write_mesh(path, positions, topology):
     mesh.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))]))
     mesh.GetPrim().SetMetadata("comment", "ICT-FaceKit vertex numbering (ids 0..%d); MIT, see "
                                "samples/ICT-FaceKit-LICENSE" % (USD_VERTEX_COUNT - 1))
-    del Sdf
-    with atomic_path(path) as tmp:
-        stage.GetRootLayer().Export(str(tmp))
+    export_layer(stage.GetRootLayer(), path, "mesh layer")
