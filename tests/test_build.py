@@ -135,6 +135,12 @@ def test_round_trip(built):
     for a, b in zip(s.examples, t.examples):
         assert a.name == b.name and a.role == b.role and np.array_equal(a.points, b.points)
         assert np.array_equal(a.texture, b.texture)
+        assert a.layer_texture.shape == (2, s.size[1], s.size[0], 4)
+        assert np.array_equal(a.layer_texture, b.layer_texture)   # RGB under zero visibility kept (unassociated)
+    for a, b in zip(s.layout.regions, t.layout.regions):
+        for f in ("anchors", "lower_anchors", "split"):
+            assert np.array_equal(getattr(a, f), getattr(b, f)), (a.name, f)
+    assert [r.name for r in t.layout.regions if len(r.anchors)] == ["eye_r", "eye_l", "teeth"]
     # the stage text is identical too (deterministic writer)
     assert out.read_text() == built.read_text()
 
@@ -204,7 +210,7 @@ def test_texture_formats_follow_the_source_depth(tmp_path):
     out = tmp_path / "s16" / "subject.usda"
     assert main(["build", str(raw / "examples"), "--layout", "ict134", "--teeth", str(raw / "teeth"),
                  "--out", str(out)]) == 0
-    assert sorted(p.suffix for p in (out.parent / "textures").iterdir()) == [".exr"] * 5
+    assert sorted(p.suffix for p in (out.parent / "textures").iterdir()) == [".exr"] * 13  # 4 aligned textures, 4 x 2 layer textures, the neutral photo
     s = read_subject(out)
     assert s.source_bits == 32 and s.examples[0].texture.dtype == np.float32
 

@@ -1,10 +1,11 @@
-"""Time one synthesized frame (weights, composite, blend, warp) against a dense implementation.
+"""Time one synthesized frame (weights, composite, blend, layers, warp) against a dense implementation.
 
 The dense implementation is the straightforward reading of sec. 6-7: for every
 region, every example composited at every pixel of the image (no pixel lists,
 no skipping of negligible weights), the blend of eq. 7 evaluated at every
-pixel from the stack of region images, the QP set up from scratch per region,
-and the warp by scipy.ndimage.map_coordinates. Both run in the same process on
+pixel from the stack of region images, the layered regions (teeth, eyeballs)
+composited from every example over their whole domains, the QP set up from
+scratch per region, and the warp by scipy.ndimage.map_coordinates. Both run in the same process on
 the same frame; the script prints the per-stage medians, the ratio and the
 largest pixel difference between the two outputs.
 
@@ -22,6 +23,8 @@ def dense_frame(subject, points, syn):
     """The straightforward implementation; returns (image, timings)."""
     from scipy.ndimage import map_coordinates
 
+    from usdexpr import tolerances
+    from usdexpr.core.layers import PIECES, apply_affine, layer_map, layer_pieces, visible_layer
     from usdexpr.core.qp import ConvexProjector
     from usdexpr.core.similarity import apply_similarity, similarity
     from usdexpr.core.warp import raster_triangles
@@ -60,19 +63,45 @@ def dense_frame(subject, points, syn):
     std[inside] = (r * ia + (1 - r) * ib)[inside]
     t3 = time.perf_counter()
     tm["blend"] = t3 - t2
-    tri, bary = raster_triangles(lay.with_margin(points), syn.triangles, subject.size)   # mouth interior first
+    w, h = subject.size
+    # layers (teeth, eyeballs): every example at every domain pixel, weighted by its visibility
+    layer_img = np.zeros((PIECES, h * w, 3), np.float32)
+    floor = tolerances.LAYER_VISIBILITY_FLOOR
+    for k, piece, flat, tex, vis, seen, seen_any in syn.layers:
+        wv = W[k][:, None] * vis
+        plain = np.einsum("m,mdc->dc", W[k], tex)
+        fb = np.where(seen_any[:, None], seen, plain)
+        layer_img[piece, flat] = (np.einsum("md,mdc->dc", wv, tex) + floor * fb) / (wv.sum(axis=0) + floor)[:, None]
+    t4 = time.perf_counter()
+    tm["layers"] = t4 - t3
+    dst = lay.with_margin(points)
+    tri, bary = raster_triangles(dst, syn.triangles, subject.size)   # openings first
     cov = tri >= 0
     src = lay.with_margin(subject.standard)[syn.triangles[tri[cov]]]
     pos = np.einsum("pk,pkd->pd", bary[cov].astype(np.float64), src)
-    w, h = subject.size
+    which = visible_layer(lay, points, subject.size, syn.triangles).reshape(h, w)[cov]   # layered pixels
+    piece_of = np.full(len(pos), -1)
+    ys, xs = np.nonzero(cov)
+    for k in lay.layered_regions():
+        sel = np.flatnonzero(which == k + 1)
+        xy = np.stack([xs[sel] + 0.5, ys[sel] + 0.5], axis=1)
+        side = layer_pieces(lay.regions[k], dst, xy)
+        for p in range(PIECES):
+            if (side == p).any():
+                pos[sel[side == p]] = apply_affine(layer_map(lay.regions[k], dst, syn.std_m, p, syn.std_m),
+                                                   xy[side == p])
+                piece_of[sel[side == p]] = p
     ok = (pos[:, 0] >= 0) & (pos[:, 0] <= w) & (pos[:, 1] >= 0) & (pos[:, 1] <= h)  # beyond: neutral photo
-    cov[cov] = ok
-    pos = pos[ok]
     out = subject.neutral_image.copy()
-    coords = np.stack([pos[:, 1] - 0.5, pos[:, 0] - 0.5])
-    for c in range(3):
-        out[..., c][cov] = map_coordinates(std[..., c], coords, order=1, mode="nearest")
-    tm["warp"] = time.perf_counter() - t3
+    sources = [std] + [layer_img[p].reshape(h, w, 3) for p in range(PIECES)]
+    for j, img in enumerate(sources):
+        use = ok & (piece_of == j - 1)
+        cj = cov.copy()
+        cj[cov] = use
+        coords = np.stack([pos[use, 1] - 0.5, pos[use, 0] - 0.5])
+        for c in range(3):
+            out[..., c][cj] = map_coordinates(img[..., c], coords, order=1, mode="nearest")
+    tm["warp"] = time.perf_counter() - t4
     tm["total"] = time.perf_counter() - t0
     return out, tm
 
@@ -108,7 +137,7 @@ def main(argv=None):
         cpu_fast.append(c1 - c0)
         cpu_dense.append(c2 - c1)
     img_f = syn.synthesize(pts).image
-    keys = ["weights", "composite", "blend", "warp", "total"]
+    keys = ["weights", "composite", "blend", "layers", "warp", "total"]
     med = {k: 1000 * np.median([t[k] for t in fast]) for k in keys}
     medd = {k: 1000 * np.median([t[k] for t in dense]) for k in keys}
     w, h = subject.size

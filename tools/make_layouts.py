@@ -267,8 +267,13 @@ def mirror_list(lst, mirror):
 
 def finish_layout(name, point_names, ref, *, skin, outline, region_polys, teeth_points, natural, sets,
                   subsets, stable, pose, mirror, vertex_ids=None, correspondences=None, notice=None,
-                  extra_constraints=(), derived=None, collapsible_pairs=(), collapsible_sets=()):
-    """Triangulate, compute region points and checks; return the JSON dict."""
+                  extra_constraints=(), derived=None, collapsible_pairs=(), collapsible_sets=(), layers=None):
+    """Triangulate, compute region points and checks; return the JSON dict.
+
+    ``layers`` maps a region name to ``{"anchors": [...]}`` (plus
+    ``"lower_anchors"`` and ``"split"`` for two pieces): the region is drawn as
+    a layer moved rigidly by those points (see ``usdexpr.core.layers``).
+    """
     n = len(point_names)
     marg = margin_points(ref, outline, MARGIN_SCALE)
     allp = np.concatenate([ref, marg])
@@ -314,6 +319,9 @@ def finish_layout(name, point_names, ref, *, skin, outline, region_polys, teeth_
             inside &= ~teeth_mask
         regions.append({"name": rname, "polygon": [int(i) for i in poly],
                         "points": np.flatnonzero(inside).tolist(), "teeth": rname == teeth_name})
+        if layers and rname in layers:
+            for key, val in layers[rname].items():
+                regions[-1][key] = [int(i) for i in val]
     # collapsible triangles: all vertices on one closed natural contour (eye openings, mouth opening)
     collapsible = []
     loops = [set(region_polys[r]) for r in region_polys if r.startswith("eye_")] + [set(region_polys[teeth_name])]
@@ -476,7 +484,17 @@ def ict134(model_path):
         "ict134", names, ref, skin=warp_skin, outline=outline, region_polys=regions, teeth_points=teeth,
         natural=natural, sets=sets, subsets=subsets, stable=stable, pose=pose, mirror=mirror,
         vertex_ids=vid, correspondences={"ibug68": {"indices": list(range(68))}}, notice=ICT_NOTICE,
-        collapsible_pairs=[(48, 60), (54, 64)], collapsible_sets=[range(48, 68)])
+        collapsible_pairs=[(48, 60), (54, 64)], collapsible_sets=[range(48, 68)],
+        # the upper teeth move with the skull, the lower teeth and the tongue with the jaw, split at the
+        # upper incisal edge; an eyeball moves with the head: the four eye corners and the nose bridge top
+        layers={"teeth": {"anchors": I("teeth_upper_c", "teeth_upper_1_r", "teeth_upper_1_l", "teeth_upper_2_r",
+                                       "teeth_upper_2_l", "gum_upper_r", "gum_upper_l"),
+                          "lower_anchors": I("teeth_lower_c", "teeth_lower_1_r", "teeth_lower_1_l",
+                                             "teeth_lower_2_r", "teeth_lower_2_l", "gum_lower_r", "gum_lower_l",
+                                             "tongue_tip"),
+                          "split": I("teeth_upper_2_r", "teeth_upper_1_r", "teeth_upper_c", "teeth_upper_1_l",
+                                     "teeth_upper_2_l")},
+                "eye_r": {"anchors": [36, 39, 42, 45, 27]}, "eye_l": {"anchors": [36, 39, 42, 45, 27]}})
 
 
 def design_frame(xy):

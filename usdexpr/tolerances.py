@@ -85,3 +85,15 @@ QP_DUAL_SLACK = 1e-12
 #: pixels there); points further out than this are wrong coordinates, not
 #: cropping (normalised [0, 1] values, swapped axes, another image's points).
 POINTS_OFF_IMAGE_FRACTION = 0.05
+
+#: Growth of a layered region's domain (its polygon's bounding box on the
+#: standard shape) on each side, as fractions of the box's (width, height):
+#: a target opening wider or taller than the standard's still finds layer
+#: content (eyes wide open in surprise, a yawn wider than the teeth standard).
+LAYER_GROW = (0.25, 0.6)
+
+#: Visibility floor of the layer composite (``sum w v T + f * fallback) /
+#: (sum w v + f)``): where the weighted examples' openings do not show a
+#: layer pixel, it takes what any example shows there. Small against full
+#: visibility (1), so a pixel one weighted example sees keeps that example.
+LAYER_VISIBILITY_FLOOR = 0.05

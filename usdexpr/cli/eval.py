@@ -13,7 +13,8 @@ Face PSNR and SSIM are means over frames; a region's PSNR pools its squared
 error over all frames (a region can be a sliver, or unchanged, in a frame),
 its SSIM is the mean over the frames where it is visible. The misalignment blur of the method itself is
 measured by aligning each ground-truth image to the standard shape and warping
-it back (the two resamplings every synthesized image goes through).
+it back (the two resamplings every synthesized image goes through; the teeth
+and eyeballs through their layers' anchor maps).
 --json prints one object; --report DIR writes eval.json, eval.txt and
 contact_sheet.png (ground truth | usdexpr | warp_only | global | error x4).
 """
@@ -26,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.imagediff import ssim as ssim_map
+from ..core.layers import PIECES, layer_texture
 from ..core.synthesis import METHODS, Synthesizer
 from ..core.warp import Warp, raster_triangles
 from ..errors import ImageReadError, InputError
@@ -190,7 +192,10 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all"):
         aligned = to_std.apply(gt, lay.with_margin(pts))[0].reshape(-1, 3)
         base = syn.base.copy()
         base[to_std.flat] = aligned[to_std.flat]
-        back = syn.warp_to(base, pts)[0]
+        layer = None
+        if syn.layers:
+            layer = layer_texture(lay, subject.standard, gt, pts, subject.size)[..., :3].reshape(PIECES, -1, 3)
+        back = syn.warp_to(base, pts, layer_image=layer)[0]
         roundtrip.append(masked_psnr(back, gt, face))
         if f in keep:
             err = np.clip(4.0 * np.abs(images["usdexpr"] - gt), 0, 1) * face[..., None]

@@ -34,12 +34,24 @@ class Region:
         from ``n``) on the standard shape, used to rasterise the mask.
     teeth : bool
         True for the mouth-interior region filled from teeth examples (sec. 8).
+    anchors : (a,) int64
+        For a layered region (teeth, eyeballs: see :mod:`usdexpr.core.layers`),
+        the points its content moves with rigidly (an affine map, a >= 3);
+        empty for a region of skin, which the triangulation warp carries.
+    lower_anchors : (b,) int64
+        For a two-piece layer (teeth): the points the part below ``split``
+        moves with (the jaw); empty for one piece.
+    split : (c,) int64
+        The polyline (upper incisal edge) between the two pieces.
     """
 
     name: str
     points: np.ndarray
     polygon: np.ndarray
     teeth: bool = False
+    anchors: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    lower_anchors: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    split: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
 
 @dataclass
@@ -158,6 +170,10 @@ class Layout:
                 return r
         raise KeyError(name)
 
+    def layered_regions(self):
+        """Indices of the regions drawn as layers (with anchors)."""
+        return [k for k, r in enumerate(self.regions) if len(r.anchors)]
+
     def teeth_region(self):
         """The teeth region, or None."""
         return next((r for r in self.regions if r.teeth), None)
@@ -177,6 +193,11 @@ class Example:
         The photo aligned (warped) to the standard shape; None until loaded.
     points3d : (n, 3) float64 or None
         3D feature points, when the subject carries meshes (sec. 9).
+    layer_texture : (2, H, W, 4) float32 or None
+        The example's layered regions in the standard frame, per piece (upper
+        or only, lower), RGB and visibility
+        (:func:`usdexpr.core.layers.layer_texture`); None when the layout has
+        no layered region or the textures are not loaded.
     """
 
     name: str
@@ -184,6 +205,7 @@ class Example:
     points: np.ndarray
     texture: np.ndarray = None
     points3d: np.ndarray = None
+    layer_texture: np.ndarray = None
 
 
 @dataclass

@@ -37,7 +37,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import tolerances
 from ..errors import GeometryError, InputError
+from .layers import PIECES, apply_affine, layer_domains, layer_map, layer_pieces, layer_triangles, paint_order, pixel_centres
 from .qp import RegionSolver, kept_weights
 from .similarity import apply_similarity, similarity
 from .warp import Warp, _raster_ids, sample_bilinear, scatter_rows
@@ -83,6 +85,16 @@ class SynthesisResult:
     timings: dict = field(default_factory=dict)
     standard_image: np.ndarray = None
     labels: np.ndarray = None
+
+
+def _footprint(pos, width, height):
+    """Ascending flat indices of the pixels bilinear samples at ``pos`` (P, 2) read."""
+    u = np.clip(pos[:, 0] - 0.5, 0.0, width - 1.0)
+    v = np.clip(pos[:, 1] - 0.5, 0.0, height - 1.0)
+    i0 = np.minimum(u.astype(np.int64), width - 2)
+    j0 = np.minimum(v.astype(np.int64), height - 2)
+    base = j0 * width + i0
+    return np.unique(np.concatenate([base, base + 1, base + width, base + width + 1]))
 
 
 class Synthesizer:
@@ -131,7 +143,7 @@ class Synthesizer:
         self.stable = np.asarray(lay.stable, dtype=np.int64)
         self.standard = np.asarray(subject.standard, dtype=np.float64)
         self.std_m = lay.with_margin(self.standard)
-        self.triangles = self._paint_order(lay)
+        self.triangles = paint_order(lay)
         neutral = subject.example(subject.neutral)
         self.neutral_points = np.asarray(neutral.points, dtype=np.float64)
         self.neutral_index = self.example_names.index(subject.neutral)
@@ -155,6 +167,7 @@ class Synthesizer:
         self.global_solver = RegionSolver(norm[self.face_idx], [np.arange(lay.n)])
 
         self._prepare_pixels()
+        self._prepare_layers()
         # textures restricted to the face pixels, in slice order: (m, P, 3) float32
         self.textures = np.stack([np.ascontiguousarray(e.texture, dtype=np.float32).reshape(-1, 3)[self.flat]
                                   for e in subject.examples])
@@ -169,23 +182,32 @@ class Synthesizer:
         self.neutral_texture = np.ascontiguousarray(neutral.texture, dtype=np.float32)
 
     # ------------------------------------------------------------------ precompute
-    @staticmethod
-    def _paint_order(layout):
-        """The warp triangles, mouth interior first (``(t, 3) int64``).
+    def _prepare_layers(self):
+        """Per layered region and piece: its domain pixels, the examples' layer texels and visibility.
 
-        Where triangles overlap in the output (the rasteriser lets the later
-        one win), the mouth interior must lie behind the lips: with the mouth
-        closed, the teeth points project onto the lips and the interior
-        triangles fold over them. Drawing the triangles whose vertices all
-        belong to the teeth region first lets the lips cover them, as in the
-        photo. Order does not matter where nothing overlaps.
+        ``self.layers`` holds ``(k, piece, flat (D,), tex (m, D, 3), vis (m, D), seen (D, 3), seen_any (D,))``:
+        ``seen`` is the visibility-weighted mean over all examples, the fallback
+        where no example with weight sees a pixel.
         """
-        tris = np.asarray(layout.triangles, dtype=np.int64)
-        teeth = layout.teeth_region()
-        if teeth is None:
-            return tris
-        inner = np.isin(tris, np.asarray(teeth.points)).all(axis=1)
-        return np.concatenate([tris[inner], tris[~inner]])
+        s, lay = self.subject, self.layout
+        self.layers = []
+        self._layer_tris = layer_triangles(lay, self.triangles)
+        if not self._layer_tris:
+            return
+        missing = [e.name for e in s.examples if e.layer_texture is None]
+        if missing:
+            raise InputError(f"layout {lay.name!r} has layered regions but example {missing[0]!r} has no layer "
+                             "texture; rebuild the subject with usdexpr build")
+        for k, flat in layer_domains(lay, self.standard, (self.width, self.height)):
+            r = self.regions[k]
+            for piece in range(1 + bool(len(r.lower_anchors))):
+                lt = np.stack([np.asarray(e.layer_texture[piece], dtype=np.float32).reshape(-1, 4)[flat]
+                               for e in s.examples])
+                tex = np.ascontiguousarray(lt[..., :3])
+                vis = np.ascontiguousarray(lt[..., 3])
+                den = vis.sum(axis=0)
+                seen = np.einsum("md,mdc->dc", vis, tex) / np.maximum(den, 1e-12)[:, None]
+                self.layers.append((k, piece, flat, tex, vis, seen.astype(np.float32), den > 0))
 
     def _prepare_pixels(self):
         """Sort the face pixels into per-region and per-blend-pair contiguous slices."""
@@ -296,14 +318,61 @@ class Synthesizer:
             comp[lo:hi] = ia
         return comp, (t1 - t0, time.perf_counter() - t1)
 
+    def composite_layers(self, W, needed=None):
+        """The layered regions' composite in the standard frame, ``(PIECES, H*W, 3) float32`` (None without layers).
+
+        ``needed`` (per piece, ascending flat standard-image pixel indices)
+        restricts the work to those pixels, the ones a warp samples; the rest
+        stay zero.
+
+        Per domain pixel ``sum w_i v_i T_i / sum w_i v_i`` over the region's kept
+        weights ``w`` and the examples' visibility ``v``: an example whose
+        opening does not show a pixel (lips closed over the teeth) gives no
+        colour there. A floor of ``tolerances.LAYER_VISIBILITY_FLOOR`` pulls
+        pixels no weighted example sees towards what any example shows.
+        """
+        if not self.layers:
+            return None
+        out = np.zeros((PIECES, self.width * self.height, 3), dtype=np.float32)
+        floor = np.float32(tolerances.LAYER_VISIBILITY_FLOOR)
+        for k, piece, flat, tex, vis, seen, seen_any in self.layers:
+            if needed is not None:
+                at = np.flatnonzero(np.isin(flat, needed.get(piece, ()), assume_unique=True))
+                if not len(at):
+                    continue
+                flat, tex, vis, seen, seen_any = flat[at], tex[:, at], vis[:, at], seen[at], seen_any[at]
+            keep, wk = kept_weights(W[k])
+            num = np.zeros((len(flat), 3), dtype=np.float32)
+            plain = np.zeros((len(flat), 3), dtype=np.float32)
+            den = np.full(len(flat), floor, dtype=np.float32)
+            for i, wi in zip(keep, wk.astype(np.float32)):
+                wv = vis[i] * wi
+                num += wv[:, None] * tex[i]
+                den += wv
+                plain += wi * tex[i]
+            # pixels no example sees take the plain weighted texture, the rest what any example shows
+            fb = np.where(seen_any[:, None], seen, plain)
+            fb *= floor
+            num += fb
+            num /= den[:, None]
+            out[piece, flat] = num
+        return out
+
     def standard_image(self, comp):
         """The composite pasted into the standard image, ``(H*W, 3) float32``."""
         img = self.base.copy()
         scatter_rows(img, self.flat, comp)
         return img
 
-    def warp_to(self, std_image, points, src_points=None, labels=False):
+    def warp_to(self, std_image, points, src_points=None, labels=False, layer_image=None):
         """Warp a standard-shape image (flat ``(H*W, 3)``) to ``points``; paste onto the neutral photo.
+
+        With ``layer_image`` (``(PIECES, H*W, 3)``, the layered regions' pieces
+        in the frame of ``src_points``), the pixels that show a layered
+        region's opening are sampled from their piece's image through its
+        anchor map instead of the triangulation. ``layer_image`` may be a
+        callable ``f(needed) -> (PIECES, H*W, 3)`` that is told which pixels of
+        each piece the samples touch (``{piece: flat indices}``).
 
         Returns ``(image (H, W, 3), covered (H, W), labels or None)``.
         """
@@ -313,15 +382,34 @@ class Synthesizer:
         warp = Warp(dst, self.triangles, (w, h))
         pos = warp.positions(src)
         out = self.neutral_photo.reshape(-1, 3).copy()
+        lab = self._carry_mask(warp, pos) if labels else None
+        pieces = []                                   # (piece, indices into warp.flat)
+        if layer_image is not None:
+            for k, tri_in in self._layer_tris:
+                sel = np.flatnonzero(tri_in[warp.tri])
+                if not len(sel):
+                    continue
+                r = self.regions[k]
+                xy = pixel_centres(warp.flat[sel], w)
+                side = layer_pieces(r, dst, xy)
+                for piece in np.unique(side):
+                    at = side == piece
+                    pos[sel[at]] = apply_affine(layer_map(r, dst, src, piece, self.std_m), xy[at])
+                    pieces.append((int(piece), sel[at]))
+        vals = sample_bilinear(std_image.reshape(h, w, 3), pos)
+        if pieces and callable(layer_image):
+            layer_image = layer_image({p: _footprint(np.concatenate([pos[i] for q, i in pieces if q == p]), w, h)
+                                       for p in {q for q, _ in pieces}})
+        for piece, idx in pieces:
+            vals[idx] = sample_bilinear(layer_image[piece].reshape(h, w, 3), pos[idx])
         # Margin triangles can reach beyond the standard image (a low, open-mouth
         # chin pushes its margin points below the frame); clamped samples there
         # smear the border row, so those pixels keep the neutral photo.
-        lab = self._carry_mask(warp, pos) if labels else None
         inside = (pos[:, 0] >= 0) & (pos[:, 0] <= w) & (pos[:, 1] >= 0) & (pos[:, 1] <= h)
         flat = warp.flat
         if not inside.all():
-            flat, pos = flat[inside], pos[inside]
-        scatter_rows(out, flat, sample_bilinear(std_image.reshape(h, w, 3), pos))
+            flat, vals = flat[inside], vals[inside]
+        scatter_rows(out, flat, vals)
         covered = np.zeros(h * w, dtype=bool)
         covered[flat] = True
         return out.reshape(h, w, 3), covered.reshape(h, w), lab
@@ -387,8 +475,9 @@ class Synthesizer:
             _, sim = self._normalise(pts)
             tm["weights"] = tm["composite"] = tm["blend"] = 0.0
             t1 = time.perf_counter()
-            img, covered, lab = self.warp_to(self.neutral_photo.reshape(-1, 3), pts,
-                                             src_points=self.layout.with_margin(self.neutral_points))
+            photo = self.neutral_photo.reshape(-1, 3)
+            img, covered, lab = self.warp_to(photo, pts, src_points=self.layout.with_margin(self.neutral_points),
+                                             layer_image=[photo] * PIECES if self.layers else None)
             if labels:
                 lab = self.labels(pts)
             tm["warp"] = time.perf_counter() - t1
@@ -405,10 +494,18 @@ class Synthesizer:
             tm["weights"] = t1 - t0
             comp, (tc, tb) = self.composite(W)
             tm["composite"], tm["blend"] = tc, tb
+            tm["layers"] = 0.0
+
+            def layers(needed):
+                t = time.perf_counter()
+                out = self.composite_layers(W, needed)
+                tm["layers"] = time.perf_counter() - t
+                return out
+
             t2 = time.perf_counter()
             std = self.standard_image(comp)
-            img, covered, lab = self.warp_to(std, pts, labels=labels)
-            tm["warp"] = time.perf_counter() - t2
+            img, covered, lab = self.warp_to(std, pts, labels=labels, layer_image=layers if self.layers else None)
+            tm["warp"] = time.perf_counter() - t2 - tm["layers"]
             weights = {n: W[k].copy() for k, n in enumerate(names)}
         tm["total"] = time.perf_counter() - t0
         return SynthesisResult(

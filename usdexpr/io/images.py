@@ -2,7 +2,10 @@
 
 Arrays are ``(H, W, C) float32``. 8-bit and 16-bit files are scaled to
 [0, 1]; EXR and other float files are returned as stored (linear). Writes are
-atomic and deterministic (no timestamps are written into the files).
+atomic and deterministic (no timestamps are written into the files). A fourth
+channel is data, not coverage: colour is never premultiplied by it or divided
+by it on the way in or out (OpenImageIO's ``oiio:UnassociatedAlpha``), so
+RGB under a zero alpha survives a PNG round trip.
 """
 
 from pathlib import Path
@@ -57,7 +60,9 @@ def _open_input(path):
     """An open OpenImageIO ``ImageInput`` of ``path``, or an :class:`ImageReadError`."""
     import OpenImageIO as oiio
 
-    inp = oiio.ImageInput.open(str(path))
+    config = oiio.ImageSpec()
+    config.attribute("oiio:UnassociatedAlpha", 1)
+    inp = oiio.ImageInput.open(str(path), config)
     if inp is None:
         raise ImageReadError(f"{path}: cannot read image ({oiio.geterror().strip() or 'unknown format'}); "
                              f"valid: any format OpenImageIO reads, e.g. {', '.join(IMAGE_EXTENSIONS)}")
@@ -113,6 +118,7 @@ def write_image(path, image, bits=None):
         dtype = np.uint16 if bits == 16 else np.uint8
         data = np.clip(np.rint(np.clip(img, 0.0, 1.0) * scale), 0, scale).astype(dtype)
     spec = oiio.ImageSpec(w, h, c, fmt)
+    spec.attribute("oiio:UnassociatedAlpha", 1)
     if ext == ".exr":
         spec.attribute("compression", "zip")
         # OpenImageIO stamps EXRs with the current time (capDate) unless DateTime

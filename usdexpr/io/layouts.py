@@ -76,7 +76,8 @@ def layout_from_dict(data, source="<dict>"):
         n = len(data["point_names"])
         i64 = lambda v: np.asarray(v, dtype=np.int64).reshape(-1)  # noqa: E731
         regions = [Region(name=r["name"], points=i64(r["points"]), polygon=i64(r["polygon"]),
-                          teeth=bool(r.get("teeth", False))) for r in data["regions"]]
+                          teeth=bool(r.get("teeth", False)), anchors=i64(r.get("anchors", [])),
+                          lower_anchors=i64(r.get("lower_anchors", [])), split=i64(r.get("split", []))) for r in data["regions"]]
         sets = [FeatureSet(name=s["name"], level=int(s["level"]), points=i64(s["points"]))
                 for s in data["feature_sets"]]
         layout = Layout(
@@ -139,6 +140,14 @@ def check_layout(layout, source, n=None):
             raise LayoutError(f"{source}: region {r.name!r} points must be in [0, {n})")
         if r.polygon.size < 3 or r.polygon.min() < 0 or r.polygon.max() >= n + q:
             raise LayoutError(f"{source}: region {r.name!r} polygon needs >= 3 indices in [0, {n + q})")
+        for what, arr, least in (("anchors", r.anchors, 3), ("lower_anchors", r.lower_anchors, 3),
+                                 ("split", r.split, 2)):
+            if len(arr) and (len(arr) < least or arr.min() < 0 or arr.max() >= n):
+                raise LayoutError(f"{source}: region {r.name!r} {what} need >= {least} indices in [0, {n}), "
+                                  f"got {arr.tolist()}")
+        if (len(r.lower_anchors) > 0) != (len(r.split) > 0) or (len(r.lower_anchors) and not len(r.anchors)):
+            raise LayoutError(f"{source}: region {r.name!r}: a two-piece layer needs anchors, lower_anchors "
+                              "and split together")
     for a, b in layout.natural_edges:
         if a not in names or b not in names:
             raise LayoutError(f"{source}: natural edge ({a}, {b}) names an unknown region; valid: {names}")

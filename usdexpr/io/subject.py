@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core import regions as _regions
+from ..core.layers import layer_texture
 from ..core.model import Example, FeatureBasis, Layout, Subject
 from ..core.pca import fit_bases
 from ..errors import GeometryError, ImageReadError, InputError, LayoutError, PointsFormatError, StageError
@@ -369,7 +370,9 @@ def build_subject(examples_dir, layout, teeth_dir=None, training_dir=None, neutr
     examples = []
     for it, tex in zip(items, textures):
         p3 = None if meshes is None else meshes["points"][it["name"]][layout.vertex_ids].astype(np.float64)
-        examples.append(Example(name=it["name"], role=it["role"], points=it["points"], texture=tex, points3d=p3))
+        lt = layer_texture(layout, std, it["image"], it["points"], size) if layout.layered_regions() else None
+        examples.append(Example(name=it["name"], role=it["role"], points=it["points"], texture=tex, points3d=p3,
+                                layer_texture=lt))
     bits = max(it["bits"] for it in items)
     return Subject(layout=layout, size=size, standard=std, neutral=neutral, neutral_image=neutral_item["image"],
                    examples=examples, mask=mask, blend_weight=r, blend_a=a, blend_b=b, bases=bases,
@@ -443,6 +446,10 @@ def _write_layout(stage, path, layout):
         _set(rp, "expr:points", _vt("int", r.points))
         _set(rp, "expr:polygon", _vt("int", r.polygon))
         _set(rp, "expr:teeth", bool(r.teeth))
+        for attr, arr in (("expr:anchors", r.anchors), ("expr:lowerAnchors", r.lower_anchors),
+                          ("expr:split", r.split)):
+            if len(arr):
+                _set(rp, attr, _vt("int", arr))
         _set(rp, "expr:maskIndex", i + 1)
     return Sdf.Path(path)
 
@@ -489,6 +496,10 @@ def _write_subject(subject, path, write_image, created):
             raise StageError(f"example {e.name!r} has no aligned texture to write")
         rel[e.name] = f"textures/{pname}{ext}"
         write_image(out_dir / rel[e.name], e.texture, bits=bits)
+        if e.layer_texture is not None:
+            for piece, suffix in enumerate(("layers", "layers_lower")):
+                rel[e.name, suffix] = f"textures/{pname}_{suffix}{ext}"
+                write_image(out_dir / rel[e.name, suffix], e.layer_texture[piece], bits=bits)
     rel_neutral = f"textures/_source_{_prim_name(subject.neutral)}{ext}"
     write_image(out_dir / rel_neutral, subject.neutral_image, bits=bits)
     write_image(out_dir / "maps/mask.png", subject.mask.astype(np.float64) / 65535.0, bits=16)
@@ -544,6 +555,9 @@ def _write_subject(subject, path, write_image, created):
         _set(p, "expr:role", e.role)
         _set(p, "expr:points", _vt("double2", e.points))
         _set(p, "expr:texture", Sdf.AssetPath("./" + rel[e.name]))
+        if (e.name, "layers") in rel:
+            _set(p, "expr:layerTexture", Sdf.AssetPath("./" + rel[e.name, "layers"]))
+            _set(p, "expr:lowerLayerTexture", Sdf.AssetPath("./" + rel[e.name, "layers_lower"]))
         if e.points3d is not None:
             _set(p, "expr:points3d", _vt("double3", e.points3d))
         if e.name in mesh_rel:
@@ -645,7 +659,8 @@ def read_layout_prim(prim, source):
     for rp in (reg_root.GetChildren() if reg_root else []):
         regions.append((int(_get(rp, "expr:maskIndex", 0)), Region(
             name=_name(rp), points=_ints(rp, "expr:points"), polygon=_ints(rp, "expr:polygon"),
-            teeth=bool(_get(rp, "expr:teeth", False)))))
+            teeth=bool(_get(rp, "expr:teeth", False)), anchors=_ints(rp, "expr:anchors"),
+            lower_anchors=_ints(rp, "expr:lowerAnchors"), split=_ints(rp, "expr:split"))))
     regions = [r for _, r in sorted(regions, key=lambda t: t[0])]
     fs_root = stage.GetPrimAtPath(prim.GetPath().GetParentPath().AppendChild("FeatureSets"))
     sets = [FeatureSet(name=_name(p), level=int(_get(p, "expr:level", 0)), points=_ints(p, "expr:points"))
@@ -718,17 +733,24 @@ def read_subject(path, load_textures=True):
     examples, mesh_points, topo = [], {}, None
     ex_root = root.GetChild("Examples")
     for p in (ex_root.GetChildren() if ex_root else []):
-        tex = None
+        tex = layer_tex = None
         if load_textures:
             tp = _asset(p, "expr:texture", base)
             if tp is None:
                 raise StageError(f"{path}: example {p.GetName()} has no expr:texture")
             tex = read_image(tp)
+            lp = _asset(p, "expr:layerTexture", base)
+            if lp is not None:
+                lower = _asset(p, "expr:lowerLayerTexture", base)
+                if lower is None:
+                    raise StageError(f"{path}: example {p.GetName()} has expr:layerTexture but no "
+                                     "expr:lowerLayerTexture; rebuild the subject")
+                layer_tex = np.stack([read_image(lp, channels=4), read_image(lower, channels=4)])
         p3 = _get(p, "expr:points3d")
         name = _name(p)
         examples.append(Example(name=name, role=str(_get(p, "expr:role", "face")),
                                 points=np.asarray(_get(p, "expr:points", []), np.float64).reshape(-1, 2),
-                                texture=tex,
+                                texture=tex, layer_texture=layer_tex,
                                 points3d=None if p3 is None or len(p3) == 0 else np.asarray(p3, np.float64)))
         mp = _asset(p, "expr:mesh", base)
         if mp is not None:
