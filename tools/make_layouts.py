@@ -477,7 +477,11 @@ def ict134(model_path):
     }
     subsets = {"track17": TRACK17, "interior27": INTERIOR27, "track40": TRACK40,
                "ibug68": list(range(68)), "skin": skin, "teeth": teeth}
-    stable = I(0, 16, 27, 28, 29, 30, 36, 39, 42, 45, "hairline_c", "hairline_1_r", "hairline_1_l",
+    # Points that stay put under expressions: the hairline, the temples, the eye corners and the top of
+    # the nose bridge. Not the jaw's top ends (a cheek puff pushes them out) nor the lower nose (a sneer
+    # lifts it up to 5 px at 600x800): with them the similarity took expression for head motion, and
+    # synthesis on the 30 held-out sample expressions was 0.2 dB worse (eye regions 0.7 dB).
+    stable = I(27, 28, 36, 39, 42, 45, "hairline_c", "hairline_1_r", "hairline_1_l",
                "hairline_2_r", "hairline_2_l", "temple_r", "temple_l")
     pose = I("hairline_c", "hairline_1_r", "hairline_1_l", "hairline_2_r", "hairline_2_l", 39, 42)
     return finish_layout(
