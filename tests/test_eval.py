@@ -117,6 +117,7 @@ def test_eval_propagation_json(tiny, capsys):
     assert len(out["error_known_px"]) == 5 and len(out["error_unknown_px"]) == 5
     assert set(out["baselines"]) == {"neutral", "global_pca"}
     assert out["synthesis_psnr_known_only"] is not None
+    assert np.isfinite(out["synthesis_psnr_weights_from_known_only"])
     assert (root / "prop" / "propagation.png").is_file()
 
 

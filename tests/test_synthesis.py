@@ -176,3 +176,20 @@ def test_deterministic(teeth_subject):
     syn = Synthesizer(teeth_subject)
     pts = GRID + np.random.default_rng(4).normal(0, 2.0, GRID.shape)
     assert syn.synthesize(pts).image.tobytes() == Synthesizer(teeth_subject).synthesize(pts).image.tobytes()
+
+
+def test_weights_from_another_geometry(teeth_subject):
+    """weights_from: the weights of one geometry, the image placed at another."""
+    syn = Synthesizer(teeth_subject)
+    rng = np.random.default_rng(5)
+    a = GRID + rng.normal(0, 2.0, GRID.shape)
+    b = GRID + rng.normal(0, 2.0, GRID.shape)
+    same = syn.synthesize(a, weights_from=a)
+    np.testing.assert_array_equal(same.image, syn.synthesize(a).image)
+    mixed = syn.synthesize(a, weights_from=b)
+    wb = syn.synthesize(b).weights
+    for k in wb:
+        np.testing.assert_array_equal(mixed.weights[k], wb[k])
+    assert np.array_equal(mixed.covered, same.covered)
+    with pytest.raises(InputError, match="synthesis needs"):
+        syn.synthesize(a, weights_from=b[:3])

@@ -11,7 +11,10 @@ unknown points: the neutral shape (zero displacement) and one global PCA
 least-squares fit (the hierarchy-0 set's basis) on the known points, both
 after the same similarity removal. Fig. 13: the face PSNR of usdexpr synthesis
 from the inferred points versus from all true points (and the same for
-warp_only, which isolates what the geometry error alone costs). --json prints one
+warp_only, which isolates what the geometry error alone costs), and
+"synthesis_psnr_weights_from_known_only": the weights from the inferred points,
+the image warped to the true ones, i.e. the expression detail the 17 points
+recover, without the placement error of the inferred points. --json prints one
 object; --report DIR writes propagation.json and propagation.png.
 """
 
@@ -63,7 +66,7 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
     err_k = np.zeros(iterations)
     err_u = np.zeros(iterations)
     base_neutral, base_global, stops, final_u = [], [], [], []
-    psnr_known, psnr_all, wo_known, wo_all = [], [], [], []
+    psnr_known, psnr_all, wo_known, wo_all, psnr_weights = [], [], [], [], []
     syn = Synthesizer(subject) if synthesis else None
     if synthesis:
         from .eval import face_mask, masked_psnr
@@ -94,6 +97,7 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
             face = face_mask(lay, pts, subject.size)
             psnr_known.append(masked_psnr(syn.synthesize(chosen).image, img, face))
             psnr_all.append(masked_psnr(syn.synthesize(pts).image, img, face))
+            psnr_weights.append(masked_psnr(syn.synthesize(pts, weights_from=chosen).image, img, face))
             wo_known.append(masked_psnr(syn.synthesize(chosen, method="warp_only").image, img, face))
             wo_all.append(masked_psnr(syn.synthesize(pts, method="warp_only").image, img, face))
         if progress is not None:
@@ -108,6 +112,7 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
         "baselines": {"neutral": float(np.mean(base_neutral)), "global_pca": float(np.mean(base_global))},
         "synthesis_psnr_known_only": float(np.mean(psnr_known)) if psnr_known else None,
         "synthesis_psnr_all_points": float(np.mean(psnr_all)) if psnr_all else None,
+        "synthesis_psnr_weights_from_known_only": float(np.mean(psnr_weights)) if psnr_weights else None,
         "warp_only_psnr_known_only": float(np.mean(wo_known)) if wo_known else None,
         "warp_only_psnr_all_points": float(np.mean(wo_all)) if wo_all else None,
         "frames": n,
@@ -173,5 +178,6 @@ def main(args):
               f"{b['neutral']:.2f} px, global PCA {b['global_pca']:.2f} px")
         if out["synthesis_psnr_all_points"] is not None:
             print(f"synthesis PSNR from the inferred points {out['synthesis_psnr_known_only']:.2f} dB, "
-                  f"from all points {out['synthesis_psnr_all_points']:.2f} dB")
+                  f"from all points {out['synthesis_psnr_all_points']:.2f} dB; weights from the inferred points "
+                  f"placed at the true ones {out['synthesis_psnr_weights_from_known_only']:.2f} dB")
     return 0

@@ -448,7 +448,7 @@ class Synthesizer:
             raise InputError("synthesis needs finite points; complete partial points by propagation first")
         return pts
 
-    def synthesize(self, points, method="usdexpr", keep_standard=False, labels=False):
+    def synthesize(self, points, method="usdexpr", keep_standard=False, labels=False, weights_from=None):
         """Synthesize the expression with geometry ``points``.
 
         Parameters
@@ -456,6 +456,10 @@ class Synthesizer:
         points : (n, 2) float64
             All layout points, in the subject photos' pixel coordinates.
         method : {'usdexpr', 'global', 'warp_only'}
+        weights_from : (n, 2) float64 or None
+            Compute the weights from this geometry instead of ``points`` (the
+            image is still warped to ``points``): separates what a geometry
+            error costs in expression detail from what it costs in placement.
         keep_standard : bool
             Also return the composite in the standard shape.
         labels : bool
@@ -485,10 +489,11 @@ class Synthesizer:
             weights = {n: onehot.copy() for n in names}
             std = None
         else:
+            wpts = pts if weights_from is None else self.check_points(weights_from)
             if method == "usdexpr":
-                W, sim = self.region_weight_matrix(pts)
+                W, sim = self.region_weight_matrix(wpts)
             else:
-                g, sim = self.global_weights(pts)
+                g, sim = self.global_weights(wpts)
                 W = np.repeat(g[None], len(self.regions), axis=0)
             t1 = time.perf_counter()
             tm["weights"] = t1 - t0
