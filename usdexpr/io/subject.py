@@ -17,7 +17,10 @@ expressions for PCA, ``meshes/`` optional 3D examples and ``camera.json``.
    neutral and the mouth exactly the teeth standard;
 3. aligns every example photo to the standard shape with the layout's
    piecewise-affine warp (pixels beyond the margin keep the photo's own
-   pixels) and rejects examples whose triangles fold;
+   pixels) and rejects examples whose triangles fold; for a layout with
+   layered regions (teeth, eyeballs) it also samples each example's layers
+   through their anchor maps onto the standard frame, with visibility
+   (:func:`usdexpr.core.layers.layer_texture`);
 4. rasterises the subregion mask and the boundary weight map on the standard;
 5. fits the PCA bases of the 21 feature sets from the training points plus the
    examples' points, as displacements from the neutral after removing each
@@ -25,7 +28,8 @@ expressions for PCA, ``meshes/`` optional 3D examples and ``camera.json``.
 
 :func:`write_subject` writes the component asset: ``subject.usda`` with
 defaultPrim ``/Subject`` (kind component, upAxis Y, metersPerUnit 0.01), and
-beside it ``textures/`` (aligned examples, the unwarped neutral), ``maps/``
+beside it ``textures/`` (aligned examples, their layers ``NAME_layers`` and
+``NAME_layers_lower`` as RGB + visibility, the unwarped neutral), ``maps/``
 (mask, weight map, blend regions) and ``meshes/`` (3D examples). Asset paths
 are relative; every file is written atomically, the stage last.
 
