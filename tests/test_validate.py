@@ -73,6 +73,13 @@ def _set_array(path, attr, fn):
 CORRUPTIONS = {
     "missing texture": (lambda p: (p.parent / "textures" / "ex1.png").unlink(),
                         "usdExpr:SubjectExamples", "texture ./textures/ex1.png does not exist"),
+    "missing layer texture": (lambda p: _edit(p, lambda s: s.GetPrimAtPath("/Subject/Examples/ex1")
+                                              .GetAttribute("expr:lowerLayerTexture").Clear()),
+                              "usdExpr:SubjectExamples",
+                              "has no expr:lowerLayerTexture; rebuild the subject (its layout has layered regions)"),
+    "layer texture without visibility": (lambda p: write_image(p.parent / "textures" / "ex1_layers.png",
+                                                               np.zeros((200, 150, 3))),
+                                         "usdExpr:SubjectExamples", "ex1_layers.png has 3 channels, needs 4"),
     "wrong point count": (lambda p: _edit(p, _set_array("/Subject/Examples/ex0", "expr:points", lambda v: v[:-3])),
                           "usdExpr:SubjectExamples", "has 131 points, the layout has 134"),
     "non-orthonormal basis": (lambda p: _edit(p, _set_array("/Subject/FeatureSets/face", "expr:basis",

@@ -83,6 +83,12 @@ def image_size(path):
     return spec.width, spec.height
 
 
+def image_spec(path):
+    """``(width, height, channels)`` of an image file without reading its pixels."""
+    spec = _spec(path)
+    return spec.width, spec.height, spec.nchannels
+
+
 def image_bits(path):
     """Bits per channel of an image file: 8, 16, or 32 (any other format), without reading its pixels."""
     fmt = str(_spec(path).format)

@@ -142,7 +142,7 @@ def check_examples(stage, out):
     """The neutral exists, at least two face examples, points finite and inside the image, textures
     readable at the subject's size, and no example's triangles fold against the standard shape."""
     from ..core.warp import folded_triangles
-    from .images import image_size
+    from .images import image_spec
     from .subject import check_in_image
 
     root = _root(stage)
@@ -186,19 +186,27 @@ def check_examples(stage, out):
             if len(f):
                 out.error(f"example {name!r}: {len(f)} triangles fold against the standard shape "
                           f"(first: points {layout.triangles[f[0]].tolist()})", path)
-        rel, tex = _asset(p, "expr:texture", base)
-        if tex is None:
-            out.error(f"example {name!r} has no expr:texture", path)
-        elif not tex.is_file():
-            out.error(f"example {name!r} texture {rel} does not exist", path)
-        else:
-            try:
-                size = image_size(tex)
-            except UsdExprError as exc:
-                out.error(f"example {name!r} texture: {exc}", path)
+        attrs = [("expr:texture", "texture", 3)]
+        if layout.layered_regions():
+            attrs += [("expr:layerTexture", "layer texture", 4), ("expr:lowerLayerTexture", "lower layer texture", 4)]
+        for attr, what, channels in attrs:
+            rel, tex = _asset(p, attr, base)
+            if tex is None:
+                hint = "; rebuild the subject (its layout has layered regions)" if channels == 4 else ""
+                out.error(f"example {name!r} has no {attr}{hint}", path)
                 continue
-            if tuple(size) != (w, h):
-                out.error(f"example {name!r} texture {rel} is {size[0]}x{size[1]}, the subject is {w}x{h}", path)
+            if not tex.is_file():
+                out.error(f"example {name!r} {what} {rel} does not exist", path)
+                continue
+            try:
+                spec = image_spec(tex)
+            except UsdExprError as exc:
+                out.error(f"example {name!r} {what}: {exc}", path)
+                continue
+            if (spec[0], spec[1]) != (w, h):
+                out.error(f"example {name!r} {what} {rel} is {spec[0]}x{spec[1]}, the subject is {w}x{h}", path)
+            if spec[2] < channels:
+                out.error(f"example {name!r} {what} {rel} has {spec[2]} channels, needs {channels}", path)
 
 
 def check_maps(stage, out):
