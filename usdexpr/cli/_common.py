@@ -8,3 +8,25 @@ def require_usd_out(args):
     """Exit with a usage error (2) unless ``args.out`` names a .usda, .usdc or .usd file."""
     if not str(args.out).lower().endswith(USD_EXTENSIONS):
         args._parser.error(f"--out must be a .usda, .usdc or .usd file, got {args.out}")
+
+
+def size_type(minimum=1, maximum=None):
+    """An argparse ``type`` for ``--size WxH``: ``"600x800"`` -> ``(600, 800)``.
+
+    A malformed value or one outside ``minimum..maximum`` is a usage error
+    (exit status 2) naming the value and what would be valid.
+    """
+    import argparse
+
+    limits = f"{minimum}..{maximum}" if maximum is not None else f">= {minimum}"
+
+    def parse(text):
+        try:
+            w, h = (int(v) for v in str(text).lower().split("x"))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"invalid size {text!r}; valid: WxH, e.g. 600x800") from None
+        if min(w, h) < minimum or (maximum is not None and max(w, h) > maximum):
+            raise argparse.ArgumentTypeError(f"invalid size {text!r}; width and height must be {limits}")
+        return w, h
+
+    return parse

@@ -11,6 +11,8 @@ written unless every input is valid.
 
 import sys
 
+from ._common import require_usd_out, size_type
+
 NAME = "build"
 HELP = "example photos + points -> subject asset (USD component)"
 ORDER = 20
@@ -20,18 +22,6 @@ EXAMPLES = (
     "usdexpr build photos/ --layout ict134 --neutral rest --out subject.usda",
     "usdexpr build photos/ --layout my_layout.json --size 300x400 --out small/subject.usda",
 )
-
-
-def _size(text):
-    import argparse
-
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-        if w <= 0 or h <= 0:
-            raise ValueError
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must be WIDTHxHEIGHT with positive integers, got {text!r}") from None
-    return (w, h)
 
 
 def add_arguments(p):
@@ -44,7 +34,7 @@ def add_arguments(p):
     p.add_argument("--training", default=None, metavar="DIR", help="points-only expressions for the PCA bases")
     p.add_argument("--meshes", default=None, metavar="DIR",
                    help="3D example meshes NAME.usdc (Mesh /Face) and camera.json")
-    p.add_argument("--size", type=_size, default=None, metavar="WxH", help="resample the examples to this size")
+    p.add_argument("--size", type=size_type(), default=None, metavar="WxH", help="resample the examples to this size")
 
 
 def _layout_from_files(folder):
@@ -68,7 +58,6 @@ def main(args):
 
     from ..io.layouts import load_layout
     from ..io.subject import build_subject, write_subject
-    from ._common import require_usd_out
 
     require_usd_out(args)
     layout = load_layout(args.layout or _layout_from_files(args.examples))

@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._common import size_type
+
 NAME = "demo"
 HELP = "the whole pipeline on the sample: shot.usda, shot.mp4, side_by_side.mp4, report.html"
 ORDER = 5
@@ -42,7 +44,7 @@ EXAMPLES = (
 def add_arguments(p):
     p.add_argument("--out", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
     p.add_argument("--quick", action="store_true", help="small and fast: 240x320, 24 frames (under a minute)")
-    p.add_argument("--size", default=None, metavar="WxH", help="sample image size (default 360x480; quick 240x320)")
+    p.add_argument("--size", type=size_type(32, 4096), default=None, metavar="WxH", help="sample image size (default 360x480; quick 240x320)")
     p.add_argument("--frames", type=int, default=None, metavar="N",
                    help="performer frames (default 72; quick 24)")
     p.add_argument("--smooth", type=float, default=1.5, metavar="SIGMA",
@@ -52,11 +54,9 @@ def add_arguments(p):
 def main(args):
     from tqdm import tqdm
 
-    from ..render.shot import parse_size
-
     cfg = DemoConfig.quick() if args.quick else DemoConfig()
     if args.size is not None:
-        cfg.width, cfg.height = parse_size(args.size)
+        cfg.width, cfg.height = args.size
     if args.frames is not None:
         if args.frames < 2:
             args._parser.error(f"--frames must be at least 2, got {args.frames}")

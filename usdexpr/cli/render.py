@@ -11,6 +11,8 @@ H.264 .mp4 with imageio-ffmpeg's bundled ffmpeg.
 
 import sys
 
+from ._common import size_type
+
 NAME = "render"
 HELP = "render a shot stage to PNG frames (and an .mp4) with pyrender, headless"
 ORDER = 70
@@ -25,7 +27,7 @@ def add_arguments(p):
     p.add_argument("stage", help="shot stage (.usda/.usdc) written by usdexpr map")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the numbered PNG frames")
     p.add_argument("--frames", default=None, metavar="A-B", help="time codes to render (default: the whole shot)")
-    p.add_argument("--size", default=None, metavar="WxH",
+    p.add_argument("--size", type=size_type(), default=None, metavar="WxH",
                    help="output size (default: the texture's height at the camera's aspect)")
     p.add_argument("--movie", default=None, metavar="FILE.mp4", help="also encode the frames as an H.264 movie")
     p.add_argument("--camera", default=None, metavar="PATH",
@@ -35,10 +37,10 @@ def add_arguments(p):
 def main(args):
     from tqdm import tqdm
 
-    from ..render.shot import parse_frames, parse_size, render_shot
+    from ..render.shot import parse_frames, render_shot
 
     frames = parse_frames(args.frames) if args.frames is not None else None
-    size = parse_size(args.size) if args.size is not None else None
+    size = args.size
     if args.movie is not None and not str(args.movie).lower().endswith((".mp4", ".mov", ".mkv")):
         args._parser.error(f"--movie must end in .mp4, .mov or .mkv, got {args.movie}")
 

@@ -9,6 +9,8 @@ byte-identical files.
 
 import sys
 
+from ._common import size_type
+
 NAME = "sample"
 HELP = "generate the rendered sample subject with ground truth"
 ORDER = 10
@@ -17,18 +19,6 @@ EXAMPLES = (
     "usdexpr sample --out /tmp/small --size 150x200 --heldout 6 --training 20 --performer-frames 12",
     "usdexpr sample --out /tmp/plain --no-wrinkles --identity 3 --seed 1",
 )
-
-
-def _size(text):
-    import argparse
-
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid size {text!r}; valid: WxH, e.g. 600x800") from None
-    if w < 32 or h < 32 or w > 4096 or h > 4096:
-        raise argparse.ArgumentTypeError(f"invalid size {text!r}; width and height must be 32..4096")
-    return w, h
 
 
 def _count(minimum):
@@ -48,7 +38,7 @@ def _count(minimum):
 
 def add_arguments(p):
     p.add_argument("--out", required=True, help="output folder (created)")
-    p.add_argument("--size", type=_size, default=(600, 800), metavar="WxH", help="image size (default 600x800)")
+    p.add_argument("--size", type=size_type(32, 4096), default=(600, 800), metavar="WxH", help="image size (default 600x800)")
     p.add_argument("--identity", type=_count(0), default=0, help="subject identity (0 = mean face; default 0)")
     p.add_argument("--seed", type=_count(0), default=0, help="seed of every random choice (default 0)")
     p.add_argument("--examples", type=_count(2), default=15, help="face examples incl. neutral (default 15)")

@@ -56,17 +56,6 @@ def frame_path(out_dir, stem, time):
     return Path(out_dir) / f"{stem}.{int(round(time)):04d}.png"
 
 
-def parse_size(spec):
-    """``"WxH"`` -> (W, H) positive ints; raises InputError naming the value."""
-    try:
-        w, h = (int(v) for v in str(spec).lower().split("x"))
-    except ValueError:
-        w = h = 0
-    if w <= 0 or h <= 0:
-        raise InputError(f"--size {spec!r}: expected WxH with positive integers (e.g. 600x800)")
-    return w, h
-
-
 def _gf_to_np(m):
     """Gf.Matrix4d (row-vector convention) -> (4, 4) float64 acting on column vectors."""
     return np.array(m, dtype=np.float64).reshape(4, 4).T
