@@ -108,7 +108,7 @@ class DemoConfig:
     performer_frames: int = 72
     examples: int = 15
     teeth: int = 5
-    training: int = 40
+    training: int = 200
     heldout: int = 12
     smooth: float = 1.5
     mesh: bool = True
@@ -116,7 +116,7 @@ class DemoConfig:
 
     @classmethod
     def quick(cls):
-        return cls(width=240, height=320, performer_frames=24, training=30, heldout=6)
+        return cls(width=240, height=320, performer_frames=24, training=100, heldout=6)
 
     def sample_config(self):
         from ..sample.generate import SampleConfig

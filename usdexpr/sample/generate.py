@@ -49,7 +49,7 @@ class SampleConfig:
     seed: int = 0
     examples: int = 15
     teeth: int = 5
-    training: int = 40
+    training: int = 200
     heldout: int = 30
     performer_frames: int = 240
     wrinkles: bool = True
@@ -128,10 +128,18 @@ class IdentityRig:
         return textures.eye_albedo(vals[..., 0], vals[..., 1:], self.look, rng, size)
 
 
-def _select(model, cfg, vids, rng):
-    """Pick the disjoint example, teeth, training and held-out expressions from a seeded pool."""
+def _select(model, cfg, vids, rng, training_rng):
+    """Pick the example, teeth, training and held-out expressions.
+
+    Examples, teeth and held-out come from one seeded pool, disjoint; the
+    training expressions from a stream of their own (``training_rng``), so
+    that ``--training N`` adds or removes training data without changing
+    any example or held-out expression. Expression weights are continuous,
+    so a training expression equal to a held-out one has probability 0; one
+    that is equal anyway is skipped.
+    """
     names = model.expression_names
-    n_total = cfg.examples + cfg.teeth + cfg.training + cfg.heldout
+    n_total = cfg.examples + cfg.teeth + cfg.heldout
     pool = [random_expression(rng, names) for _ in range(max(400, 3 * n_total))]
     w = np.array([e.weights for e in pool])
     disp = np.tensordot(w, model.expressions[:, vids], 1)  # (m, 134, 3)
@@ -154,12 +162,17 @@ def _select(model, cfg, vids, rng):
     used |= set(teeth)
     rest = np.array([i for i in range(len(pool)) if i not in used])
     rest = rest[rng.permutation(len(rest))]
-    training = rest[: cfg.training].tolist()
-    heldout = rest[cfg.training: cfg.training + cfg.heldout].tolist()
+    heldout = rest[: cfg.heldout].tolist()
+    taken = {w.tobytes() for w in np.array([pool[j].weights for j in [*ex, *teeth, *heldout]])}
+    training = []
+    while len(training) < cfg.training:
+        e = random_expression(training_rng, names)
+        if np.asarray(e.weights).tobytes() not in taken:
+            training.append(e)
     neutral = Expression(np.zeros(len(names)), "neutral", "plain")
     return ([("neutral", neutral)] + [(f"e{i + 1:02d}_{pool[j].base}", pool[j]) for i, j in enumerate(ex)],
             [(f"t{i + 1:02d}_{pool[j].base}", pool[j]) for i, j in enumerate(teeth)],
-            [(f"tr{i + 1:02d}_{pool[j].base}", pool[j]) for i, j in enumerate(training)],
+            [(f"tr{i + 1:02d}_{e.base}", e) for i, e in enumerate(training)],
             [(f"h{i + 1:02d}_{pool[j].base}", pool[j]) for i, j in enumerate(heldout)])
 
 
@@ -222,7 +235,8 @@ def _generate(out, cfg, report):
     topo = MeshTopology(model)
     cam = Camera(cfg.width, cfg.height)
     camera = cam.as_dict()
-    examples, teeth, training, heldout = _select(model, cfg, vids, np.random.default_rng([cfg.seed, 1]))
+    examples, teeth, training, heldout = _select(model, cfg, vids, np.random.default_rng([cfg.seed, 1]),
+                                                 np.random.default_rng([cfg.seed, 7]))
     report("textures", 0, 2)
     uv = UVAssets(groups, cfg.texture_size, np.random.default_rng([cfg.seed, 5]).integers(2 ** 31))
     subject = IdentityRig(model, groups, uv, cfg.identity, cfg.seed)
