@@ -12,7 +12,8 @@ import pytest
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
-SMALL_SAMPLE_ARGS = ["--size", "150x200", "--heldout", "6", "--training", "20", "--performer-frames", "12"]
+SMALL_SAMPLE_ARGS = ["--size", "150x200", "--heldout", "6", "--novel", "4", "--training", "20",
+                     "--performer-frames", "12"]
 
 
 @pytest.fixture(scope="session")

@@ -138,6 +138,18 @@ def test_eval_ordering_on_small_sample(small_sample, small_subject, capsys):
     assert out["methods"]["usdexpr"]["psnr"] > out["methods"]["warp_only"]["psnr"]
 
 
+@pytest.mark.slow
+def test_subregions_win_on_recombined_expressions(small_sample, small_subject, capsys):
+    """Upper face of one expression, lower of another (heldout_novel): outside the hull of whole-face
+    examples, so the global combination loses where the subregions don't (measured at 150x200, 4 frames:
+    face +1.8 dB, forehead +2.7, brows +2.5 / +3.7)."""
+    assert main(["eval", str(small_subject), str(small_sample / "heldout_novel"), "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)["methods"]
+    assert m["usdexpr"]["psnr"] > m["global"]["psnr"] + 1.0 > m["warp_only"]["psnr"] + 1.0
+    for region in ("forehead", "brow_r", "brow_l"):
+        assert m["usdexpr"]["regions"][region]["psnr"] > m["global"]["regions"][region]["psnr"] + 1.0, region
+
+
 def test_points_of_another_layout_are_mapped_or_refused(tmp_path):
     from usdexpr.cli.infer import read_known_points
     from usdexpr.errors import PointsFormatError

@@ -74,19 +74,24 @@ def test_structure_and_counts(small_samples):
     a = small_samples[0]
     ex, teeth, held = _names(a / "examples", ".png"), _names(a / "teeth", ".png"), _names(a / "heldout", ".png")
     training = _names(a / "training", ".json")
+    novel = _names(a / "heldout_novel", ".png")
     assert len(ex) == 15 and "neutral" in ex
-    assert len(teeth) == 5 and len(held) == 6 and len(training) == 20
+    assert len(teeth) == 5 and len(held) == 6 and len(training) == 20 and len(novel) == 4
     assert _names(a / "examples", ".json") == ex and _names(a / "heldout", ".json") == held
     assert not list((a / "training").glob("*.png"))
-    assert len({*ex, *teeth, *held, *training}) == 15 + 5 + 6 + 20  # disjoint
-    assert sorted(_names(a / "meshes", ".usdc")) == sorted(ex + teeth + held)
+    assert len({*ex, *teeth, *held, *training, *novel}) == 15 + 5 + 6 + 20 + 4  # disjoint
+    assert sorted(_names(a / "meshes", ".usdc")) == sorted(ex + teeth + held + novel)
     frames = sorted((a / "performer" / "frames").glob("frame.*.png"))
     assert [f.name for f in frames] == [f"frame.{i:04d}.png" for i in range(1, 13)]
     for f in ("manifest.json", "contact_sheet.png", "meshes/camera.json", "performer/points.json",
               "performer/tracked40.json", "performer/pose.json"):
         assert (a / f).is_file(), f
     manifest = json.loads((a / "manifest.json").read_text())
-    assert manifest["seed"] == 0 and set(manifest["sets"]) == {"examples", "teeth", "training", "heldout"}
+    assert manifest["seed"] == 0
+    assert set(manifest["sets"]) == {"examples", "teeth", "training", "heldout", "heldout_novel"}
+    # a recombined expression: upper face of one expression, lower face of another, neither an example
+    for name, v in manifest["sets"]["heldout_novel"].items():
+        assert v["variant"] == "recombined" and "+" in v["base"], name
     # Different expressions differ in their weights.
     ws = [tuple(sorted(v["weights"].items())) for s in manifest["sets"].values() for v in s.values()]
     assert len(set(ws)) == len(ws)
@@ -158,6 +163,20 @@ def test_deterministic(small_samples):
         ha = hashlib.sha256((a / rel).read_bytes()).hexdigest()
         hb = hashlib.sha256((b / rel).read_bytes()).hexdigest()
         assert ha == hb, rel
+
+
+def test_training_and_novel_counts_leave_the_other_sets_alone(tmp_path):
+    """--training and --novel add data without changing any example or held-out expression."""
+    base = ["--size", "64x96", "--examples", "3", "--teeth", "1", "--heldout", "2", "--performer-frames", "0"]
+    runs = {}
+    for key, extra in (("few", ["--training", "2", "--novel", "0"]), ("many", ["--training", "9", "--novel", "3"])):
+        assert cli_main(["sample", "--out", str(tmp_path / key), *base, *extra]) == 0
+        runs[key] = json.loads((tmp_path / key / "manifest.json").read_text())["sets"]
+    for s in ("examples", "teeth", "heldout"):
+        assert runs["few"][s] == runs["many"][s], s
+    few, many = runs["few"]["training"], runs["many"]["training"]
+    assert list(many)[:2] == list(few) and [many[k] for k in few] == list(few.values())   # a prefix
+    assert len(runs["many"]["heldout_novel"]) == 3 and not runs["few"].get("heldout_novel")
 
 
 def test_deterministic_across_processes(tmp_path):

@@ -1,6 +1,8 @@
 """Generate the sample subject: an ICT-FaceKit face rendered headless with pyrender.
 
-Writes examples/, teeth/, training/, heldout/ (images and ict134 points), meshes/ (USD meshes
+Writes examples/, teeth/, training/, heldout/ (images and ict134 points), heldout_novel/
+(held-out expressions whose upper face comes from one expression and lower face from another:
+combinations no single example shows, the paper's case for subregions), meshes/ (USD meshes
 with the ICT vertex numbering, camera.json), performer/ (a second identity's 10 s animation with
 head motion: frames, points, a noisy 40-point track, true pose), manifest.json and
 contact_sheet.png. Wrinkles follow the skin compression of each deformation. Same arguments give
@@ -16,7 +18,7 @@ HELP = "generate the rendered sample subject with ground truth"
 ORDER = 10
 EXAMPLES = (
     "usdexpr sample --out out/sample",
-    "usdexpr sample --out /tmp/small --size 150x200 --heldout 6 --training 20 --performer-frames 12",
+    "usdexpr sample --out /tmp/small --size 150x200 --heldout 6 --novel 4 --training 20 --performer-frames 12",
     "usdexpr sample --out /tmp/plain --no-wrinkles --identity 3 --seed 1",
 )
 
@@ -47,6 +49,8 @@ def add_arguments(p):
                    help="points-only training expressions for the PCA bases (default 200; drawn apart from the examples "
                         "and held-out ones, which do not change with it)")
     p.add_argument("--heldout", type=_count(1), default=30, help="held-out ground-truth expressions (default 30)")
+    p.add_argument("--novel", type=_count(0), default=20,
+                   help="held-out recombined expressions, upper and lower face from two others (default 20)")
     p.add_argument("--performer-frames", type=_count(0), default=240,
                    help="performer frames at 24 fps (default 240 = 10 s; 0 = no performer)")
     p.add_argument("--no-wrinkles", action="store_true", help="render without the expression wrinkles")
@@ -59,7 +63,7 @@ def main(args):
 
     w, h = args.size
     cfg = SampleConfig(width=w, height=h, identity=args.identity, seed=args.seed, examples=args.examples,
-                       teeth=args.teeth, training=args.training, heldout=args.heldout,
+                       teeth=args.teeth, training=args.training, heldout=args.heldout, novel=args.novel,
                        performer_frames=args.performer_frames, wrinkles=not args.no_wrinkles)
     bars = {}
 

@@ -144,3 +144,20 @@ def farthest_points(features, k, start):
         picked.append(i)
         d = np.minimum(d, np.linalg.norm(features - features[i], axis=1))
     return np.array(picked, dtype=np.int64)
+
+
+#: Blendshapes of the upper face (brows, lids, gaze, the cheek squint under the eyes); the rest is the lower face.
+UPPER_FACE_PREFIXES = ("brow", "eye", "cheekSquint", "Pupil")
+
+
+def recombined_expression(upper, lower, names):
+    """An expression whose upper face is ``upper``'s and whose lower face is ``lower``'s.
+
+    The paper's case for subregions (sec. 6): an expression that combines
+    the details of different examples in different parts of the face lies
+    outside the convex hull of the whole-face examples. Returns
+    :class:`Expression` named ``"<upper base>/<lower base>"``.
+    """
+    top = np.array([n.startswith(UPPER_FACE_PREFIXES) for n in names])
+    w = np.where(top, upper.weights, lower.weights)
+    return Expression(np.round(w, 4), f"{upper.base}+{lower.base}", "recombined")

@@ -19,7 +19,7 @@ from ..io.atomic import write_text
 from ..io.images import write_image
 from ..io.points import write_points, write_sequence
 from . import mesh, textures
-from .expressions import Expression, farthest_points, random_expression
+from .expressions import Expression, farthest_points, random_expression, recombined_expression
 from .model import load_model
 from .pngio import write_png
 from .performer import PIVOT, animate, head_matrix
@@ -51,6 +51,7 @@ class SampleConfig:
     teeth: int = 5
     training: int = 200
     heldout: int = 30
+    novel: int = 20
     performer_frames: int = 240
     wrinkles: bool = True
     fps: int = 24
@@ -139,7 +140,7 @@ def _select(model, cfg, vids, rng, training_rng):
     that is equal anyway is skipped.
     """
     names = model.expression_names
-    n_total = cfg.examples + cfg.teeth + cfg.heldout
+    n_total = cfg.examples + cfg.teeth + cfg.heldout + 2 * cfg.novel
     pool = [random_expression(rng, names) for _ in range(max(400, 3 * n_total))]
     w = np.array([e.weights for e in pool])
     disp = np.tensordot(w, model.expressions[:, vids], 1)  # (m, 134, 3)
@@ -163,7 +164,13 @@ def _select(model, cfg, vids, rng, training_rng):
     rest = np.array([i for i in range(len(pool)) if i not in used])
     rest = rest[rng.permutation(len(rest))]
     heldout = rest[: cfg.heldout].tolist()
-    taken = {w.tobytes() for w in np.array([pool[j].weights for j in [*ex, *teeth, *heldout]])}
+    pairs = rest[cfg.heldout: cfg.heldout + 2 * cfg.novel].reshape(-1, 2)
+    if len(pairs) < cfg.novel:
+        raise InputError(f"--novel {cfg.novel}: only {len(pairs)} pairs of unused expressions in the pool of "
+                         f"{len(pool)}; valid: fewer novel or held-out expressions")
+    novel = [recombined_expression(pool[a], pool[b], names) for a, b in pairs]
+    taken = {np.asarray(w).tobytes() for w in [pool[j].weights for j in [*ex, *teeth, *heldout]] +
+             [e.weights for e in novel]}
     training = []
     while len(training) < cfg.training:
         e = random_expression(training_rng, names)
@@ -173,7 +180,8 @@ def _select(model, cfg, vids, rng, training_rng):
     return ([("neutral", neutral)] + [(f"e{i + 1:02d}_{pool[j].base}", pool[j]) for i, j in enumerate(ex)],
             [(f"t{i + 1:02d}_{pool[j].base}", pool[j]) for i, j in enumerate(teeth)],
             [(f"tr{i + 1:02d}_{e.base}", e) for i, e in enumerate(training)],
-            [(f"h{i + 1:02d}_{pool[j].base}", pool[j]) for i, j in enumerate(heldout)])
+            [(f"h{i + 1:02d}_{pool[j].base}", pool[j]) for i, j in enumerate(heldout)],
+            [(f"n{i + 1:02d}_{e.base.replace('+', '_')}", e) for i, e in enumerate(novel)])
 
 
 def _weights_dict(names, w):
@@ -235,7 +243,7 @@ def _generate(out, cfg, report):
     topo = MeshTopology(model)
     cam = Camera(cfg.width, cfg.height)
     camera = cam.as_dict()
-    examples, teeth, training, heldout = _select(model, cfg, vids, np.random.default_rng([cfg.seed, 1]),
+    examples, teeth, training, heldout, novel = _select(model, cfg, vids, np.random.default_rng([cfg.seed, 1]),
                                                  np.random.default_rng([cfg.seed, 7]))
     report("textures", 0, 2)
     uv = UVAssets(groups, cfg.texture_size, np.random.default_rng([cfg.seed, 5]).integers(2 ** 31))
@@ -252,7 +260,7 @@ def _generate(out, cfg, report):
     try:
         write_text(out / "meshes" / "camera.json", json.dumps(camera, indent=1) + "\n")
         rendered = {}
-        jobs = [("examples", examples), ("teeth", teeth), ("heldout", heldout)]
+        jobs = [("examples", examples), ("teeth", teeth), ("heldout", heldout), ("heldout_novel", novel)]
         n_img = sum(len(j[1]) for j in jobs)
         done = 0
         for folder, items in jobs:
