@@ -140,7 +140,7 @@ def test_round_trip(built):
     for a, b in zip(s.layout.regions, t.layout.regions):
         for f in ("anchors", "lower_anchors", "split"):
             assert np.array_equal(getattr(a, f), getattr(b, f)), (a.name, f)
-    assert [r.name for r in t.layout.regions if len(r.anchors)] == ["eye_r", "eye_l", "teeth"]
+    assert [r.name for r in t.layout.regions if len(r.anchors)] == ["teeth"]
     # the stage text is identical too (deterministic writer)
     assert out.read_text() == built.read_text()
 

@@ -71,9 +71,10 @@ def test_the_teeth_are_two_pieces_split_at_the_upper_incisal_edge(subject):
     curve = std[teeth.split]
     xy = np.array([[curve[:, 0].mean(), curve[:, 1].min() - 3.0], [curve[:, 0].mean(), curve[:, 1].max() + 3.0]])
     assert layer_pieces(teeth, std, xy).tolist() == [0, 1]
-    eye = lay.region("eye_r")
-    assert len(eye.anchors) >= 3 and not len(eye.lower_anchors)
-    assert (layer_pieces(eye, std, xy) == 0).all()
+    one = copy.deepcopy(teeth)                       # a one-piece layer: everything is piece 0
+    one.lower_anchors = one.split = np.zeros(0, np.int64)
+    assert (layer_pieces(one, std, xy) == 0).all()
+    assert [r.name for r in lay.regions if len(r.anchors)] == ["teeth"]     # eyeballs: see make_layouts
 
 
 def test_openings_are_painted_first(subject):
@@ -125,14 +126,14 @@ def _without_layers(subject):
     return plain
 
 
-def test_layers_beat_the_triangulation_in_the_teeth_and_eyes(subject, heldout):
-    """Held-out ground truth: the teeth and eyeballs through their layers have less error than warped by lips and lids."""
+def test_layers_beat_the_triangulation_in_the_teeth(subject, heldout):
+    """Held-out ground truth: the teeth through their layer have less error than warped by the inner lip."""
     layered, plain = Synthesizer(subject), Synthesizer(_without_layers(subject))
     names = [r.name for r in subject.layout.regions]
     sse = {"layered": 0.0, "plain": 0.0}
     for _, gt, pts in heldout:
         lab = layered.labels(pts)
-        m = np.isin(lab, [names.index(n) + 1 for n in ("teeth", "eye_r", "eye_l")])
+        m = lab == names.index("teeth") + 1
         for name, syn in (("layered", layered), ("plain", plain)):
             sse[name] += float(((syn.synthesize(pts).image[m] - gt[m]) ** 2).sum())
     assert sse["layered"] < 0.9 * sse["plain"], sse

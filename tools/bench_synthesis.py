@@ -3,7 +3,7 @@
 The dense implementation is the straightforward reading of sec. 6-7: for every
 region, every example composited at every pixel of the image (no pixel lists,
 no skipping of negligible weights), the blend of eq. 7 evaluated at every
-pixel from the stack of region images, the layered regions (teeth, eyeballs)
+pixel from the stack of region images, the layered regions (the teeth)
 composited from every example over their whole domains, the QP set up from
 scratch per region, and the warp by scipy.ndimage.map_coordinates. Both run in the same process on
 the same frame; the script prints the per-stage medians, the ratio and the
@@ -64,7 +64,7 @@ def dense_frame(subject, points, syn):
     t3 = time.perf_counter()
     tm["blend"] = t3 - t2
     w, h = subject.size
-    # layers (teeth, eyeballs): every example at every domain pixel, weighted by its visibility
+    # layers (the teeth): every example at every domain pixel, weighted by its visibility
     layer_img = np.zeros((PIECES, h * w, 3), np.float32)
     floor = tolerances.LAYER_VISIBILITY_FLOOR
     for k, piece, flat, tex, vis, seen, seen_any in syn.layers:

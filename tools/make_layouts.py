@@ -490,15 +490,17 @@ def ict134(model_path):
         vertex_ids=vid, correspondences={"ibug68": {"indices": list(range(68))}}, notice=ICT_NOTICE,
         collapsible_pairs=[(48, 60), (54, 64)], collapsible_sets=[range(48, 68)],
         # the upper teeth move with the skull, the lower teeth and the tongue with the jaw, split at the
-        # upper incisal edge; an eyeball moves with the head: the four eye corners and the nose bridge top
+        # upper incisal edge. The eyeballs are not layers: gaze differs between examples and is not in the
+        # points, so a layer mixing per pixel the examples that see it put two irises in one eye wherever
+        # a mapped eye opened wider than its weighted examples (held-out eyes were 0.9 dB better, mapped
+        # shots visibly worse); the lids' warp carries one coherent iris.
         layers={"teeth": {"anchors": I("teeth_upper_c", "teeth_upper_1_r", "teeth_upper_1_l", "teeth_upper_2_r",
                                        "teeth_upper_2_l", "gum_upper_r", "gum_upper_l"),
                           "lower_anchors": I("teeth_lower_c", "teeth_lower_1_r", "teeth_lower_1_l",
                                              "teeth_lower_2_r", "teeth_lower_2_l", "gum_lower_r", "gum_lower_l",
                                              "tongue_tip"),
                           "split": I("teeth_upper_2_r", "teeth_upper_1_r", "teeth_upper_c", "teeth_upper_1_l",
-                                     "teeth_upper_2_l")},
-                "eye_r": {"anchors": [36, 39, 42, 45, 27]}, "eye_l": {"anchors": [36, 39, 42, 45, 27]}})
+                                     "teeth_upper_2_l")}})
 
 
 def design_frame(xy):

@@ -89,7 +89,7 @@ POINTS_OFF_IMAGE_FRACTION = 0.05
 #: Growth of a layered region's domain (its polygon's bounding box on the
 #: standard shape) on each side, as fractions of the box's (width, height):
 #: a target opening wider or taller than the standard's still finds layer
-#: content (eyes wide open in surprise, a yawn wider than the teeth standard).
+#: content (a yawn wider than the teeth standard, a sneer lifting the upper lip higher).
 LAYER_GROW = (0.25, 0.6)
 
 #: Visibility floor of the layer composite (``sum w v T + f * fallback) /

@@ -122,7 +122,7 @@ class DemoConfig:
         from ..sample.generate import SampleConfig
 
         return SampleConfig(width=self.width, height=self.height, seed=self.seed, examples=self.examples,
-                            teeth=self.teeth, training=self.training, heldout=self.heldout,
+                            teeth=self.teeth, training=self.training, heldout=self.heldout, novel=0,
                             performer_frames=self.performer_frames)
 
 

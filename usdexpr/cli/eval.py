@@ -14,7 +14,7 @@ error over all frames (a region can be a sliver, or unchanged, in a frame),
 its SSIM is the mean over the frames where it is visible. The misalignment blur of the method itself is
 measured by aligning each ground-truth image to the standard shape and warping
 it back (the two resamplings every synthesized image goes through; the teeth
-and eyeballs through their layers' anchor maps).
+through their layer's anchor maps).
 --json prints one object; --report DIR writes eval.json, eval.txt and
 contact_sheet.png (ground truth | usdexpr | warp_only | global | error x4).
 """

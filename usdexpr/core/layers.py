@@ -1,8 +1,7 @@
-"""Layered regions: what is seen through an opening of the face (teeth, eyeballs).
+"""Layered regions: what is seen through an opening of the face (the teeth).
 
-The teeth and the eyeballs do not stretch with the lips and eyelids around
-them: the teeth move rigidly with the skull and the jaw, the eyeballs with the
-head. A plain triangulation warp drives the inside of the mouth and eye
+The teeth do not stretch with the lips around them: they move rigidly with
+the skull and the jaw. A plain triangulation warp drives the inside of the mouth and eye
 openings by their contours (the inner lip, the eyelids), so every example's
 teeth and irises land somewhere else in the standard image, and a
 combination of examples ghosts them (sec. 8 and the blur of sec. 14).
@@ -21,7 +20,11 @@ examples that see each pixel (``sum w_i v_i T_i / sum w_i v_i``).
 Transforms: rigid parts, each a least-squares affine map of its anchors
 (exactly invertible, so aligning an example and warping back returns it):
 
-- one piece: an eyeball under the eye corners and the top of the nose bridge;
+- one piece: a rigid part under three or more anchors (not used by ict134:
+  eyeballs as layers were tried and dropped; gaze differs between examples and
+  is not in the points, so mixing per pixel the examples that see a pixel put
+  two irises in one eye wherever a mapped eye opened wider than its weighted
+  examples, while the lids' warp carries one coherent iris);
 - two pieces split by a curve (``Region.lower_anchors``, ``Region.split``):
   the upper teeth move with the skull, the lower teeth and the tongue with the
   jaw; a pixel above the upper incisal edge belongs to the upper piece.
@@ -156,9 +159,9 @@ def paint_order(layout):
     """The warp triangles with every opening's interior first (``(t, 3) int64``).
 
     Where triangles overlap in the output (the rasteriser lets the later one
-    win), the mouth interior and the eyeballs must lie behind the lips and the
-    lids: with the mouth closed the teeth points project onto the lips and the
-    interior triangles fold over them. Drawing the triangles whose vertices
+    win), the mouth interior must lie behind the lips: with the mouth closed
+    the teeth points project onto the lips and the interior triangles fold
+    over them. Drawing the triangles whose vertices
     all belong to an opening (the teeth region, the layered regions) first
     lets the skin cover them, as in the photo.
     """

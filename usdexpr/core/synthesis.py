@@ -25,7 +25,7 @@ Per frame (:meth:`Synthesizer.synthesize`):
 4. blended slices: ``r I^a + (1 - r) I^b`` (eq. 7);
 5. warp the standard-shape image to the input geometry and paste it onto the
    neutral photo outside the triangulation; the pixels that show a layered
-   region's opening (the teeth, the eyeballs: :mod:`usdexpr.core.layers`)
+   region's opening (the teeth: :mod:`usdexpr.core.layers`)
    come instead from that layer's composite (``sum w_i v_i T_i / sum w_i v_i``
    over the examples whose own opening shows the pixel), through the layer's
    rigid anchor maps, computed only where the warp samples it.
