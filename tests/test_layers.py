@@ -21,7 +21,7 @@ def subject(small_subject):
 
 @pytest.fixture(scope="module")
 def heldout(small_sample, subject):
-    from usdexpr.cli.eval import read_heldout
+    from usdexpr.io.subject import read_heldout
 
     return read_heldout(small_sample / "heldout", subject.layout, subject.size)
 

@@ -467,7 +467,7 @@ def run_demo(out, cfg=None, progress=None, log=None):
         ``out``, ``config``, ``timings`` (seconds per phase and ``total``),
         ``pose``, ``map``, ``eval_2d``, ``eval_3d``, ``files``.
     """
-    from ..cli.eval import evaluate, read_heldout
+    from ..core.evaluation import evaluate
     from ..io.atomic import write_text
     from ..io.driver import import_curves, read_driver
     from ..io.headmodel import generic_model_points, map_frame_hook
@@ -475,7 +475,7 @@ def run_demo(out, cfg=None, progress=None, log=None):
     from ..io.layouts import load_layout
     from ..io.report import write_contact_sheet, write_json
     from ..io.shot import map_shot
-    from ..io.subject import build_subject, write_subject
+    from ..io.subject import build_subject, read_heldout, write_subject
     from ..render.shot import render_shot
 
     cfg = cfg or DemoConfig()

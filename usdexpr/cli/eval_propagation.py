@@ -69,7 +69,7 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
     psnr_known, psnr_all, wo_known, wo_all, psnr_weights = [], [], [], [], []
     syn = Synthesizer(subject) if synthesis else None
     if synthesis:
-        from .eval import face_mask, masked_psnr
+        from ..core.evaluation import face_mask, masked_psnr
     for _name, pts, img in frames:
         sim = similarity_to_neutral(T, pts[T], neutral, lay.stable)
         inv = invert_similarity(sim)

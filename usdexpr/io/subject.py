@@ -109,6 +109,22 @@ def find_examples(folder, images=True):
     return out
 
 
+def read_heldout(folder, layout, size):
+    """[(name, image (H, W, 3), points (n, 2))] of a held-out folder."""
+    out = []
+    for name, pts_path, img_path in find_examples(folder, images=True):
+        pts, _ = read_points(pts_path)
+        check_points(pts[:, :2], pts_path, layout.n, image_size=size)
+        img = read_image(img_path)
+        if (img.shape[1], img.shape[0]) != tuple(size):
+            raise ImageReadError(f"{img_path}: is {img.shape[1]}x{img.shape[0]}, the subject's photos are "
+                                 f"{size[0]}x{size[1]}")
+        out.append((name, img, pts[:, :2]))
+    if not out:
+        raise InputError(f"{folder}: no held-out images")
+    return out
+
+
 def _read_layout_points(path, layout, size=None):
     pts, named = read_points(path)
     if named is not None and named != layout.name:
