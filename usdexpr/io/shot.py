@@ -107,11 +107,14 @@ def _card_geometry(size):
 
 
 def project(camera, points):
-    """Pixel coordinates of world points (V, 3) through an OpenCV-convention camera dict -> (V, 2)."""
-    w2c = np.asarray(camera["world_to_camera"], dtype=np.float64)
-    pc = points @ w2c[:3, :3].T + w2c[:3, 3]
-    return np.stack([camera["fx"] * pc[:, 0] / pc[:, 2] + camera["cx"],
-                     camera["fy"] * pc[:, 1] / pc[:, 2] + camera["cy"]], axis=1)
+    """Pixel coordinates of world points (V, 3) through an OpenCV-convention camera dict -> (V, 2).
+
+    :func:`usdexpr.core.pose.project` with the dict's ``world_to_camera`` and intrinsics.
+    """
+    from ..core.pose import project as project_pose
+
+    return project_pose(np.asarray(points, dtype=np.float64), np.asarray(camera["world_to_camera"], np.float64),
+                        camera)
 
 
 def similarity_to_matrix(sim, camera, pivot):
