@@ -23,7 +23,16 @@ __all__ = ["fit_basis", "fit_bases", "project"]
 _RANK_TOL = 1e-9
 
 
-def fit_basis(displacements, n_components=None, variance=0.98, max_components=10):
+#: Default basis size: the fewest components explaining this share of the variance, at most
+#: :data:`MAX_COMPONENTS`. Chosen by cross-validation on the sample's training points alone (150 shapes
+#: fitted, 50 held back; track17 known): unknown-point error 3.58 / 2.61 / 2.23 / 3.12 px at
+#: 0.95 / 0.98 / 0.99 / 0.995 (max 10 / 10 / 15 / 20). Fewer components cannot follow the points,
+#: more fit the known points' noise and extrapolate it to the unknown ones.
+VARIANCE = 0.99
+MAX_COMPONENTS = 15
+
+
+def fit_basis(displacements, n_components=None, variance=VARIANCE, max_components=MAX_COMPONENTS):
     """PCA basis of one feature set's displacement vectors.
 
     Parameters
