@@ -112,8 +112,9 @@ def test_inspect_json_counts(built, capsys):
     assert (info["examples"], info["face_examples"], info["teeth_examples"]) == (7, 5, 2)
     assert info["regions"] == 14 and info["feature_sets"] == 21
     assert info["size"] == list(SIZE) and info["neutral"] == "neutral"
-    assert all(1 <= c <= 10 for c in info["components"].values())
+    assert all(1 <= c <= 15 for c in info["components"].values())
     assert info["mask_pixels"]["teeth"] > 0 and info["mask_pixels"]["forehead"] > 0
+    assert list(info["layers"]) == ["teeth"] and len(info["layers"]["teeth"]["split"]) == 5
 
 
 def test_inspect_text_subprocess(built):

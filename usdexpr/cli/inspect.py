@@ -3,7 +3,7 @@
 With --json, prints one JSON object; for a subject:
 {"kind": "subject", "layout": NAME, "points": n, "size": [w, h], "neutral": NAME,
 "examples": N, "face_examples": F, "teeth_examples": T, "regions": R, "region_names": [...],
-"feature_sets": 21, "components": {SET: c}, "training_neutral": bool, "meshes": M, "camera": bool}.
+"layers": {REGION: {"anchors": [...], "lower_anchors": [...], "split": [...]}}, "feature_sets": 21, "components": {SET: c}, "training_neutral": bool, "meshes": M, "camera": bool}.
 """
 
 import json
@@ -42,6 +42,8 @@ def subject_summary(path):
         "regions": len(s.layout.regions),
         "region_names": [r.name for r in s.layout.regions],
         "natural_edges": [list(p) for p in s.layout.natural_edges],
+        "layers": {r.name: {"anchors": r.anchors.tolist(), "lower_anchors": r.lower_anchors.tolist(),
+                            "split": r.split.tolist()} for r in s.layout.regions if len(r.anchors)},
         "triangles": int(len(s.layout.triangles)),
         "feature_sets": len(s.layout.feature_sets),
         "components": {k: int(b.basis.shape[1]) for k, b in s.bases.items()},
@@ -68,6 +70,10 @@ def main(args):
               f"({', '.join(info['example_names'])})")
         print(f"  regions: {info['regions']} ({', '.join(info['region_names'])})")
         print(f"  natural edges: {', '.join('|'.join(p) for p in info['natural_edges'])}")
+        for name, ly in info["layers"].items():
+            pieces = (f"upper {len(ly['anchors'])} anchors, lower {len(ly['lower_anchors'])}, split at "
+                      f"{len(ly['split'])} points" if ly["lower_anchors"] else f"{len(ly['anchors'])} anchors")
+            print(f"  layer: {name} ({pieces})")
         comps = info["components"].values()
         print(f"  feature sets: {info['feature_sets']} (PCA {min(comps, default=0)}-{max(comps, default=0)} components)")
         print(f"  subsets: {', '.join(info['subsets'])}")
