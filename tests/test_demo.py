@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from usdexpr.cli import demo
+from usdexpr import demo
 from usdexpr.core.pose import pose_matrix
 
 

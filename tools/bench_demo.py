@@ -37,13 +37,13 @@ def main():
     if a.measure:
         import json
 
-        from usdexpr.cli.demo import sample_mesh_evaluation, sample_pose_evaluation
+        from usdexpr.demo import sample_mesh_evaluation, sample_pose_evaluation
 
         for track in ("tracked40", "points"):
             print(f"head pose from {track}:", json.dumps(sample_pose_evaluation(a.measure, track)))
         print("3D synthesis on held-out meshes:", json.dumps(sample_mesh_evaluation(a.measure)))
         return 0
-    from usdexpr.cli.demo import DemoConfig, run_demo
+    from usdexpr.demo import DemoConfig, run_demo
 
     cfg = DemoConfig.quick() if a.quick else DemoConfig()
     tmp = None

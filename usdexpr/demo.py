@@ -1,0 +1,509 @@
+"""The whole pipeline on the bundled sample: sample -> build -> import -> map -> render -> report.
+
+``usdexpr demo`` (:mod:`usdexpr.cli.demo`) is the command around :func:`run_demo`.
+
+Phases (each timed, each a plain library call):
+
+1. sample: the rendered sample subject and performer (`usdexpr sample`),
+   generated into OUT/sample, reused when its configuration matches;
+2. build: the subject asset OUT/subject/subject.usda, with its meshes;
+3. import: the performer's noisy 40-point track -> OUT/driver.usda;
+4. pose: the performer's 3D head pose per frame from the 2D track and the
+   generic ICT face model (sec. 12.1), checked against the true pose;
+5. map: motion compensation, expression mapping, motion propagation from 40
+   to 134 points, synthesis, 3D head motion and per-frame face mesh -> OUT/shot.usda;
+6. render: OUT/frames/shot.####.png and OUT/shot.mp4 (pyrender, headless),
+   OUT/side_by_side.mp4 (performer | result);
+7. eval: 2D synthesis on the held-out photos (usdexpr vs warp_only vs global)
+   and 3D mesh synthesis on the held-out meshes (usdexpr vs one global convex
+   combination vs the neutral mesh);
+8. report: OUT/report.html, OUT/report.json, OUT/report.png.
+
+:meth:`DemoConfig.quick` is a small sample (240x320, 24 performer frames) for
+a first look in about 25 s; the default (360x480, 72 frames) takes about 90 s.
+"""
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+
+@dataclass
+class DemoConfig:
+    """What the demo runs on.
+
+    Attributes
+    ----------
+    width, height : int
+        Sample image size.
+    performer_frames : int
+        Frames of the performer's track (24 fps).
+    examples, teeth, training, heldout : int
+        Sample set sizes (see ``usdexpr sample``).
+    smooth : float
+        Gaussian sigma (frames) for the track (sec. 14.1) and the head poses.
+    mesh : bool
+        Time-sample the face mesh (3D synthesis from each frame's weights).
+    seed : int
+    """
+
+    width: int = 360
+    height: int = 480
+    performer_frames: int = 72
+    examples: int = 15
+    teeth: int = 5
+    training: int = 200
+    heldout: int = 12
+    smooth: float = 1.5
+    mesh: bool = True
+    seed: int = 0
+
+    @classmethod
+    def quick(cls):
+        return cls(width=240, height=320, performer_frames=24, training=100, heldout=6)
+
+    def sample_config(self):
+        from .sample.generate import SampleConfig
+
+        return SampleConfig(width=self.width, height=self.height, seed=self.seed, examples=self.examples,
+                            teeth=self.teeth, training=self.training, heldout=self.heldout, novel=0,
+                            performer_frames=self.performer_frames)
+
+
+def _phase_sample(out, cfg, log):
+    """Generate OUT/sample unless a sample of the same configuration is there."""
+    from .io.atomic import write_text
+    from .sample.generate import generate_sample
+
+    folder = out / "sample"
+    stamp = out / "sample.config.json"
+    want = asdict(cfg.sample_config())
+    if stamp.is_file() and (folder / "manifest.json").is_file():
+        try:
+            if json.loads(stamp.read_text()) == want:
+                log(f"demo: reusing {folder}")
+                return folder
+        except json.JSONDecodeError:
+            pass
+    log(f"demo: generating the sample subject into {folder} ({cfg.width}x{cfg.height}, "
+        f"{cfg.performer_frames} performer frames)")
+    if stamp.exists():
+        stamp.unlink()
+    generate_sample(folder, cfg.sample_config())
+    write_text(stamp, json.dumps(want, indent=1) + "\n")
+    return folder
+
+
+def _read_usd_mesh(path):
+    from pxr import Usd, UsdGeom
+
+    from .errors import StageError
+
+    stage = Usd.Stage.Open(str(path))
+    prim = stage.GetPrimAtPath("/Face") if stage else None
+    if not prim or not prim.IsA(UsdGeom.Mesh):
+        raise StageError(f"{path}: no Mesh prim /Face")
+    return np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get(), dtype=np.float64)
+
+
+def head_size_cm(model3d):
+    """The unit of translation errors: the generic model's height (hairline to chin), cm."""
+    p = np.asarray(model3d, dtype=np.float64)
+    p = p[np.all(np.isfinite(p), axis=1)]
+    return float(np.ptp(p[:, 1]))
+
+
+def pose_errors(estimated, truth, reference, head_size):
+    """Head pose errors against ground truth.
+
+    Parameters
+    ----------
+    estimated, truth : (F, 4, 4) float64
+        Model to camera transforms.
+    reference : int
+        The neutral frame (for the relative motion, the part the shot uses).
+    head_size : float
+        cm.
+
+    Returns
+    -------
+    dict
+        Mean and max rotation error (degrees) and translation error (fraction
+        of head size), absolute and of the motion relative to ``reference``;
+        and the true motion's largest rotation.
+    """
+    from .core.pose import relative_head_motion, rotation_error_deg
+
+    def stats(a, b):
+        rot = np.array([rotation_error_deg(x[:3, :3], y[:3, :3]) for x, y in zip(a, b)])
+        tr = np.array([np.linalg.norm(x[:3, 3] - y[:3, 3]) for x, y in zip(a, b)]) / head_size
+        return {"rotation_deg_mean": float(rot.mean()), "rotation_deg_max": float(rot.max()),
+                "translation_frac_mean": float(tr.mean()), "translation_frac_max": float(tr.max())}
+
+    rel_e, rel_t = relative_head_motion(estimated, reference), relative_head_motion(truth, reference)
+    true_rot = [rotation_error_deg(np.eye(3), m[:3, :3]) for m in rel_t]
+    return {"frames": len(truth), "head_size_cm": head_size, "absolute": stats(estimated, truth),
+            "relative_to_neutral": stats(rel_e, rel_t), "true_motion_rotation_deg_max": float(np.max(true_rot))}
+
+
+def mesh_evaluation(subject, sample_dir):
+    """3D synthesis on the sample's held-out meshes: usdexpr vs global vs neutral.
+
+    Returns
+    -------
+    dict
+        Mean vertex error (cm) over the face-part vertices (ICT ids < 9409 that
+        polygons use) and over every used vertex, per method; frames; ms per frame.
+    """
+    from .core.mesh_synthesis import global_mesh, subject_mesh_synthesizer
+
+    synth = subject_mesh_synthesizer(subject)
+    vids = np.asarray(subject.layout.vertex_ids, dtype=np.int64)
+    used = np.unique(np.asarray(subject.meshes["face_vertex_indices"], dtype=np.int64))
+    face = used[used < 9409]
+    names = sorted(p.stem for p in (sample_dir / "heldout").glob("*.json"))
+    neutral = np.asarray(subject.meshes["points"][subject.neutral], dtype=np.float64)
+    face_rows = [i for i, n in enumerate(synth.example_names) if subject.example(n).role == "face"]
+    errs = {"usdexpr": [], "global": [], "neutral": []}
+    errs_all = {k: [] for k in errs}
+    times = []
+    for n in names:
+        truth = _read_usd_mesh(sample_dir / "meshes" / f"{n}.usdc")
+        t0 = time.perf_counter()
+        ours = synth(truth[vids])[0]
+        times.append(time.perf_counter() - t0)
+        glob = global_mesh(truth[vids], synth.points3d[face_rows], synth.meshes[face_rows])
+        for k, m in (("usdexpr", ours), ("global", glob), ("neutral", neutral)):
+            d = np.linalg.norm(m - truth, axis=1)
+            errs[k].append(float(d[face].mean()))
+            errs_all[k].append(float(d[used].mean()))
+    own = max(float(np.abs(synth(synth.points3d[i])[0] - synth.meshes[i]).max())
+              for i in range(len(synth.example_names)))
+    return {"frames": len(names), "mean_vertex_error_cm_face": {k: float(np.mean(v)) for k, v in errs.items()},
+            "mean_vertex_error_cm_all": {k: float(np.mean(v)) for k, v in errs_all.items()},
+            "ms_per_frame": 1000.0 * float(np.mean(times)), "examples_own_points_max_error_cm": own}
+
+
+def sample_mesh_evaluation(sample_dir):
+    """:func:`mesh_evaluation` straight from a sample folder's meshes (no subject build needed).
+
+    Face examples are ``examples/``, teeth examples ``teeth/``, held-out ``heldout/``.
+    """
+    from types import SimpleNamespace
+
+    from pxr import Usd, UsdGeom
+
+    from .core.model import Example
+    from .io.layouts import load_layout
+
+    sample_dir = Path(sample_dir)
+
+    def names(folder):
+        return sorted(p.stem for p in (sample_dir / folder).glob("*.json"))
+
+    examples = [Example(n, "face", None) for n in names("examples")] + \
+        [Example(n, "teeth", None) for n in names("teeth")]
+    stage = Usd.Stage.Open(str(sample_dir / "meshes" / "neutral.usdc"))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Face"))
+    meshes = {"points": {e.name: _read_usd_mesh(sample_dir / "meshes" / f"{e.name}.usdc") for e in examples},
+              "face_vertex_counts": np.asarray(mesh.GetFaceVertexCountsAttr().Get()),
+              "face_vertex_indices": np.asarray(mesh.GetFaceVertexIndicesAttr().Get())}
+    subject = SimpleNamespace(layout=load_layout("ict134"), examples=examples, meshes=meshes, neutral="neutral",
+                              example=lambda n: next(e for e in examples if e.name == n),
+                              teeth_examples=lambda: [e for e in examples if e.role == "teeth"])
+    return mesh_evaluation(subject, sample_dir)
+
+
+def read_true_poses(sample_dir):
+    """The sample performer's camera intrinsics and true head poses ``performer/pose.json``.
+
+    Returns
+    -------
+    camera : dict
+    poses : (F, 4, 4) float64
+        Model to camera transforms.
+    """
+    doc = json.loads((Path(sample_dir) / "performer" / "pose.json").read_text())
+    poses = np.array([np.block([[np.array(fr["rotation"]), np.array(fr["translation"])[:, None]],
+                                [np.zeros((1, 3)), np.ones((1, 1))]]) for fr in doc["frames"]])
+    return doc["camera"], poses
+
+
+def sample_pose_evaluation(sample_dir, track="tracked40", smooth=1.5):
+    """:func:`pose_errors` of the performer's head pose from its track (``tracked40`` or ``points``)."""
+    from .core.pose import estimate_head_poses, smooth_poses
+    from .io.headmodel import generic_model_points
+    from .io.layouts import load_layout
+    from .io.points import read_sequence
+
+    sample_dir = Path(sample_dir)
+    layout = load_layout("ict134")
+    doc = read_sequence(sample_dir / "performer" / f"{track}.json")
+    seq = np.full((len(doc["frames"]), layout.n, 2), np.nan)
+    seq[:, slice(None) if doc["indices"] is None else doc["indices"]] = doc["frames"][..., :2]
+    camera, truth = read_true_poses(sample_dir)
+    model = generic_model_points(layout)
+    t0 = time.perf_counter()
+    poses = smooth_poses(estimate_head_poses(seq, layout, model, camera), smooth)
+    res = pose_errors(poses, truth[: len(poses)], 0, head_size_cm(model[:119]))
+    res["ms_per_frame"] = 1000.0 * (time.perf_counter() - t0) / len(poses)
+    return res
+
+
+def mesh_layer_path(shot_path):
+    """``shot.usda`` -> ``shot.mesh.usdc``: the binary layer holding the face mesh's time samples."""
+    shot_path = Path(shot_path)
+    return shot_path.with_name(f"{shot_path.stem}.mesh.usdc")
+
+
+def split_mesh_layer(shot_path, camera):
+    """Move the face mesh's time samples into a binary sublayer, with texture coordinates that follow them.
+
+    ``usdexpr map`` with per-frame meshes writes every frame's points (and
+    normals) of a 24k-vertex mesh into the text stage (about 2.4 MB a frame).
+    This moves them into ``shot.mesh.usdc`` (sublayered by the shot), drops
+    the normals (renderers compute them from the points) and time-samples
+    ``primvars:st`` with each frame's vertices projected through the
+    subject's camera into that frame's synthesized image (a deforming face
+    needs texture coordinates that follow it). Both files are written
+    atomically, the binary layer first.
+
+    Returns
+    -------
+    int : the number of frames moved (0 when the mesh is not time-sampled).
+    """
+    from pxr import Sdf, Vt
+
+    from .io.atomic import atomic_path
+    from .io.shot import project
+
+    shot_path = Path(shot_path)
+    layer = Sdf.Layer.FindOrOpen(str(shot_path))
+    face = Sdf.Path("/Shot/Head/Face")
+    pts_path, st_path, nrm_path = (face.AppendProperty(n) for n in ("points", "primvars:st", "normals"))
+    times = layer.ListTimeSamplesForPath(pts_path)
+    if not times:
+        return 0
+    w, h = float(camera["width"]), float(camera["height"])
+    mesh = Sdf.Layer.CreateAnonymous(".usdc")
+    spec = Sdf.CreatePrimInLayer(mesh, face)
+    spec.specifier = Sdf.SpecifierOver
+    Sdf.AttributeSpec(spec, "points", Sdf.ValueTypeNames.Point3fArray)
+    Sdf.AttributeSpec(spec, "primvars:st", Sdf.ValueTypeNames.TexCoord2fArray)
+    for t in times:
+        p = np.asarray(layer.QueryTimeSample(pts_path, t), dtype=np.float64)
+        uv = project(camera, p)
+        st = np.stack([uv[:, 0] / w, 1.0 - uv[:, 1] / h], axis=1).astype(np.float32)
+        mesh.SetTimeSample(pts_path, t, Vt.Vec3fArray.FromNumpy(p.astype(np.float32)))
+        mesh.SetTimeSample(st_path, t, Vt.Vec2fArray.FromNumpy(st))
+        layer.EraseTimeSample(pts_path, t)
+    # the root layer is stronger than its sublayers: its defaults must go for the samples to show
+    for path in (pts_path, st_path):
+        attr = layer.GetAttributeAtPath(path)
+        if attr is not None:
+            attr.ClearDefaultValue()
+    prim = layer.GetPrimAtPath(face)
+    if nrm_path.name in prim.properties:
+        prim.RemoveProperty(prim.properties[nrm_path.name])
+    sub = mesh_layer_path(shot_path)
+    with atomic_path(sub) as tmp:
+        mesh.Export(str(tmp))
+    if sub.name not in list(layer.subLayerPaths):
+        layer.subLayerPaths.insert(0, sub.name)
+    with atomic_path(shot_path) as tmp:
+        layer.Export(str(tmp))
+    layer.Reload()
+    return len(times)
+
+
+def _fit_height(img, height):
+    from PIL import Image
+
+    from .io.report import _from_pil, _to_pil
+
+    if img.shape[0] == height:
+        return img
+    w = max(1, int(round(img.shape[1] * height / img.shape[0])))
+    return _from_pil(_to_pil(img).resize((w, height), Image.BILINEAR))
+
+
+def write_side_by_side(performer_frames, rendered_frames, path, fps):
+    """performer | result movie (both at the rendered height, a 4-pixel gap)."""
+    from .io.images import read_image
+    from .io.movie import MovieWriter
+
+    with MovieWriter(path, fps) as mw:
+        for a, b in zip(performer_frames, rendered_frames):
+            rb = read_image(b)
+            ra = _fit_height(read_image(a), rb.shape[0])
+            gap = np.full((rb.shape[0], 4, 3), 0.1, np.float32)
+            mw.append(np.clip(np.rint(np.concatenate([ra, gap, rb], axis=1) * 255), 0, 255).astype(np.uint8))
+
+
+def _html(res):
+    def row(cells, tag="td"):
+        return "<tr>" + "".join(f"<{tag}>{c}</{tag}>" for c in cells) + "</tr>"
+
+    def f(v, p=3):
+        return f"{v:.{p}f}" if isinstance(v, float) else str(v)
+
+    parts = ["<!doctype html><meta charset='utf-8'><title>usdexpr demo</title>",
+             "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;background:#fafafa}"
+             "table{border-collapse:collapse;margin:0.5em 0 1.5em}td,th{border:1px solid #bbb;padding:3px 8px;"
+             "text-align:right}th{background:#eee}video,img{max-width:100%}</style>",
+             "<h1>usdexpr demo</h1>",
+             f"<p>Sample {res['config']['width']}x{res['config']['height']}, {res['map']['frames']} performer "
+             f"frames tracked with 40 noisy points, mapped onto the sample subject (motion compensation, "
+             f"expression mapping, motion propagation to 134 points, synthesis, 3D head pose, per-frame mesh) "
+             f"and rendered headless with pyrender.</p>",
+             "<h2>Result</h2><video src='side_by_side.mp4' controls loop muted autoplay></video>",
+             "<p><img src='report.png'></p>"]
+    ev = res.get("eval_2d")
+    if ev:
+        parts.append(f"<h2>2D synthesis on {ev['frames']} held-out photos</h2><table>"
+                     + row(["method", "face PSNR (dB)", "face SSIM"], "th")
+                     + "".join(row([m, f(v["psnr"], 2), f(v["ssim"], 4)]) for m, v in ev["methods"].items())
+                     + f"</table><p>{1000 * ev['seconds_per_frame']:.0f} ms per usdexpr frame.</p>")
+    me = res.get("eval_3d")
+    if me:
+        parts.append(f"<h2>3D synthesis on {me['frames']} held-out meshes</h2><table>"
+                     + row(["method", "mean vertex error, face (cm)", "all vertices (cm)"], "th")
+                     + "".join(row([k, f(me["mean_vertex_error_cm_face"][k], 4), f(me["mean_vertex_error_cm_all"][k], 4)])
+                               for k in me["mean_vertex_error_cm_face"])
+                     + f"</table><p>{me['ms_per_frame']:.0f} ms per mesh; an example's own points give its "
+                       f"mesh back to {me['examples_own_points_max_error_cm']:.1e} cm.</p>")
+    pe = res.get("pose")
+    if pe:
+        parts.append(f"<h2>3D head pose vs the performer's true pose ({pe['frames']} frames)</h2><table>"
+                     + row(["", "rotation mean (deg)", "rotation max (deg)", "translation mean (head sizes)",
+                            "translation max"], "th")
+                     + "".join(row([k.replace("_", " "), f(v["rotation_deg_mean"], 2), f(v["rotation_deg_max"], 2),
+                                    f(v["translation_frac_mean"], 3), f(v["translation_frac_max"], 3)])
+                               for k, v in (("absolute", pe["absolute"]),
+                                            ("relative_to_neutral", pe["relative_to_neutral"])))
+                     + f"</table><p>Head size {pe['head_size_cm']:.1f} cm (generic model, hairline to chin); the "
+                       f"true head motion reaches {pe['true_motion_rotation_deg_max']:.1f} deg. The shot uses the "
+                       f"motion relative to the neutral frame.</p>")
+    mp = res["map"]
+    parts.append(f"<h2>Mapping</h2><p>{mp['frames']} frames, {mp['folded_frames']} with folded triangles, face "
+                 f"scale {mp['scale']:.3f}, rotation {mp['rotation_deg']:.1f} deg.</p>")
+    parts.append("<h2>Timings (s)</h2><table>" + row(["phase", "seconds"], "th")
+                 + "".join(row([k, f(v, 1)]) for k, v in res["timings"].items()) + "</table>")
+    parts.append("<p>Files: <a href='shot.usda'>shot.usda</a> (+ shot.mesh.usdc), <a href='shot.mp4'>shot.mp4</a>, "
+                 "<a href='side_by_side.mp4'>side_by_side.mp4</a>, <a href='report.json'>report.json</a>, "
+                 "frames/, textures/, subject/, driver.usda, sample/.</p>")
+    return "\n".join(parts) + "\n"
+
+
+def run_demo(out, cfg=None, progress=None, log=None):
+    """Run the demo pipeline; return its results (also written to OUT/report.json).
+
+    Parameters
+    ----------
+    out : path
+    cfg : DemoConfig, optional
+    progress : callable(phase, iterable, total) -> iterable, optional
+    log : callable(str), optional
+
+    Returns
+    -------
+    dict
+        ``out``, ``config``, ``timings`` (seconds per phase and ``total``),
+        ``pose``, ``map``, ``eval_2d``, ``eval_3d``, ``files``.
+    """
+    from .core.evaluation import evaluate
+    from .io.atomic import write_text
+    from .io.driver import import_curves, read_driver
+    from .io.headmodel import generic_model_points, map_frame_hook
+    from .io.images import read_image
+    from .io.layouts import load_layout
+    from .io.report import write_contact_sheet, write_json
+    from .io.shot import map_shot
+    from .io.subject import build_subject, read_heldout, write_subject
+    from .render.shot import render_shot
+
+    cfg = cfg or DemoConfig()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = log or (lambda msg: None)
+    timings = {}
+    t_all = time.perf_counter()
+
+    def phase(name):
+        timings[name] = time.perf_counter()
+
+    def done(name):
+        timings[name] = time.perf_counter() - timings[name]
+
+    def wrap(name):
+        return (lambda it, n: progress(name, it, n)) if progress else None
+
+    phase("sample")
+    sample = _phase_sample(out, cfg, log)
+    done("sample")
+
+    phase("build")
+    layout = load_layout("ict134")
+    subject = build_subject(sample / "examples", layout, teeth_dir=sample / "teeth", training_dir=sample / "training",
+                            meshes_dir=sample / "meshes")
+    write_subject(subject, out / "subject" / "subject.usda")
+    done("build")
+
+    phase("import")
+    import_curves(sample / "performer" / "tracked40.json", layout, out / "driver.usda", neutral_frame=1)
+    track = read_driver(out / "driver.usda")
+    done("import")
+
+    phase("pose")
+    camera, truth = read_true_poses(sample)
+    hook, poses = map_frame_hook(subject, track, intrinsics=camera, smooth=cfg.smooth, mesh=cfg.mesh)
+    nums = np.asarray(track.frame_numbers, dtype=np.int64)
+    ref = int(np.flatnonzero(nums == int(track.neutral_frame))[0]) if track.neutral_frame is not None else 0
+    pose = pose_errors(poses, truth[nums - 1], ref, head_size_cm(generic_model_points(layout)[:119]))
+    done("pose")
+
+    phase("map")
+    mres = map_shot(subject, track, out / "shot.usda", smooth=cfg.smooth, texture_dir=out / "textures",
+                    subject_path=out / "subject" / "subject.usda", driver_path=out / "driver.usda",
+                    progress=wrap("map"), frame_hook=hook)
+    if cfg.mesh and subject.camera is not None:
+        split_mesh_layer(out / "shot.usda", subject.camera)
+    done("map")
+
+    phase("render")
+    frames = render_shot(out / "shot.usda", out / "frames", movie=out / "shot.mp4", progress=wrap("render"))
+    performer = [sample / "performer" / "frames" / f"frame.{int(n):04d}.png" for n in nums]
+    write_side_by_side(performer, frames, out / "side_by_side.mp4", track.fps)
+    done("render")
+
+    phase("eval")
+    ev2, _ = evaluate(subject, read_heldout(sample / "heldout", layout, subject.size))
+    for m in ev2["methods"].values():
+        m.pop("per_frame", None)
+    ev3 = mesh_evaluation(subject, sample) if subject.meshes else None
+    done("eval")
+
+    phase("report")
+    pick = sorted({0, len(frames) // 2, len(frames) - 1})
+    rows = []
+    for k in pick:
+        ren = read_image(frames[k])
+        per = _fit_height(read_image(performer[k]), ren.shape[0])
+        tex = _fit_height(read_image(out / "textures" / f"face.{int(nums[k]):04d}.png"), ren.shape[0])
+        w = max(x.shape[1] for x in (per, tex, ren))
+        rows.append([np.pad(x, ((0, 0), (0, w - x.shape[1]), (0, 0))) for x in (per, tex, ren)])
+    write_contact_sheet(out / "report.png", rows, ["performer", "synthesized texture", "rendered shot"],
+                        [f"frame {int(nums[k])}" for k in pick], scale=1.0)
+    done("report")
+    timings["total"] = time.perf_counter() - t_all
+    res = {"out": str(out), "config": asdict(cfg), "timings": timings, "pose": pose,
+           "map": {k: (str(v) if isinstance(v, Path) else v) for k, v in mres.items()},
+           "eval_2d": ev2, "eval_3d": ev3,
+           "files": ["shot.usda", "shot.mp4", "side_by_side.mp4", "report.html", "report.json", "report.png"]}
+    write_json(out / "report.json", res)
+    write_text(out / "report.html", _html(res))
+    return res
