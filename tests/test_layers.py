@@ -176,3 +176,19 @@ def test_a_fourth_channel_is_data_not_coverage(tmp_path, ext):
     path = write_image(tmp_path / f"layers{ext}", img, bits=None if ext == ".png" else 32)
     back = read_image(path, channels=4)
     np.testing.assert_allclose(back, img, atol=0.5 / 255 + 1e-7 if ext == ".png" else 0)
+
+
+def test_collapsed_anchor_points_are_refused_by_name(subject, heldout):
+    """Teeth points all put in one place (not annotated) cannot place the layer: a clear error, not garbage.
+
+    (Only when the layer shows: with the lips closed nothing is placed and nothing is checked.)"""
+    lay = subject.layout
+    k = lay.regions.index(lay.teeth_region())
+    pts = max((p for _, _, p in heldout), key=lambda p: (visible_layer(lay, p, subject.size) == k + 1).sum())
+    bad = pts.copy()
+    teeth = subject.layout.teeth_region()
+    bad[teeth.lower_anchors] = bad[teeth.lower_anchors].mean(axis=0)
+    syn = Synthesizer(subject)
+    with pytest.raises(GeometryError, match=r"region 'teeth': its anchor points \[124, .*collapse"):
+        syn.synthesize(bad)
+    syn.synthesize(pts)                                  # the real ones are fine

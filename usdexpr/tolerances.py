@@ -97,3 +97,10 @@ LAYER_GROW = (0.25, 0.6)
 #: layer pixel, it takes what any example shows there. Small against full
 #: visibility (1), so a pixel one weighted example sees keeps that example.
 LAYER_VISIBILITY_FLOOR = 0.05
+
+#: Smallest area scale (determinant of the linear part) a layer piece's anchor
+#: map may have from the standard to a target geometry. Real teeth keep
+#: theirs near 1 (0.98 to 1.02 over the sample's 530 geometries; a face
+#: photographed at half the subject's size gives 0.25); points all put in one
+#: place (unannotated teeth) give 0, and the layer cannot be placed.
+LAYER_MIN_AREA_SCALE = 0.05

@@ -134,6 +134,11 @@ def layer_map(region, dst, src, piece, standard):
     std = np.asarray(standard)[a]
     t_dst = anchor_transform(std, np.asarray(dst)[a])
     t_src = anchor_transform(std, np.asarray(src)[a])
+    area = float(np.linalg.det(t_dst[:2, :2]))
+    if not abs(area) > tolerances.LAYER_MIN_AREA_SCALE:
+        raise GeometryError(f"region {region.name!r}: its anchor points {a.tolist()} collapse onto a line or a point "
+                            f"in the target geometry (area scale {area:.3g} of the standard's); the layer cannot "
+                            "be placed: give those points where they are (they may lie behind the lips)")
     return t_src @ np.linalg.inv(t_dst)
 
 
