@@ -484,18 +484,20 @@ def test_affine_propagation_equals_motion_propagation(engine):
 
     subject = engine.subject
     mp = MotionPropagation(subject.layout, subject.bases)
-    ap = AffinePropagation(mp, engine.max_iter, engine.tol, cache_size=2)
     rng = np.random.default_rng(7)
     iterations = set()
-    for T in ([48], [48, 54], [8, 30, 51, 62], sorted([48] + held_points(subject.layout, 48))):
-        T = np.array(T)
-        for _ in range(3):
-            dv = rng.normal(0.0, 3.0, (len(T), 2))
-            ref = mp.run(T, dv, max_iter=engine.max_iter, tol=engine.tol)
-            iterations.add(ref.converged)
-            got = ap.run(T, dv)
-            assert np.abs(got - ref.disp).max() < 1e-9
-            assert np.array_equal(got[T], dv)
+    # the editor's own limits, and a limit of 3 iterations that stops before the tolerance does
+    for max_iter in (engine.max_iter, 3):
+        ap = AffinePropagation(mp, max_iter, engine.tol, cache_size=2)
+        for T in ([48], [48, 54], [8, 30, 51, 62], sorted([48] + held_points(subject.layout, 48))):
+            T = np.array(T)
+            for _ in range(3):
+                dv = rng.normal(0.0, 3.0, (len(T), 2))
+                ref = mp.run(T, dv, max_iter=max_iter, tol=engine.tol)
+                iterations.add(ref.converged)
+                got = ap.run(T, dv)
+                assert np.abs(got - ref.disp).max() < 1e-9
+                assert np.array_equal(got[T], dv)
     assert iterations == {True, False}, "both stop rules (tol, max_iter) should be exercised"
     assert len(ap._cache) == 2
 

@@ -17,8 +17,13 @@ FOLD_AREA_FRACTION = 0.0
 QP_RIDGE = 1e-12
 
 #: Default stop threshold of motion propagation: mean change of the known
-#: points' displacement between two iterations, in pixels.
-PROPAGATION_TOL = 1e-3
+#: points' displacement between two iterations, in pixels. Late iterations fit
+#: the known points ever closer and the unknown ones no better: on the
+#: sample's training points held out of the bases (50 of 200, 600x800), the
+#: unknown-point error at the stop was 2.23 / 2.21 / 2.20 / 2.37 px after
+#: 49.9 / 36.5 / 25.8 / 15.9 iterations for 1e-3 / 1e-2 / 3e-2 / 1e-1 with 17
+#: known points, and 2.09 px after 21.8 iterations at 1e-2 with 40.
+PROPAGATION_TOL = 1e-2
 
 #: Default maximum number of motion propagation iterations (paper Fig. 12).
 PROPAGATION_MAX_ITER = 50
