@@ -225,11 +225,9 @@ def visible_layer(layout, points, size, triangles=None):
     tris = paint_order(layout) if triangles is None else np.asarray(triangles, dtype=np.int64)
     ids, _ = _raster_ids(layout.with_margin(np.asarray(points, dtype=np.float64)), tris, w, h)
     out = np.zeros(h * w, dtype=np.int16)
+    hit = np.flatnonzero(ids >= 0)
     for k, inside in layer_triangles(layout, tris):
-        hit = ids >= 0
-        sel = np.zeros(h * w, dtype=bool)
-        sel[hit] = inside[ids[hit]]
-        out[sel] = k + 1
+        out[hit[inside[ids[hit]]]] = k + 1
     return out
 
 
@@ -260,14 +258,11 @@ def layer_texture(layout, standard, image, points, size):
     out = np.zeros((PIECES, h * w, 4), dtype=np.float32)
     vis = visible_layer(layout, pts, size)
     img = np.asarray(image, dtype=np.float32)
-    centres = None
     for k, flat in layer_domains(layout, std, size):
         r = layout.regions[k]
         seen = np.flatnonzero(vis == k + 1)
-        if centres is None:
-            centres = pixel_centres(np.arange(h * w), w)
-        side = layer_pieces(r, pts, centres[seen])
-        xy = centres[flat]
+        side = layer_pieces(r, pts, pixel_centres(seen, w))
+        xy = pixel_centres(flat, w)
         for piece in range(len(piece_anchors(r))):
             q = apply_affine(layer_map(r, std, pts, piece, std), xy)
             mask = np.zeros(h * w, dtype=np.float32)

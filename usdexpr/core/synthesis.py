@@ -43,10 +43,11 @@ import numpy as np
 
 from .. import tolerances
 from ..errors import GeometryError, InputError
-from .layers import PIECES, apply_affine, layer_domains, layer_map, layer_pieces, layer_triangles, paint_order, pixel_centres
+from .layers import (PIECES, apply_affine, layer_domains, layer_map, layer_pieces, layer_triangles, paint_order,
+                     piece_anchors, pixel_centres)
 from .qp import RegionSolver, kept_weights
 from .similarity import apply_similarity, similarity
-from .warp import Warp, _raster_ids, sample_bilinear, scatter_rows
+from .warp import Warp, _raster_ids, bilinear_footprint, sample_bilinear, scatter_rows
 
 __all__ = ["Synthesizer", "SynthesisResult", "METHODS"]
 
@@ -89,16 +90,6 @@ class SynthesisResult:
     timings: dict = field(default_factory=dict)
     standard_image: np.ndarray = None
     labels: np.ndarray = None
-
-
-def _footprint(pos, width, height):
-    """Ascending flat indices of the pixels bilinear samples at ``pos`` (P, 2) read."""
-    u = np.clip(pos[:, 0] - 0.5, 0.0, width - 1.0)
-    v = np.clip(pos[:, 1] - 0.5, 0.0, height - 1.0)
-    i0 = np.minimum(u.astype(np.int64), width - 2)
-    j0 = np.minimum(v.astype(np.int64), height - 2)
-    base = j0 * width + i0
-    return np.unique(np.concatenate([base, base + 1, base + width, base + width + 1]))
 
 
 class Synthesizer:
@@ -204,7 +195,7 @@ class Synthesizer:
                              "texture; rebuild the subject with usdexpr build")
         for k, flat in layer_domains(lay, self.standard, (self.width, self.height)):
             r = self.regions[k]
-            for piece in range(1 + bool(len(r.lower_anchors))):
+            for piece in range(len(piece_anchors(r))):
                 lt = np.stack([np.asarray(e.layer_texture[piece], dtype=np.float32).reshape(-1, 4)[flat]
                                for e in s.examples])
                 tex = np.ascontiguousarray(lt[..., :3])
@@ -402,7 +393,7 @@ class Synthesizer:
                     pieces.append((int(piece), sel[at]))
         vals = sample_bilinear(std_image.reshape(h, w, 3), pos)
         if pieces and callable(layer_image):
-            layer_image = layer_image({p: _footprint(np.concatenate([pos[i] for q, i in pieces if q == p]), w, h)
+            layer_image = layer_image({p: bilinear_footprint(np.concatenate([pos[i] for q, i in pieces if q == p]), w, h)
                                        for p in {q for q, _ in pieces}})
         for piece, idx in pieces:
             vals[idx] = sample_bilinear(layer_image[piece].reshape(h, w, 3), pos[idx])

@@ -27,7 +27,7 @@ import numpy as np
 
 from .. import tolerances
 
-__all__ = ["raster_triangles", "warp_image", "Warp", "folded_triangles", "sample_bilinear",
+__all__ = ["raster_triangles", "warp_image", "Warp", "folded_triangles", "sample_bilinear", "bilinear_footprint",
            "signed_areas", "source_positions", "barycentric_coordinates", "scatter_rows", "gather_rows"]
 
 #: Barycentric slack so that pixel centres exactly on a shared edge are not lost
@@ -225,6 +225,33 @@ def raster_triangles(points, triangles, size):
     return ids.reshape(height, width), bary.reshape(height, width, 3)
 
 
+def _bilinear_cells(xy, width, height):
+    """The 2x2 cells bilinear samples at ``xy`` read: flat index of each top-left pixel and the fractions.
+
+    Positions are clamped to the pixel centres (edge pixels repeat outside).
+    Returns ``(base (P,) int64, fu (P,) float64, fv (P,) float64)``.
+    """
+    u = xy[:, 0] - 0.5
+    v = xy[:, 1] - 0.5
+    np.clip(u, 0.0, width - 1.0, out=u)
+    np.clip(v, 0.0, height - 1.0, out=v)
+    i0 = u.astype(np.int64)
+    np.minimum(i0, width - 2, out=i0)
+    j0 = v.astype(np.int64)
+    np.minimum(j0, height - 2, out=j0)
+    fu = u - i0
+    fv = v - j0
+    base = j0 * width
+    base += i0
+    return base, fu, fv
+
+
+def bilinear_footprint(xy, width, height):
+    """Ascending flat indices of every pixel that :func:`sample_bilinear` reads for positions ``xy`` (P, 2)."""
+    base, _, _ = _bilinear_cells(np.asarray(xy, dtype=np.float64), int(width), int(height))
+    return np.unique(np.concatenate([base, base + 1, base + width, base + width + 1]))
+
+
 def sample_bilinear(image, xy):
     """Sample an image bilinearly at pixel positions (edge pixels are repeated outside).
 
@@ -244,18 +271,9 @@ def sample_bilinear(image, xy):
         img = np.pad(img, ((0, max(0, 2 - h)), (0, max(0, 2 - w)), (0, 0)), mode="edge")
         h, w = img.shape[:2]
     flat_img = img.reshape(h * w, -1)
-    u = xy[:, 0] - 0.5
-    v = xy[:, 1] - 0.5
-    np.clip(u, 0.0, w - 1.0, out=u)
-    np.clip(v, 0.0, h - 1.0, out=v)
-    i0 = u.astype(np.int64)
-    np.minimum(i0, w - 2, out=i0)
-    j0 = v.astype(np.int64)
-    np.minimum(j0, h - 2, out=j0)
-    fu = (u - i0).astype(np.float32)[:, None]
-    fv = (v - j0).astype(np.float32)[:, None]
-    base = j0 * w
-    base += i0
+    base, fu, fv = _bilinear_cells(xy, w, h)
+    fu = fu.astype(np.float32)[:, None]
+    fv = fv.astype(np.float32)[:, None]
     a = gather_rows(flat_img, base)
     b = gather_rows(flat_img, base + 1)
     base += w
