@@ -79,8 +79,7 @@ def _spec(path):
 
 def image_size(path):
     """Return ``(width, height)`` of an image file without reading its pixels."""
-    spec = _spec(path)
-    return spec.width, spec.height
+    return image_spec(path)[:2]
 
 
 def image_spec(path):
