@@ -87,7 +87,7 @@ def test_sequence_with_warm_start_and_layout_points():
     rng = np.random.default_rng(3)
     n = 10  # 7 pose points, 2 stable extras, 1 point the generic model lacks
     model = np.vstack([POSE_MODEL, [[-4.0, 3.0, 8.0], [4.0, 3.0, 8.0]], [[np.nan] * 3]])
-    layout = SimpleNamespace(pose=np.arange(7), stable=np.array([7, 8, 5]), n=n)
+    layout = SimpleNamespace(pose=np.arange(7), stable=np.array([7, 8, 5]), n=n, pose_fallback=np.zeros(0, np.int64))
     frames, truths = [], []
     base = _random_pose(rng)
     for f in range(6):
@@ -107,11 +107,25 @@ def test_sequence_with_warm_start_and_layout_points():
 
 
 def test_pose_points_fall_back_to_stable_points():
-    layout = SimpleNamespace(pose=np.array([0, 1, 2, 3, 4, 5, 6]), stable=np.array([5, 6, 7, 8, 9]), n=10)
-    avail = np.zeros(10, bool)
-    avail[[5, 6, 7, 8, 9]] = True   # a tracker without hairline points
-    assert list(P.pose_point_indices(layout, avail)) == [5, 6, 7, 8, 9]
+    layout = SimpleNamespace(pose=np.array([0, 1, 2, 3, 4, 5, 6]), stable=np.array([5, 6, 7, 8, 9]), n=12,
+                             pose_fallback=np.array([10, 11]))
+    avail = np.zeros(12, bool)
+    avail[[5, 6, 7, 8, 9, 10, 11]] = True   # a tracker without hairline points
+    assert list(P.pose_point_indices(layout, avail)) == [5, 6, 7, 8, 9, 10, 11]
+    avail[[8, 9]] = False                     # eye corners only: the fallback gives depth
+    assert list(P.pose_point_indices(layout, avail)) == [5, 6, 7, 10, 11]
     assert list(P.pose_point_indices(layout)) == [0, 1, 2, 3, 4, 5, 6]
+
+
+def test_ict134_pose_from_track40_is_not_degenerate():
+    from usdexpr.io.layouts import load_layout
+
+    lay = load_layout("ict134")
+    avail = np.zeros(lay.n, bool)
+    avail[lay.subsets["track40"]] = True
+    idx = P.pose_point_indices(lay, avail)
+    assert 27 in idx.tolist() and not set(idx.tolist()) & {68, 69, 70, 71, 72}   # nose bridge, no hairline
+    assert 27 not in lay.stable.tolist()                                          # it moves with the brows
 
 
 def test_errors():

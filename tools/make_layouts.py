@@ -266,7 +266,7 @@ def mirror_list(lst, mirror):
 
 
 def finish_layout(name, point_names, ref, *, skin, outline, region_polys, teeth_points, natural, sets,
-                  subsets, stable, pose, mirror, vertex_ids=None, correspondences=None, notice=None,
+                  subsets, stable, pose, mirror, pose_fallback=(), vertex_ids=None, correspondences=None, notice=None,
                   extra_constraints=(), derived=None, collapsible_pairs=(), collapsible_sets=(), layers=None):
     """Triangulate, compute region points and checks; return the JSON dict.
 
@@ -349,6 +349,7 @@ def finish_layout(name, point_names, ref, *, skin, outline, region_polys, teeth_
         "outline": [int(i) for i in outline],
         "stable": [int(i) for i in stable],
         "pose": [int(i) for i in pose],
+        "pose_fallback": [int(i) for i in pose_fallback],
         "mirror": [int(i) for i in mirror],
         "correspondences": correspondences or {},
     }
@@ -477,16 +478,21 @@ def ict134(model_path):
     }
     subsets = {"track17": TRACK17, "interior27": INTERIOR27, "track40": TRACK40,
                "ibug68": list(range(68)), "skin": skin, "teeth": teeth}
-    # Points that stay put under expressions: the hairline, the temples, the eye corners and the top of
-    # the nose bridge. Not the jaw's top ends (a cheek puff pushes them out) nor the lower nose (a sneer
-    # lifts it up to 5 px at 600x800): with them the similarity took expression for head motion, and
-    # synthesis on the 30 held-out sample expressions was 0.2 dB worse (eye regions 0.7 dB).
-    stable = I(27, 28, 36, 39, 42, 45, "hairline_c", "hairline_1_r", "hairline_1_l",
+    # Points that stay put under expressions: the hairline, the temples and the eye corners. Not the jaw's
+    # top ends (a cheek puff pushes them out), the lower nose (a sneer lifts it up to 5 px at 600x800) nor
+    # the top of the nose bridge (a brow raise lifts it 11 px; RMS motion over the 200 training expressions
+    # 4.6 px, against 0.9-2.2 px for the points kept): with them the similarity took expression for head
+    # motion (a mapped fear frame lost 2.5 dB against direct synthesis, the others < 0.2 dB).
+    stable = I(36, 39, 42, 45, "hairline_c", "hairline_1_r", "hairline_1_l",
                "hairline_2_r", "hairline_2_l", "temple_r", "temple_l")
     pose = I("hairline_c", "hairline_1_r", "hairline_1_l", "hairline_2_r", "hairline_2_l", 39, 42)
+    # A tracker without the hairline (ibug68, track40) leaves the eye corners, nearly one line: the top of
+    # the nose bridge gives the pose its depth.
+    pose_fallback = I(27, 28)
     return finish_layout(
         "ict134", names, ref, skin=warp_skin, outline=outline, region_polys=regions, teeth_points=teeth,
-        natural=natural, sets=sets, subsets=subsets, stable=stable, pose=pose, mirror=mirror,
+        natural=natural, sets=sets, subsets=subsets, stable=stable, pose=pose, pose_fallback=pose_fallback,
+        mirror=mirror,
         vertex_ids=vid, correspondences={"ibug68": {"indices": list(range(68))}}, notice=ICT_NOTICE,
         collapsible_pairs=[(48, 60), (54, 64)], collapsible_sets=[range(48, 68)],
         # the upper teeth move with the skull, the lower teeth and the tongue with the jaw, split at the

@@ -30,3 +30,20 @@ def size_type(minimum=1, maximum=None):
         return w, h
 
     return parse
+
+
+def layout_from_files(folder):
+    """The layout named by the first points file of ``folder`` that names one; a LayoutError if none does."""
+    import json
+    from pathlib import Path
+
+    from ..errors import LayoutError
+
+    for p in sorted(Path(folder).glob("*.json")):
+        try:
+            name = json.loads(p.read_text()).get("layout")
+        except (OSError, ValueError, AttributeError):
+            continue
+        if name:
+            return name
+    raise LayoutError(f"{folder}: the points files do not name a layout; pass --layout NAME|FILE")

@@ -11,7 +11,7 @@ written unless every input is valid.
 
 import sys
 
-from ._common import require_usd_out, size_type
+from ._common import layout_from_files, require_usd_out, size_type
 
 NAME = "build"
 HELP = "example photos + points -> subject asset (USD component)"
@@ -37,22 +37,6 @@ def add_arguments(p):
     p.add_argument("--size", type=size_type(), default=None, metavar="WxH", help="resample the examples to this size")
 
 
-def _layout_from_files(folder):
-    import json
-    from pathlib import Path
-
-    from ..errors import LayoutError
-
-    for p in sorted(Path(folder).glob("*.json")):
-        try:
-            name = json.loads(p.read_text()).get("layout")
-        except (OSError, ValueError, AttributeError):
-            continue
-        if name:
-            return name
-    raise LayoutError(f"{folder}: the points files do not name a layout; pass --layout NAME|FILE")
-
-
 def main(args):
     from pathlib import Path
 
@@ -60,7 +44,7 @@ def main(args):
     from ..io.subject import build_subject, write_subject
 
     require_usd_out(args)
-    layout = load_layout(args.layout or _layout_from_files(args.examples))
+    layout = load_layout(args.layout or layout_from_files(args.examples))
     subject = build_subject(args.examples, layout, teeth_dir=args.teeth, training_dir=args.training,
                             neutral=args.neutral, size=args.size, meshes_dir=args.meshes)
     write_subject(subject, Path(args.out))

@@ -101,6 +101,12 @@ class Layout:
         similarity of motion compensation (sec. 12).
     pose : (r,) int64
         Points used for 3D head pose (sec. 12.1): hairline and inner eye corners.
+    pose_fallback : (f,) int64
+        Points that top up the pose points when a tracker gives fewer than six
+        of them (and of the stable points): out of the plane of the eye
+        corners, so that a pose from eye corners alone is not degenerate
+        (ict134: the top of the nose bridge). Not used for the 2D similarity,
+        since they move with expression.
     mirror : (n,) int64
         Index of each point's left-right mirror partner (itself on the midline).
     vertex_ids : (n,) int64 or None
@@ -139,6 +145,7 @@ class Layout:
     reference: np.ndarray = None
     collapsible: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     derived: dict = None
+    pose_fallback: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     @property
     def n(self):

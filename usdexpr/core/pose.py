@@ -309,7 +309,7 @@ def estimate_pose(points2d, model3d, intrinsics, init=None, max_drop=2):
 
 
 def pose_point_indices(layout, available=None):
-    """Layout points used for head pose: ``layout.pose``, topped up from ``layout.stable``.
+    """Layout points used for head pose: ``layout.pose``, topped up from ``stable``, then ``pose_fallback``.
 
     Parameters
     ----------
@@ -317,7 +317,9 @@ def pose_point_indices(layout, available=None):
     available : (n,) bool, optional
         Which points the frames have (tracked); pose points not available are
         skipped, and when fewer than 6 remain the layout's ``stable`` points
-        (which move least with expression) that are available are added.
+        (which move least with expression) that are available are added, and
+        then while still fewer than 6 its ``pose_fallback`` points (which give
+        depth to a pose from eye corners).
 
     Returns
     -------
@@ -326,8 +328,9 @@ def pose_point_indices(layout, available=None):
     n = layout.n
     avail = np.ones(n, bool) if available is None else np.asarray(available, bool)
     idx = [int(i) for i in np.asarray(layout.pose, dtype=np.int64) if avail[i]]
-    if len(idx) < 6:
-        idx += [int(i) for i in np.asarray(layout.stable, dtype=np.int64) if avail[i] and int(i) not in idx]
+    for extra in (layout.stable, layout.pose_fallback):
+        if len(idx) < 6:
+            idx += [int(i) for i in np.asarray(extra, dtype=np.int64) if avail[i] and int(i) not in idx]
     return np.asarray(idx, dtype=np.int64)
 
 

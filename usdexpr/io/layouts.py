@@ -93,6 +93,7 @@ def layout_from_dict(data, source="<dict>"):
             outline=i64(data["outline"]),
             stable=i64(data["stable"]),
             pose=i64(data["pose"]),
+            pose_fallback=i64(data.get("pose_fallback", [])),
             mirror=i64(data["mirror"]),
             vertex_ids=None if data.get("vertex_ids") is None else i64(data["vertex_ids"]),
             correspondences={k: {"indices": i64(v["indices"])} for k, v in data.get("correspondences", {}).items()},
@@ -127,6 +128,7 @@ def check_layout(layout, source, n=None):
     if layout.triangles.size and (layout.triangles.min() < 0 or layout.triangles.max() >= n + q):
         raise LayoutError(f"{source}: triangle indices must be in [0, {n + q})")
     for what, arr in (("outline", layout.outline), ("stable", layout.stable), ("pose", layout.pose),
+                      ("pose_fallback", layout.pose_fallback),
                       ("margin_outline", layout.margin_outline)):
         if arr.size and (arr.min() < 0 or arr.max() >= n):
             raise LayoutError(f"{source}: {what} indices must be in [0, {n})")

@@ -125,7 +125,7 @@ def read_heldout(folder, layout, size):
     return out
 
 
-def _read_layout_points(path, layout, size=None):
+def read_layout_points(path, layout, size=None):
     pts, named = read_points(path)
     if named is not None and named != layout.name:
         raise PointsFormatError(f"{path}: points are for layout {named!r}, building with layout {layout.name!r}")
@@ -172,7 +172,7 @@ def _read_set(folder, layout, role, target_size, size_ref):
             w0, h0 = size_ref[0][0]
             raise ImageReadError(f"{ipath}: image is {isize[0]}x{isize[1]}, but {size_ref[0][1]} is {w0}x{h0}; "
                                  "every example and teeth image must have the same size")
-        pts = _read_layout_points(ppath, layout, isize)
+        pts = read_layout_points(ppath, layout, isize)
         img = read_image(ipath)
         if target_size is not None and tuple(target_size) != tuple(isize):
             sx, sy = target_size[0] / isize[0], target_size[1] / isize[1]
@@ -264,8 +264,8 @@ def align_examples(layout, standard, items, size):
     return out
 
 
-def _pca_shapes(layout, neutral, shapes):
-    """Displacements (m, n, 2) from ``neutral`` after removing each shape's stable-point similarity."""
+def aligned_displacements(layout, neutral, shapes):
+    """Displacements (m, n, 2) from ``neutral`` after removing each shape's stable-point similarity (head motion)."""
     disp = []
     for s in shapes:
         aligned = _apply_sim(_stable_similarity(layout, s, neutral), s)
@@ -377,12 +377,12 @@ def build_subject(examples_dir, layout, teeth_dir=None, training_dir=None, neutr
     shapes = [it["points"] for it in items]
     if training_dir:
         for _, ppath, _ in find_examples(training_dir, images=False):
-            pts = _read_layout_points(ppath, layout)
+            pts = read_layout_points(ppath, layout)
             if size is not None and size_ref[0] is not None and tuple(size) != tuple(size_ref[0][0]):
                 pts = pts * (np.array(size, float) / np.array(size_ref[0][0], float))
             shapes.append(pts)
     tn = neutral_item["points"]
-    bases = fit_bases(layout, _pca_shapes(layout, tn, shapes))
+    bases = fit_bases(layout, aligned_displacements(layout, tn, shapes))
     meshes = camera = None
     if meshes_dir:
         meshes = _read_meshes(meshes_dir, layout, [it["name"] for it in items])
@@ -441,6 +441,7 @@ def _write_layout(stage, path, layout):
     _set(prim, "expr:outline", _vt("int", layout.outline))
     _set(prim, "expr:stable", _vt("int", layout.stable))
     _set(prim, "expr:pose", _vt("int", layout.pose))
+    _set(prim, "expr:poseFallback", _vt("int", layout.pose_fallback))
     _set(prim, "expr:mirror", _vt("int", layout.mirror))
     if layout.vertex_ids is not None:
         _set(prim, "expr:vertexIds", _vt("int", layout.vertex_ids))
@@ -705,6 +706,7 @@ def read_layout_prim(prim, source):
         feature_sets=sets,
         subsets=grouped("expr:subsetNames", "expr:subsetCounts", "expr:subsetIndices"),
         outline=_ints(prim, "expr:outline"), stable=_ints(prim, "expr:stable"), pose=_ints(prim, "expr:pose"),
+        pose_fallback=_ints(prim, "expr:poseFallback"),
         mirror=_ints(prim, "expr:mirror"), vertex_ids=vids if vids.size else None,
         correspondences={k: {"indices": v} for k, v in grouped(
             "expr:correspondenceNames", "expr:correspondenceCounts", "expr:correspondenceIndices").items()},

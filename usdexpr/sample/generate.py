@@ -14,9 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.selection import select_examples
 from ..errors import InputError
 from ..io.atomic import write_text
 from ..io.images import write_image
+from ..io.layouts import load_layout
 from ..io.points import write_points, write_sequence
 from . import mesh, textures
 from .expressions import Expression, farthest_points, random_expression, recombined_expression
@@ -35,7 +37,7 @@ TRACK40 = list(range(17, 27)) + list(range(36, 48)) + [30, 31, 33, 35, 48, 50, 5
 IDENTITY_SIGMA = 0.9
 #: Inner-lip gap (cm) above which an expression counts as open-mouthed (teeth visible).
 OPEN_MOUTH_CM = 0.9
-#: Points compared by farthest-point selection: the face points (not the teeth/tongue ones).
+#: Points compared by the teeth examples' farthest-point selection: the face points (not the teeth/tongue ones).
 FACE_POINTS = 119
 
 
@@ -132,27 +134,41 @@ class IdentityRig:
 def _select(model, cfg, vids, rng, training_rng):
     """Pick the example, teeth, training and held-out expressions.
 
-    Examples, teeth and held-out come from one seeded pool, disjoint; the
-    training expressions from a stream of their own (``training_rng``), so
-    that ``--training N`` adds or removes training data without changing
-    any example or held-out expression. Expression weights are continuous,
-    so a training expression equal to a held-out one has probability 0; one
-    that is equal anyway is skipped.
+    Held-out, novel, examples and teeth come from one seeded pool, disjoint.
+    The held-out and novel expressions are drawn first, at random, so they do
+    not depend on how the examples are chosen; the examples are then chosen
+    from the rest by region cover (:func:`usdexpr.core.selection.select_examples`,
+    the paper's sec. 14 criterion per subregion), the teeth examples by
+    farthest points among the remaining open-mouth expressions. The training
+    expressions come from a stream of their own (``training_rng``), so that
+    ``--training N`` adds or removes training data without changing any
+    example or held-out expression. Expression weights are continuous, so a
+    training expression equal to a held-out one has probability 0; one that
+    is equal anyway is skipped.
     """
     names = model.expression_names
     n_total = cfg.examples + cfg.teeth + cfg.heldout + 2 * cfg.novel
     pool = [random_expression(rng, names) for _ in range(max(400, 3 * n_total))]
     w = np.array([e.weights for e in pool])
     disp = np.tensordot(w, model.expressions[:, vids], 1)  # (m, 134, 3)
-    # Each point's displacement in units of its typical motion, so the brows and eyes count as much as the jaw.
+    order = rng.permutation(len(pool))
+    heldout = order[: cfg.heldout].tolist()
+    pairs = order[cfg.heldout: cfg.heldout + 2 * cfg.novel].reshape(-1, 2)
+    if len(pairs) < cfg.novel:
+        raise InputError(f"--novel {cfg.novel}: only {len(pairs)} pairs of unused expressions in the pool of "
+                         f"{len(pool)}; valid: fewer novel or held-out expressions")
+    novel = [recombined_expression(pool[a], pool[b], names) for a, b in pairs]
+    avail = np.sort(order[cfg.heldout + 2 * cfg.novel:])
+    regions = [r.points for r in load_layout("ict134").regions if not r.teeth]
+    cand = np.concatenate([np.zeros((1,) + disp.shape[1:]), disp[avail]])   # row 0: the neutral
+    ex = avail[np.asarray(select_examples(cand, regions, cfg.examples, 0)[1:], dtype=np.int64) - 1]
+    # Teeth: farthest points among the open mouths, each point's motion in units of its typical motion.
     face = disp[:, :FACE_POINTS]
     rms = np.sqrt((face ** 2).sum(axis=2).mean(axis=0))
     feats = (face / np.maximum(rms, 0.05)[None, :, None]).reshape(len(pool), -1)
     gap = np.linalg.norm((model.neutral[vids[62]] + disp[:, 62]) - (model.neutral[vids[66]] + disp[:, 66]), axis=1)
-    feats0 = np.vstack([np.zeros(feats.shape[1]), feats])
-    ex = farthest_points(feats0, cfg.examples, 0)[1:] - 1
     used = set(ex.tolist())
-    open_ids = np.array([i for i in np.flatnonzero(gap > OPEN_MOUTH_CM) if i not in used])
+    open_ids = np.array([i for i in avail[gap[avail] > OPEN_MOUTH_CM] if i not in used], dtype=np.int64)
     teeth = []
     if cfg.teeth:
         if len(open_ids) < cfg.teeth:
@@ -160,15 +176,6 @@ def _select(model, cfg, vids, rng, training_rng):
                              f"{len(pool)}; valid: fewer teeth examples")
         start = int(np.argmax(gap[open_ids]))
         teeth = open_ids[farthest_points(feats[open_ids], cfg.teeth, start)].tolist()
-    used |= set(teeth)
-    rest = np.array([i for i in range(len(pool)) if i not in used])
-    rest = rest[rng.permutation(len(rest))]
-    heldout = rest[: cfg.heldout].tolist()
-    pairs = rest[cfg.heldout: cfg.heldout + 2 * cfg.novel].reshape(-1, 2)
-    if len(pairs) < cfg.novel:
-        raise InputError(f"--novel {cfg.novel}: only {len(pairs)} pairs of unused expressions in the pool of "
-                         f"{len(pool)}; valid: fewer novel or held-out expressions")
-    novel = [recombined_expression(pool[a], pool[b], names) for a, b in pairs]
     taken = {np.asarray(w).tobytes() for w in [pool[j].weights for j in [*ex, *teeth, *heldout]] +
              [e.weights for e in novel]}
     training = []

@@ -1,0 +1,97 @@
+"""Example selection by region cover (paper sec. 14 per subregion)."""
+
+import numpy as np
+import pytest
+
+from usdexpr.core.selection import hull_sq_distances, select_examples
+
+
+def test_hull_distances_are_exact():
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    q = np.array([[0.5, 0.5], [2.0, 0.5], [-1.0, -1.0], [1.0, 1.0], [0.5, 3.0]])
+    np.testing.assert_allclose(hull_sq_distances(square, q), [0.0, 1.0, 2.0, 0.0, 4.0], atol=1e-9)
+    # one point and a segment have closed forms
+    np.testing.assert_allclose(hull_sq_distances(square[:1], q[:2]), [0.5, 4.25])
+    np.testing.assert_allclose(hull_sq_distances(square[:2], q), [0.25, 1.25, 2.0, 1.0, 9.0], atol=1e-12)
+
+
+def test_selection_covers_the_hull_vertices_first():
+    rng = np.random.default_rng(3)
+    corners = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]) * 10
+    inside = rng.uniform(-7, 7, (30, 2))
+    pts = np.concatenate([[[0.0, 0.0]], inside[:15], corners, inside[15:]])[:, None, :]   # (N, 1 point, 2)
+    sel = select_examples(pts, [[0]], 5, start=0)
+    assert sel[0] == 0
+    assert sorted(sel[1:]) == [16, 17, 18, 19]            # the four corners, whatever the order
+    assert hull_sq_distances(pts[sel, 0], pts[:, 0]).max() < 1e-9
+
+
+def test_every_region_counts_not_only_the_one_that_moves_most():
+    # point 0 (region A) moves a lot in three expressions, point 1 (region B) a little in one.
+    pts = np.zeros((5, 2, 2))
+    pts[1, 0] = [10.0, 0.0]
+    pts[2, 0] = [-10.0, 0.0]
+    pts[3, 1] = [0.0, 1.0]
+    pts[4, 0] = [5.0, 0.0]
+    sel = select_examples(pts, [[0], [1]], 4, start=0)
+    assert sel == [0, 3, 1, 2]                            # B's only motion first: it is all of B's cover
+    # whole-face farthest points would take the big movers first
+    from usdexpr.sample.expressions import farthest_points
+    assert 3 not in farthest_points(pts.reshape(5, -1), 3, 0).tolist()
+
+
+def test_selection_is_deterministic_and_checks_k():
+    rng = np.random.default_rng(0)
+    pts = rng.normal(0, 1, (40, 6, 3))
+    regions = [[0, 1, 2], [2, 3], [4, 5]]
+    a = select_examples(pts, regions, 8, start=5)
+    assert a == select_examples(pts, regions, 8, start=5)
+    assert a[0] == 5 and len(set(a)) == 8
+    with pytest.raises(ValueError, match="cannot select 41"):
+        select_examples(pts, regions, 41)
+
+
+def _capture(small_sample, tmp_path):
+    import shutil
+
+    cap = tmp_path / "capture"
+    cap.mkdir()
+    for folder in ("examples", "heldout"):
+        for f in (small_sample / folder).iterdir():
+            shutil.copy2(f, cap / f.name)
+    return cap
+
+
+def test_select_examples_cli_splits_a_capture(small_sample, tmp_path, capsys):
+    import json
+
+    from usdexpr.cli.main import main
+
+    cap = _capture(small_sample, tmp_path)
+    names = sorted(p.stem for p in cap.glob("*.json"))
+    assert main(["select-examples", str(cap), "--count", "6", "--json", "--out", str(tmp_path / "s")]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["layout"] == "ict134" and res["examples"][0] == "neutral" and len(res["examples"]) == 6
+    assert sorted(res["examples"] + res["heldout"]) == names
+    assert all(a >= b for a, b in zip(res["uncovered"], res["uncovered"][1:])) and res["uncovered"][0] == 1.0
+    for folder, chosen in (("examples", res["examples"]), ("heldout", res["heldout"])):
+        got = sorted(p.name for p in (tmp_path / "s" / folder).iterdir())
+        assert got == sorted([f"{n}.json" for n in chosen] + [f"{n}.png" for n in chosen])
+    assert (tmp_path / "s" / "examples" / "neutral.png").read_bytes() == (cap / "neutral.png").read_bytes()
+    # the split builds: the chosen examples are a subject
+    assert main(["build", str(tmp_path / "s" / "examples"), "--out", str(tmp_path / "subj.usda")]) == 0
+
+
+def test_select_examples_cli_errors(small_sample, tmp_path, capsys):
+    from usdexpr.cli.main import main
+
+    cap = _capture(small_sample, tmp_path)
+    assert main(["select-examples", str(cap), "--neutral", "rest"]) == 1
+    assert "no neutral expression 'rest'" in capsys.readouterr().err
+    n = len(list(cap.glob("*.json")))
+    assert main(["select-examples", str(cap), "--count", str(n + 1)]) == 1
+    assert f"valid: 2..{n}" in capsys.readouterr().err
+    (tmp_path / "taken").mkdir()
+    assert main(["select-examples", str(cap), "--count", "3", "--out", str(tmp_path / "taken")]) == 1
+    assert "already exists" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["capture", "taken"]     # nothing half-written

@@ -1,0 +1,110 @@
+"""Choose the example expressions of a capture session (paper sec. 14).
+
+CAPTURE_DIR holds the captured expressions of one subject, NAME.png|jpg|tif|exr
+beside NAME.json|pts|csv|npy, the neutral among them. The paper captures 30-40
+and keeps 10-15 as examples, "sufficiently different from each other while
+covering all the expressions in the captured images"; the rest are ground
+truth. Here the cover is measured per face subregion, as synthesis uses it:
+every captured expression's distance to each subregion's convex hull of the
+chosen examples (:mod:`usdexpr.core.selection`), after removing the head
+motion (the 2D similarity of the layout's stable points to the neutral).
+
+Prints the chosen names in pick order, the neutral first, and how much of the
+capture's motion is left uncovered after each pick. --out DIR copies the chosen
+expressions to DIR/examples and the others to DIR/heldout, ready for
+``usdexpr build DIR/examples`` and ``usdexpr eval SUBJECT DIR/heldout``.
+"""
+
+import json
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+
+NAME = "select-examples"
+HELP = "choose a capture's example expressions by subregion cover (sec. 14)"
+ORDER = 15
+EXAMPLES = (
+    "usdexpr select-examples capture/ --layout ict134 --count 15",
+    "usdexpr select-examples capture/ --layout ict134 --count 12 --neutral rest --out session/",
+)
+
+
+def add_arguments(parser):
+    parser.add_argument("capture", metavar="CAPTURE_DIR", help="folder of captured photos and their points files")
+    parser.add_argument("--layout", default=None, metavar="NAME|FILE",
+                        help="feature point layout (default: the one named in the points files)")
+    parser.add_argument("--count", type=int, default=15, metavar="K",
+                        help="examples to choose, the neutral included (default %(default)s; the paper: 10-15)")
+    parser.add_argument("--neutral", default="neutral", help="name of the neutral expression (default: neutral)")
+    parser.add_argument("--out", default=None, metavar="DIR",
+                        help="write DIR/examples (chosen) and DIR/heldout (the rest); DIR must not exist")
+    parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
+
+
+def uncovered(displacements, regions, picks):
+    """Share of the capture's motion outside the chosen examples' hulls, summed over regions (1 = neutral only)."""
+    from ..core.selection import hull_sq_distances
+
+    D = np.asarray(displacements, dtype=np.float64)
+    feats = [D[:, np.asarray(p, dtype=np.int64)].reshape(len(D), -1) for p in regions]
+    scale = [max(float(((f - f[picks[0]]) ** 2).sum()), 1e-300) for f in feats]
+    return sum(float(hull_sq_distances(f[picks], f).sum()) / s for f, s in zip(feats, scale)) / len(feats)
+
+
+def main(args):
+    from ..core.selection import select_examples
+    from ..io.layouts import load_layout
+    from ..io.subject import read_layout_points, aligned_displacements, find_examples
+    from ._common import layout_from_files
+
+    capture = Path(args.capture)
+    layout = load_layout(args.layout or layout_from_files(capture))
+    items = find_examples(capture, images=args.out is not None)
+    names = [n for n, _, _ in items]
+    if args.neutral not in names:
+        raise InputError(f"{capture}: no neutral expression {args.neutral!r} (names: {', '.join(names[:8])}"
+                         f"{', ...' if len(names) > 8 else ''}); pass --neutral NAME")
+    if not 2 <= args.count <= len(names):
+        raise InputError(f"--count {args.count}: {capture} has {len(names)} expressions; valid: 2..{len(names)}")
+    if args.out is not None and Path(args.out).exists():
+        raise InputError(f"--out {args.out}: already exists; give a new folder")
+    points = [read_layout_points(p, layout) for _, p, _ in items]
+    k0 = names.index(args.neutral)
+    disp = aligned_displacements(layout, points[k0], points)
+    regions = [r.points for r in layout.regions if not r.teeth]
+    picks = select_examples(disp, regions, args.count, start=k0)
+    left = [uncovered(disp, regions, picks[: i + 1]) for i in range(len(picks))]
+    rest = [n for i, n in enumerate(names) if i not in set(picks)]
+    if args.out is not None:
+        _write_split(Path(args.out), items, picks)
+    if args.json:
+        print(json.dumps({"layout": layout.name, "examples": [names[i] for i in picks], "heldout": rest,
+                          "uncovered": left}, indent=1))
+    else:
+        for i, u in zip(picks, left):
+            print(f"{names[i]}\t{100 * u:.1f}% uncovered")
+        print(f"{len(picks)} examples of {len(names)}; {len(rest)} left as held-out ground truth"
+              + (f"; wrote {args.out}" if args.out else ""), file=sys.stderr)
+    return 0
+
+
+def _write_split(out, items, picks):
+    """Copy the chosen expressions to out/examples, the others to out/heldout; all or nothing."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        chosen = set(picks)
+        for i, (_, pts, img) in enumerate(items):
+            dst = tmp / ("examples" if i in chosen else "heldout")
+            dst.mkdir(exist_ok=True)
+            for f in (pts, img):
+                shutil.copy2(f, dst / Path(f).name)
+        tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
