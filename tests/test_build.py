@@ -133,6 +133,9 @@ def test_round_trip(built):
     assert np.array_equal(s.layout.triangles, t.layout.triangles) and s.layout.subsets.keys() == t.layout.subsets.keys()
     for name, b in s.bases.items():
         assert np.array_equal(b.basis, t.bases[name].basis)
+    assert s.prior.basis.shape[0] == 2 * s.layout.n and s.prior.basis.shape[1] >= 1
+    for f in ("mean", "basis", "variance"):
+        assert np.array_equal(getattr(s.prior, f), getattr(t.prior, f)), f
     for a, b in zip(s.examples, t.examples):
         assert a.name == b.name and a.role == b.role and np.array_equal(a.points, b.points)
         assert np.array_equal(a.texture, b.texture)

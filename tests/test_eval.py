@@ -11,7 +11,7 @@ from _synthetic_subject import tiny_subject
 from usdexpr.cli.main import main
 from usdexpr.core.synthesis import Synthesizer
 from usdexpr.io.images import read_image, write_image
-from usdexpr.io.points import write_points
+from usdexpr.io.points import read_points, write_points
 
 
 @pytest.fixture(scope="module")
@@ -166,3 +166,30 @@ def test_points_of_another_layout_are_mapped_or_refused(tmp_path):
     write_points(tmp_path / "m.json", pts, layout="mediapipe478")
     with pytest.raises(PointsFormatError, match="ict134"):
         read_known_points(tmp_path / "m.json", lay)
+
+
+@pytest.mark.slow
+def test_shape_prior_inference_on_small_sample(small_sample, small_subject, tmp_path, capsys):
+    """The shape prior (beyond the paper) beats the hierarchical propagation and both baselines on the
+    small sample's held-out points (measured at 150x200, track17: 0.80 px vs 0.93, neutral 1.67, global 0.92)."""
+    rc = main(["eval-propagation", str(small_subject), str(small_sample / "heldout"), "--known", "track17",
+               "--json", "--no-synthesis"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    pr = out["prior"]
+    assert pr["components"] >= 1 and pr["synthesis_psnr_known_only"] is None
+    assert pr["error_unknown_px"] < out["error_unknown_px_at_stop"]
+    assert pr["error_unknown_px"] < min(out["baselines"].values())
+    # infer --inference prior: known points exactly as given, the rest finite
+    from usdexpr.io.layouts import load_layout
+
+    lay = load_layout("ict134")
+    name = sorted(p.stem for p in (small_sample / "heldout").glob("*.json"))[0]
+    full = read_points(small_sample / "heldout" / f"{name}.json")[0][:, :2]
+    T = lay.subsets["track17"]
+    write_points(tmp_path / "t17.json", full[T], layout="ict134")
+    assert main(["infer", str(small_subject), str(tmp_path / "t17.json"), "--known", "track17", "--inference",
+                 "prior", "--out", str(tmp_path / "full.json")]) == 0
+    got = read_points(tmp_path / "full.json")[0][:, :2]
+    np.testing.assert_allclose(got[T], full[T], atol=1e-6)
+    assert np.isfinite(got).all() and np.abs(got - full).mean() < 3.0

@@ -370,3 +370,21 @@ def test_map_writes_3d_head_pose_close_to_truth(small_sample, small_subject, tmp
     assert main(["map", "--subject", str(small_subject), "--driver", str(drv), "--out", str(tmp_path / "s2.usda"),
                  "--camera", str(tmp_path / "missing.json")]) == 1
     assert not (tmp_path / "s2.usda").exists()
+
+
+@pytest.mark.slow
+def test_map_with_the_shape_prior_keeps_tracked_points(cross, small_subject, tmp_path):
+    from usdexpr.cli.main import main
+    from usdexpr.io.driver import read_driver
+
+    shots = {}
+    for inference in ("hierarchical", "prior"):
+        out = tmp_path / inference / "shot.usda"
+        assert main(["map", "--subject", str(small_subject), "--driver", str(cross / "driver.usda"), "--out",
+                     str(out), "--frames", "1-4", "--inference", inference, "--head-pose", "2d", "--no-unfold"]) == 0
+        shots[inference] = read_shot(out.parent / "shot.1-4.usda")
+    idx = np.asarray(read_driver(cross / "driver.usda").indices)
+    assert len(shots["prior"]["frames"]) == 4
+    for a, b in zip(shots["prior"]["points"], shots["hierarchical"]["points"]):
+        np.testing.assert_allclose(a[idx], b[idx], atol=1e-4)        # tracked points: the same mapping
+        assert np.isfinite(a).all() and 0 < np.abs(a - b).max() < 10  # the rest inferred differently, sanely

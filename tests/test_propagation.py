@@ -133,3 +133,59 @@ def test_global_pca_baseline_recovers_in_span(layout, span):
     T = layout.subsets["track40"]
     fit = global_pca_fit(T, truth[T], bases[face.name], face.points)
     np.testing.assert_allclose(fit, truth[face.points], atol=1e-8)
+
+
+def _prior(layout, seed, comps=6):
+    from usdexpr.core.pca import fit_basis
+
+    modes = _modes(layout, comps, seed)
+    train = np.einsum("tk,knd->tnd", np.random.default_rng(seed + 1).normal(0, 1, (60, comps)), modes)
+    return fit_basis(train), modes
+
+
+def test_prior_fit_is_the_gaussian_conditional_mean(layout):
+    from usdexpr.core.propagation import prior_fit
+
+    prior, modes = _prior(layout, 3)
+    truth = np.einsum("k,knd->nd", np.random.default_rng(9).normal(0, 1, len(modes)), modes)
+    T = np.asarray(layout.subsets["track17"])
+    dv = truth[T] + np.random.default_rng(10).normal(0, 0.5, (len(T), 2))
+    noise = 0.3
+    got = prior_fit(T, dv, prior, noise)
+    # the posterior mean in the data space: mean + C_:T (C_TT + noise I)^-1 (dv - mean_T), C = B diag(var) B^T
+    C = prior.basis @ np.diag(prior.variance) @ prior.basis.T
+    sel = np.stack([2 * T, 2 * T + 1], 1).reshape(-1)
+    want = prior.mean + C[:, sel] @ np.linalg.solve(C[np.ix_(sel, sel)] + noise * np.eye(len(sel)),
+                                                    dv.reshape(-1) - prior.mean[sel])
+    np.testing.assert_allclose(got.reshape(-1), want, atol=1e-8)
+
+
+def test_prior_fit_exact_when_all_known_without_noise(layout):
+    from usdexpr.core.propagation import prior_fit
+
+    prior, modes = _prior(layout, 4)
+    truth = np.einsum("k,knd->nd", np.random.default_rng(11).normal(0, 1, len(modes)), modes)
+    T = np.arange(layout.n)
+    np.testing.assert_allclose(prior_fit(T, truth, prior, 1e-10), truth, atol=1e-6)
+    # from a subset, a shape in the prior's span with little noise is recovered closely
+    T = np.asarray(layout.subsets["track40"])
+    assert np.abs(prior_fit(T, truth[T], prior, 1e-6) - truth).max() < 1e-2
+
+
+def test_prior_fit_errors_and_infer_points_dispatch(layout, span):
+    from usdexpr.core.propagation import prior_fit
+
+    prior, _ = _prior(layout, 5)
+    T = np.asarray(layout.subsets["track17"])
+    with pytest.raises(SolverError, match="noise > 0"):
+        prior_fit(T, np.zeros((len(T), 2)), prior, 0.0)
+    with pytest.raises(SolverError, match=r"\(k, 2\)"):
+        prior_fit(T, np.zeros((3, 2)), prior)
+    _, bases = span
+    neutral = layout.reference
+    pts, res, _ = infer_points(T, neutral[T] + 1.0, layout, bases, neutral, inference="prior", prior=prior)
+    assert res.start == "prior" and res.iterations == 0 and np.array_equal(pts[T], neutral[T] + 1.0)
+    with pytest.raises(SolverError, match="shape prior"):
+        infer_points(T, neutral[T], layout, bases, neutral, inference="prior")
+    with pytest.raises(SolverError, match="unknown inference"):
+        infer_points(T, neutral[T], layout, bases, neutral, inference="magic")

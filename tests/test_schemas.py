@@ -12,8 +12,8 @@ from pxr import Sdf, Usd
 
 ROOT = Path(__file__).resolve().parent.parent
 SCHEMAS = ROOT / "schemas"
-API_SCHEMAS = ["ExprSubjectAPI", "ExprLayoutAPI", "ExprRegionAPI", "ExprFeatureSetAPI", "ExprExampleAPI",
-               "ExprCameraAPI", "ExprDriverAPI", "ExprShotExpressionAPI"]
+API_SCHEMAS = ["ExprSubjectAPI", "ExprLayoutAPI", "ExprRegionAPI", "ExprFeatureSetAPI", "ExprShapePriorAPI",
+               "ExprExampleAPI", "ExprCameraAPI", "ExprDriverAPI", "ExprShotExpressionAPI"]
 
 
 _LAYER = Sdf.Layer.FindOrOpen(str(SCHEMAS / "schema.usda"))  # kept alive: specs die with their layer

@@ -25,6 +25,19 @@ QP_RIDGE = 1e-12
 #: known points, and 2.09 px after 21.8 iterations at 1e-2 with 40.
 PROPAGATION_TOL = 1e-2
 
+#: Observation noise (px^2) of the shape prior's inference (``usdexpr infer --method prior``):
+#: how far the known points may sit from what the prior expects. Chosen by
+#: cross-validation on the sample's training points alone (150 fitted, 50 held
+#: back; tools/measure_prior.py): unknown-point error with 17 known points
+#: 1.88 / 1.64 / 1.63 / 1.69 / 1.78 px at 0.03 / 0.1 / 0.3 / 1 / 3 px^2
+#: (40 components), against 2.26 px for the hierarchical propagation.
+PRIOR_NOISE_PX2 = 0.3
+
+#: Components of the shape prior (one PCA of all layout points over the
+#: training expressions), at most; chosen with PRIOR_NOISE_PX2: 15 / 30 / 40 / 60
+#: components give 2.12 / 1.63 / 1.63 / 1.63 px at 0.3 px^2 (17 known).
+PRIOR_COMPONENTS = 40
+
 #: Default maximum number of motion propagation iterations (paper Fig. 12).
 PROPAGATION_MAX_ITER = 50
 

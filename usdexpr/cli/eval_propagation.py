@@ -14,8 +14,10 @@ from the inferred points versus from all true points (and the same for
 warp_only, which isolates what the geometry error alone costs), and
 "synthesis_psnr_weights_from_known_only": the weights from the inferred points,
 the image warped to the true ones, i.e. the expression detail the 17 points
-recover, without the placement error of the inferred points. --json prints one
-object; --report DIR writes propagation.json and propagation.png.
+recover, without the placement error of the inferred points. "prior": the
+same from the subject's shape prior (``usdexpr infer --inference prior``, not
+the paper's method): its unknown-point error and synthesis PSNR. --json prints
+one object; --report DIR writes propagation.json and propagation.png.
 """
 
 import json
@@ -25,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import tolerances
-from ..core.propagation import MotionPropagation, global_pca_fit, similarity_to_neutral
+from ..core.propagation import MotionPropagation, global_pca_fit, prior_fit, similarity_to_neutral
 from ..core.similarity import apply_similarity, invert_similarity
 from ..core.synthesis import Synthesizer
 from ..errors import InputError
@@ -67,6 +69,7 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
     err_u = np.zeros(iterations)
     base_neutral, base_global, stops, final_u = [], [], [], []
     psnr_known, psnr_all, wo_known, wo_all, psnr_weights = [], [], [], [], []
+    prior_u, prior_psnr = [], []
     syn = Synthesizer(subject) if synthesis else None
     if synthesis:
         from ..core.evaluation import face_mask, masked_psnr
@@ -93,6 +96,11 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
         g[level0.points] = global_pca_fit(T, dv, subject.bases[level0.name], level0.points)
         gp = apply_similarity(sim, neutral + g)
         base_global.append(np.linalg.norm(gp[U] - pts[U], axis=1).mean())
+        pp = None
+        if subject.prior is not None:      # the shape prior's MAP estimate (beyond the paper)
+            pp = apply_similarity(sim, neutral + prior_fit(T, dv, subject.prior))
+            pp[T] = pts[T]
+            prior_u.append(np.linalg.norm(pp[U] - pts[U], axis=1).mean())
         if synthesis and img is not None:
             face = face_mask(lay, pts, subject.size)
             psnr_known.append(masked_psnr(syn.synthesize(chosen).image, img, face))
@@ -100,6 +108,8 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
             psnr_weights.append(masked_psnr(syn.synthesize(pts, weights_from=chosen).image, img, face))
             wo_known.append(masked_psnr(syn.synthesize(chosen, method="warp_only").image, img, face))
             wo_all.append(masked_psnr(syn.synthesize(pts, method="warp_only").image, img, face))
+            if pp is not None:
+                prior_psnr.append(masked_psnr(syn.synthesize(pp).image, img, face))
         if progress is not None:
             progress.update(1)
     n = len(frames)
@@ -120,6 +130,11 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
         "converged_iterations": {"mean": float(np.mean(stops)), "max": int(np.max(stops))},
         "error_unknown_px_at_stop": float(np.mean(final_u)),
         "start_set": res.start,
+        "prior": None if not prior_u else {
+            "components": int(subject.prior.basis.shape[1]),
+            "error_unknown_px": float(np.mean(prior_u)),
+            "synthesis_psnr_known_only": float(np.mean(prior_psnr)) if prior_psnr else None,
+        },
     }
     return out
 
@@ -180,4 +195,10 @@ def main(args):
             print(f"synthesis PSNR from the inferred points {out['synthesis_psnr_known_only']:.2f} dB, "
                   f"from all points {out['synthesis_psnr_all_points']:.2f} dB; weights from the inferred points "
                   f"placed at the true ones {out['synthesis_psnr_weights_from_known_only']:.2f} dB")
+        pr = out["prior"]
+        if pr is not None:
+            print(f"shape prior ({pr['components']} components, not the paper's): unknown-point error "
+                  f"{pr['error_unknown_px']:.2f} px"
+                  + (f", synthesis PSNR {pr['synthesis_psnr_known_only']:.2f} dB"
+                     if pr["synthesis_psnr_known_only"] is not None else ""))
     return 0

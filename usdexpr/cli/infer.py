@@ -10,6 +10,12 @@ is mapped by it. The 2D similarity
 between the known points and the subject's neutral is removed first (sec. 12)
 and put back after, so head motion does not leak into the expression. The
 output has every point; the known ones exactly as given.
+
+--inference prior uses the subject's shape prior instead (one PCA of all
+points over the training expressions with its variances; the MAP estimate
+given the known points). Not the paper's method: from 17 points it halves the
+hierarchical propagation's excess error on the sample, but a point's change
+moves every point it correlates with (no hierarchy, no locality).
 """
 
 import json
@@ -19,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import tolerances
-from ..core.propagation import infer_points
+from ..core.propagation import INFERENCE, infer_points
 from ..errors import InputError, PointsFormatError
 from ..io.points import read_points, write_points
 
@@ -30,6 +36,7 @@ EXAMPLES = (
     "usdexpr infer subject/subject.usda tracked.json --known track17 --out full.json",
     "usdexpr infer subject/subject.usda frame.pts --known 17,19,21,22,24,26,36,39,42,45 --out full.json "
     "--iterations 100 --tolerance 1e-4",
+    "usdexpr infer subject/subject.usda tracked.json --known track17 --inference prior --out full.json",
 )
 
 
@@ -45,6 +52,7 @@ def add_arguments(parser):
     parser.add_argument("--tolerance", type=float, default=tolerances.PROPAGATION_TOL, metavar="T",
                         help="stop when the known points' mean progress per iteration is below T px "
                              "(default %(default)s)")
+    add_inference_argument(parser)
 
 
 def _file_indices(path):
@@ -139,8 +147,16 @@ def read_known_points(path, layout, known=None):
     return idx, pts
 
 
+def add_inference_argument(parser):
+    """``--inference {hierarchical,prior}`` for the commands that complete partial points."""
+    parser.add_argument("--inference", choices=INFERENCE, default="hierarchical",
+                        help="how missing points are inferred: the paper's hierarchical PCA propagation, or the "
+                             "subject's shape prior (MAP estimate over all points; lower error from few points, "
+                             "not local; default %(default)s)")
+
+
 def complete_subject_points(subject, idx, pts, iterations=tolerances.PROPAGATION_MAX_ITER,
-                            tolerance=tolerances.PROPAGATION_TOL, source="points"):
+                            tolerance=tolerances.PROPAGATION_TOL, source="points", inference="hierarchical"):
     """All layout points of ``subject`` from known ``(idx, pts)``; unchanged when all are known.
 
     Returns ``(full (n, 2) float64, result or None)``.
@@ -156,8 +172,11 @@ def complete_subject_points(subject, idx, pts, iterations=tolerances.PROPAGATION
     if not subject.bases:
         raise InputError(f"{source}: only {len(idx)} of {n} points are given and the subject has no PCA bases "
                          f"to infer the rest; build it with --training")
+    if inference == "prior" and subject.prior is None:
+        raise InputError(f"{source}: --inference prior needs the subject's shape prior, which subjects built before "
+                         "it existed lack; rebuild the subject with usdexpr build")
     full, res, _ = infer_points(idx, pts, subject.layout, subject.bases, subject.training_neutral,
-                                max_iter=iterations, tol=tolerance)
+                                max_iter=iterations, tol=tolerance, inference=inference, prior=subject.prior)
     return full, res
 
 
@@ -172,10 +191,14 @@ def main(args):
     subject = read_subject(args.subject, load_textures=False)
     known = subset_indices(subject.layout, args.known) if args.known else None
     idx, pts = read_known_points(args.points, subject.layout, known)
-    full, res = complete_subject_points(subject, idx, pts, args.iterations, args.tolerance, source=args.points)
+    full, res = complete_subject_points(subject, idx, pts, args.iterations, args.tolerance, source=args.points,
+                                        inference=args.inference)
     write_points(args.out, full, layout=subject.layout.name)
     if res is None:
         print(f"all {subject.layout.n} points given; wrote {args.out}", file=sys.stderr)
+    elif args.inference == "prior":
+        print(f"inferred {subject.layout.n - len(idx)} points from {len(idx)} with the shape prior "
+              f"({subject.prior.basis.shape[1]} components); wrote {args.out}", file=sys.stderr)
     else:
         print(f"inferred {subject.layout.n - len(idx)} points from {len(idx)} in {res.iterations} iterations "
               f"({'converged' if res.converged else 'iteration limit'}; known-point error "

@@ -47,6 +47,7 @@ def subject_summary(path):
         "triangles": int(len(s.layout.triangles)),
         "feature_sets": len(s.layout.feature_sets),
         "components": {k: int(b.basis.shape[1]) for k, b in s.bases.items()},
+        "shape_prior_components": None if s.prior is None else int(s.prior.basis.shape[1]),
         "subsets": sorted(s.layout.subsets),
         "mask_pixels": {r.name: int((s.mask == i + 1).sum()) for i, r in enumerate(s.layout.regions)},
         "meshes": 0 if not s.meshes else len(s.meshes["points"]),
@@ -76,6 +77,8 @@ def main(args):
             print(f"  layer: {name} ({pieces})")
         comps = info["components"].values()
         print(f"  feature sets: {info['feature_sets']} (PCA {min(comps, default=0)}-{max(comps, default=0)} components)")
+        if info["shape_prior_components"] is not None:
+            print(f"  shape prior: {info['shape_prior_components']} components (usdexpr infer --inference prior)")
         print(f"  subsets: {', '.join(info['subsets'])}")
         print(f"  meshes: {info['meshes']}  camera: {'yes' if info['camera'] else 'no'}")
         return 0

@@ -54,6 +54,9 @@ def add_arguments(p):
                         "(default %(default)s)")
     p.add_argument("--camera", default=None, metavar="FILE.json",
                    help="performer camera intrinsics (camera.json); default: the subject's camera")
+    from .infer import add_inference_argument
+
+    add_inference_argument(p)
 
 
 def main(args):
@@ -80,7 +83,7 @@ def main(args):
         hook = _pose_hook(args, subject, track)
     r = map_shot(subject, track, args.out, frames=frames, smooth=args.smooth, texture_dir=args.textures,
                  subject_path=args.subject, driver_path=args.driver, progress=progress, method=args.method,
-                 repair=not args.no_unfold, frame_hook=hook)
+                 repair=not args.no_unfold, frame_hook=hook, inference=args.inference)
     print(f"{r['path']}: {r['frames']} frames ({r['first']}-{r['last']}) in {r['seconds']:.1f} s; "
           f"face scale {r['scale']:.3f}, rotation {r['rotation_deg']:.1f} deg; "
           f"{'propagated from ' + str(len(track.indices)) + ' points' if r['propagated'] else 'all points tracked'}; "

@@ -49,6 +49,9 @@ def add_arguments(parser):
     parser.add_argument("--teeth-from", choices=("all", "teeth"), default="all",
                         help="examples of the mouth interior: teeth examples only (the paper's sec. 8) or all "
                              "(teeth and face examples; default %(default)s)")
+    from .infer import add_inference_argument
+
+    add_inference_argument(parser)
 
 
 def main(args):
@@ -60,7 +63,7 @@ def main(args):
     if raw.shape[1] == 3:
         return _synth_mesh(args, subject, raw)
     idx, pts = read_known_points(args.points, subject.layout)
-    full, res = complete_subject_points(subject, idx, pts, source=args.points)
+    full, res = complete_subject_points(subject, idx, pts, source=args.points, inference=args.inference)
     syn = Synthesizer(subject, teeth_from=args.teeth_from)
     out = syn.synthesize(full, method=args.method)
     write_image(args.out, out.image)
@@ -73,6 +76,7 @@ def main(args):
             "weights": {k: [round(float(v), 9) for v in w] for k, w in out.weights.items()},
             "similarity": [float(v) for v in out.similarity],
             "propagated": res is not None,
+            "inference": args.inference if res is not None else None,
             "known": int(len(idx)),
         }
         write_text(args.weights_out, json.dumps(payload, indent=2) + "\n")

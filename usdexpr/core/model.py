@@ -262,6 +262,11 @@ class Subject:
         Per feature set.
     training_neutral : (n, 2) float64
         The neutral points the bases' displacements are measured from.
+    prior : FeatureBasis or None
+        One PCA of all points' displacements over the training expressions,
+        with its variances: the shape prior of ``usdexpr infer --method prior``
+        (:func:`usdexpr.core.propagation.prior_fit`). None for subjects built
+        before it existed.
     meshes : dict or None
         For 3D subjects: ``{"points": {example name: (V, 3)}, "face_vertex_counts": ...,
         "face_vertex_indices": ..., "vertex_region": (V,) ...}``.
@@ -288,6 +293,7 @@ class Subject:
     meshes: dict = None
     camera: dict = None
     source_bits: int = 8
+    prior: FeatureBasis = None
 
     def face_examples(self):
         return [e for e in self.examples if e.role == "face"]

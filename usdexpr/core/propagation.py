@@ -24,6 +24,14 @@ replaces the displacements of F's points by it.
 :func:`infer_points` wraps it for absolute points: remove the 2D similarity
 between the known points and the neutral (sec. 12), propagate, put the
 similarity back.
+
+Beyond the paper, :func:`prior_fit` (``inference='prior'``) infers the same
+points as the MAP estimate under a Gaussian prior over all points (one PCA
+of the training displacements with its variances, ``subject.prior``). On the
+default sample it roughly halves the hierarchical propagation's excess error
+(tools/measure_prior.py, tolerances.PRIOR_NOISE_PX2), at the price of the
+hierarchy's locality: a dragged point moves every point it correlates with,
+which is why the editor keeps the hierarchical propagation.
 """
 
 from dataclasses import dataclass, field
@@ -35,8 +43,8 @@ from ..errors import SolverError
 from .mapping import stable_rows
 from .similarity import apply_similarity, invert_similarity, similarity
 
-__all__ = ["PropagationResult", "MotionPropagation", "propagate", "infer_points", "global_pca_fit",
-           "similarity_to_neutral"]
+__all__ = ["PropagationResult", "MotionPropagation", "propagate", "infer_points", "global_pca_fit", "prior_fit",
+           "similarity_to_neutral", "INFERENCE"]
 
 
 @dataclass
@@ -246,8 +254,12 @@ def similarity_to_neutral(known_idx, known_points, neutral, stable):
     return similarity(neutral[T[sel]], np.asarray(known_points, dtype=np.float64)[sel])
 
 
+#: How missing points are inferred: the paper's hierarchical PCA propagation, or the shape prior's MAP estimate.
+INFERENCE = ("hierarchical", "prior")
+
+
 def infer_points(known_idx, known_points, layout, bases, neutral, max_iter=tolerances.PROPAGATION_MAX_ITER,
-                 tol=tolerances.PROPAGATION_TOL, record=False):
+                 tol=tolerances.PROPAGATION_TOL, record=False, inference="hierarchical", prior=None):
     """All layout points from a known subset of absolute points.
 
     Parameters
@@ -259,13 +271,17 @@ def infer_points(known_idx, known_points, layout, bases, neutral, max_iter=toler
     bases : dict str -> FeatureBasis
     neutral : (n, 2) float64
         The neutral the bases' displacements are measured from (``subject.training_neutral``).
+    inference : {'hierarchical', 'prior'}
+        The paper's propagation (sec. 10.1), or :func:`prior_fit` with ``prior``.
+    prior : FeatureBasis or None
+        The subject's shape prior (``subject.prior``), for ``inference='prior'``.
 
     Returns
     -------
     points : (n, 2) float64
         Known points exactly as given; the rest inferred.
     result : PropagationResult
-        In the neutral's (similarity-removed) frame.
+        In the neutral's (similarity-removed) frame (for the prior: no iterations, ``start`` "prior").
     sim : (a, b, tx, ty)
         Neutral frame -> input frame.
     """
@@ -274,7 +290,16 @@ def infer_points(known_idx, known_points, layout, bases, neutral, max_iter=toler
     neutral = np.asarray(neutral, dtype=np.float64)
     sim = similarity_to_neutral(T, kp, neutral, layout.stable)
     local = apply_similarity(invert_similarity(sim), kp)
-    res = propagate(T, local - neutral[T], layout, bases, max_iter, tol, keep_known=True, record=record)
+    if inference == "prior":
+        if prior is None:
+            raise SolverError("inference 'prior' needs the subject's shape prior; rebuild the subject with usdexpr build")
+        disp = prior_fit(T, local - neutral[T], prior)
+        disp[T] = local - neutral[T]
+        res = PropagationResult(disp=disp, iterations=0, history_known_err=[0.0], converged=True, start="prior")
+    elif inference == "hierarchical":
+        res = propagate(T, local - neutral[T], layout, bases, max_iter, tol, keep_known=True, record=record)
+    else:
+        raise SolverError(f"unknown inference {inference!r}; valid: {', '.join(INFERENCE)}")
     pts = apply_similarity(sim, neutral + res.disp)
     pts[T] = kp
     return pts, res, sim
@@ -311,3 +336,51 @@ def global_pca_fit(known_idx, known_disp, basis, points):
     target = np.asarray(known_disp, dtype=np.float64)[rows].reshape(-1) - mean[sel]
     c = np.linalg.lstsq(B[sel], target, rcond=None)[0]
     return (mean + B @ c).reshape(-1, 2)
+
+
+def prior_fit(known_idx, known_disp, prior, noise=tolerances.PRIOR_NOISE_PX2):
+    """All points' displacements under a Gaussian shape prior: the MAP (best linear) estimate. Not the paper's.
+
+    The training displacements of every layout point, as one PCA basis with
+    its variances (``subject.prior``), are a Gaussian prior on the shape;
+    the known points are observations of it with isotropic noise of variance
+    ``noise`` (px^2). The posterior mean is
+
+        d = mean + B z,   z = (B_T^T B_T / noise + diag(1 / var))^-1 B_T^T (dv - mean_T) / noise
+
+    with ``B_T`` the basis rows of the known points. Where the hierarchical
+    propagation fits each set's subspace to the known points alone, this
+    weighs every direction by how much the training data moves along it,
+    so few known points do not extrapolate a direction they barely see.
+
+    Parameters
+    ----------
+    known_idx : (k,) int
+    known_disp : (k, 2) float64
+        Known displacements from the neutral, similarity removed.
+    prior : FeatureBasis
+        Over all n layout points (mean (2n,), basis (2n, c), variance (c,)).
+    noise : float
+        Observation noise variance, px^2 (> 0).
+
+    Returns
+    -------
+    (n, 2) float64
+    """
+    T = np.asarray(known_idx, dtype=np.int64)
+    dv = np.asarray(known_disp, dtype=np.float64)
+    B = np.asarray(prior.basis, dtype=np.float64)
+    mean = np.asarray(prior.mean, dtype=np.float64)
+    var = np.asarray(prior.variance, dtype=np.float64)
+    n = len(mean) // 2
+    if dv.shape != (len(T), 2) or (len(T) and (T.min() < 0 or T.max() >= n)):
+        raise SolverError(f"prior fit: known displacements must be (k, 2) for k = {len(T)} indices in 0..{n - 1}, "
+                          f"got {dv.shape}")
+    if not noise > 0 or B.shape != (2 * n, len(var)) or not np.all(var > 0):
+        raise SolverError(f"prior fit: needs noise > 0 (got {noise}) and a basis (2n, c) with c positive "
+                          f"variances (got {B.shape}, {len(var)} variances)")
+    sel = np.stack([2 * T, 2 * T + 1], axis=1).reshape(-1)
+    Bt = B[sel]
+    lhs = Bt.T @ Bt / noise + np.diag(1.0 / var)
+    z = np.linalg.solve(lhs, Bt.T @ (dv.reshape(-1) - mean[sel]) / noise)
+    return (mean + B @ z).reshape(-1, 2)

@@ -706,7 +706,7 @@ def check_compatible(subject, track):
 
 def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, subject_path=None,
              driver_path=None, progress=None, frame_hook=None, method="usdexpr", max_iter=None, tol=None,
-             repair=True):
+             repair=True, inference="hierarchical"):
     """Map a driver onto a subject and write the shot stage (or one chunk of it).
 
     Per frame: motion compensation and expression mapping
@@ -739,6 +739,9 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
         Synthesis method (baselines for comparisons).
     repair : bool
         Repair folded triangles of the mapped geometry (:func:`usdexpr.core.mapping.unfold`).
+    inference : {'hierarchical', 'prior'}
+        How a tracked subset is completed: the paper's propagation, or the
+        subject's shape prior (:func:`usdexpr.core.propagation.prior_fit`).
 
     Returns
     -------
@@ -768,7 +771,13 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
     A = similarity(np.asarray(track.neutral_points)[res.rows, :2], neutral[track.indices[res.rows]])
     A_inv = invert_similarity(A)
     full_set = len(track.indices) == lay.n and np.array_equal(np.sort(track.indices), np.arange(lay.n))
-    if not full_set:
+    if not full_set and inference == "prior":
+        from ..core.propagation import prior_fit
+
+        if subject.prior is None:
+            raise InputError("--inference prior needs the subject's shape prior, which subjects built before it "
+                             "existed lack; rebuild the subject with usdexpr build")
+    elif not full_set:
         from ..core.propagation import MotionPropagation
 
         propagator = MotionPropagation(lay, subject.bases)
@@ -790,6 +799,9 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
     for f in it:
         pts = neutral.copy()
         if full_set:
+            pts[track.indices] = res.points[f]
+        elif inference == "prior":
+            pts = neutral + prior_fit(track.indices, res.displacements[f], subject.prior)
             pts[track.indices] = res.points[f]
         else:
             pr = propagator.run(track.indices, res.displacements[f], **kw)

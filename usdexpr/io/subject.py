@@ -24,7 +24,9 @@ expressions for PCA, ``meshes/`` optional 3D examples and ``camera.json``.
 4. rasterises the subregion mask and the boundary weight map on the standard;
 5. fits the PCA bases of the 21 feature sets from the training points plus the
    examples' points, as displacements from the neutral after removing each
-   shape's 2D similarity to it (sec. 12), like the runtime does.
+   shape's 2D similarity to it (sec. 12), like the runtime does, and one PCA
+   of all points' displacements with its variances (the shape prior of
+   ``usdexpr infer --method prior``, beyond the paper).
 
 :func:`write_subject` writes the component asset: ``subject.usda`` with
 defaultPrim ``/Subject`` (kind component, upAxis Y, metersPerUnit 0.01), and
@@ -47,7 +49,8 @@ import numpy as np
 from ..core import regions as _regions
 from ..core.layers import layer_texture
 from ..core.model import Example, FeatureBasis, Layout, Subject
-from ..core.pca import fit_bases
+from .. import tolerances
+from ..core.pca import fit_basis, fit_bases
 from ..errors import GeometryError, ImageReadError, InputError, LayoutError, PointsFormatError, StageError
 from .images import IMAGE_EXTENSIONS, image_bits, image_size, read_image, write_image
 from .layouts import complete_points, load_layout
@@ -382,7 +385,9 @@ def build_subject(examples_dir, layout, teeth_dir=None, training_dir=None, neutr
                 pts = pts * (np.array(size, float) / np.array(size_ref[0][0], float))
             shapes.append(pts)
     tn = neutral_item["points"]
-    bases = fit_bases(layout, aligned_displacements(layout, tn, shapes))
+    disp = aligned_displacements(layout, tn, shapes)
+    bases = fit_bases(layout, disp)
+    prior = fit_basis(disp, n_components=tolerances.PRIOR_COMPONENTS)
     meshes = camera = None
     if meshes_dir:
         meshes = _read_meshes(meshes_dir, layout, [it["name"] for it in items])
@@ -396,7 +401,18 @@ def build_subject(examples_dir, layout, teeth_dir=None, training_dir=None, neutr
     bits = max(it["bits"] for it in items)
     return Subject(layout=layout, size=size, standard=std, neutral=neutral, neutral_image=neutral_item["image"],
                    examples=examples, mask=mask, blend_weight=r, blend_a=a, blend_b=b, bases=bases,
-                   training_neutral=tn.copy(), meshes=meshes, camera=camera, source_bits=bits)
+                   training_neutral=tn.copy(), meshes=meshes, camera=camera, source_bits=bits, prior=prior)
+
+
+def _read_prior(root):
+    """The subject's shape prior (FeatureBasis) or None."""
+    p = root.GetChild("ShapePrior")
+    if not p or _get(p, "expr:mean") is None:
+        return None
+    mean = np.asarray(_get(p, "expr:mean"), np.float64)
+    c = int(_get(p, "expr:components", 0))
+    return FeatureBasis(mean=mean, basis=np.asarray(_get(p, "expr:basis", []), np.float64).reshape(len(mean), c),
+                        variance=np.asarray(_get(p, "expr:variance", []), np.float64))
 
 
 # ------------------------------------------------------------------ USD writing
@@ -567,6 +583,13 @@ def _write_subject(subject, path, write_image, created):
             _set(p, "expr:basis", _vt("double", b.basis))
             _set(p, "expr:components", int(b.basis.shape[1]))
             _set(p, "expr:variance", _vt("double", b.variance))
+    if subject.prior is not None:
+        p = stage.DefinePrim("/Subject/ShapePrior", "Scope")
+        p.ApplyAPI("ExprShapePriorAPI")
+        _set(p, "expr:mean", _vt("double", subject.prior.mean))
+        _set(p, "expr:basis", _vt("double", subject.prior.basis))
+        _set(p, "expr:components", int(subject.prior.basis.shape[1]))
+        _set(p, "expr:variance", _vt("double", subject.prior.variance))
     ex_root = stage.DefinePrim("/Subject/Examples", "Scope")
     for e, pname in zip(subject.examples, names):
         p = stage.DefinePrim(ex_root.GetPath().AppendChild(pname), "Scope")
@@ -818,4 +841,4 @@ def read_subject(path, load_textures=True):
                    examples=examples, mask=mask, blend_weight=r, blend_a=ab[:, :, 0], blend_b=ab[:, :, 1],
                    bases=bases, training_neutral=np.asarray(_get(root, "expr:trainingNeutral", []),
                                                             np.float64).reshape(-1, 2),
-                   meshes=meshes, camera=camera, source_bits=bits)
+                   meshes=meshes, camera=camera, source_bits=bits, prior=_read_prior(root))

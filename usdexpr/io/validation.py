@@ -298,6 +298,26 @@ def check_bases(stage, out):
                       path)
         if (var < 0).any() or (np.diff(var) > 1e-9 * max(var.max(), 1.0)).any():
             out.warn(f"feature set {p.GetName()}: variances are not non-negative and descending", path)
+    prior = root.GetChild("ShapePrior")
+    if prior:
+        path = str(prior.GetPath())
+        n = len(_layout_names(root))
+        mean = np.asarray(prior.GetAttribute("expr:mean").Get() or [], np.float64)
+        c = int(prior.GetAttribute("expr:components").Get() or 0)
+        basis = np.asarray(prior.GetAttribute("expr:basis").Get() or [], np.float64)
+        var = np.asarray(prior.GetAttribute("expr:variance").Get() or [], np.float64)
+        if len(mean) != 2 * n or basis.size != 2 * n * c or len(var) != c:
+            out.error(f"shape prior: mean {len(mean)}, basis {basis.size}, variance {len(var)} values; expected "
+                      f"{2 * n}, {2 * n}x{c}, {c} for {n} points and {c} components", path)
+        elif c and (not np.all(var > 0) or
+                    float(np.abs(basis.reshape(2 * n, c).T @ basis.reshape(2 * n, c) - np.eye(c)).max())
+                    > BASIS_ORTHO_TOL):
+            out.error("shape prior: variances must be positive and the basis columns orthonormal", path)
+
+
+def _layout_names(root):
+    lay = root.GetChild("Layout")
+    return (lay.GetAttribute("expr:pointNames").Get() or []) if lay else []
 
 
 def check_asset_paths(stage, out):
