@@ -58,7 +58,7 @@ def hull_sq_distances(examples, queries):
     return ((C @ E - X) ** 2).sum(axis=1)
 
 
-def select_examples(displacements, regions, k, start=0, queries=None):
+def select_examples(displacements, regions, k, start=0, queries=None, candidates=None):
     """Greedy region-cover selection of ``k`` examples (see the module docstring).
 
     Parameters
@@ -70,10 +70,14 @@ def select_examples(displacements, regions, k, start=0, queries=None):
         The face subregions' point indices (``Region.points``).
     k : int
         How many to select, ``start`` included.
-    start : int
-        The first example (the neutral).
+    start : int or sequence of int
+        The first example (the neutral), or the examples already chosen (the
+        face examples, when choosing the teeth examples that share the teeth
+        region's hull with them).
     queries : (q,) int or None
         The expressions the hulls must cover (default: all N).
+    candidates : (c,) int or None
+        The expressions that may be picked (default: all N).
 
     Returns
     -------
@@ -82,13 +86,16 @@ def select_examples(displacements, regions, k, start=0, queries=None):
     """
     D = np.asarray(displacements, dtype=np.float64)
     N = len(D)
-    if not 1 <= k <= N:
-        raise ValueError(f"cannot select {k} examples from {N} candidates")
+    sel = [int(i) for i in np.atleast_1d(np.asarray(start, dtype=np.int64))]
+    allowed = np.zeros(N, bool)
+    allowed[np.arange(N) if candidates is None else np.asarray(candidates, dtype=np.int64)] = True
+    allowed[sel] = False
+    if not len(sel) <= k <= len(sel) + int(allowed.sum()):
+        raise ValueError(f"cannot select {k} examples from {len(sel)} chosen and {int(allowed.sum())} candidates")
     q = np.arange(N) if queries is None else np.asarray(queries, dtype=np.int64)
     feats = [D[:, np.asarray(p, dtype=np.int64)].reshape(N, -1) for p in regions]
-    scales = [max(float(((f[q] - f[start]) ** 2).sum()), 1e-300) for f in feats]
-    sel = [int(start)]
-    proj = [np.repeat(f[start][None], len(q), axis=0) for f in feats]    # nearest hull point of each query
+    scales = [max(float(((f[q] - f[sel[0]]) ** 2).sum()), 1e-300) for f in feats]
+    proj = [_project(f[sel], f[q]) for f in feats]                   # nearest hull point of each query
     while len(sel) < k:
         gain = np.zeros(N)
         for f, s, p in zip(feats, scales, proj):
@@ -98,15 +105,20 @@ def select_examples(displacements, regions, k, start=0, queries=None):
             uu = np.einsum("nqd,nqd->nq", u, u)
             t = np.clip(vu / np.maximum(uu, 1e-300), 0.0, 1.0)
             gain += (2.0 * t * vu - t * t * uu).sum(axis=1) / s
-        gain[sel] = -np.inf
+        gain[~allowed] = -np.inf
         c = int(np.argmax(gain))
         sel.append(c)
-        for r, f in enumerate(feats):
-            E = f[sel]
-            if len(sel) == 2:
-                u = E[1] - E[0]
-                t = np.clip((f[q] - E[0]) @ u / max(float(u @ u), 1e-300), 0.0, 1.0)
-                proj[r] = E[0] + t[:, None] * u
-            else:
-                proj[r] = ConvexProjector(E).weights_many(f[q]) @ E
+        allowed[c] = False
+        proj = [_project(f[sel], f[q]) for f in feats]
     return sel
+
+
+def _project(E, X):
+    """Nearest points of conv(rows of E) to the rows of X."""
+    if len(E) == 1:
+        return np.repeat(E[:1], len(X), axis=0)
+    if len(E) == 2:
+        u = E[1] - E[0]
+        t = np.clip((X - E[0]) @ u / max(float(u @ u), 1e-300), 0.0, 1.0)
+        return E[0] + t[:, None] * u
+    return ConvexProjector(E).weights_many(X) @ E

@@ -2,10 +2,10 @@
 
 A few dozen designed combinations (``X`` stands for both ``_L`` and ``_R``)
 are mixed: a main combination at a random intensity, optionally a second one
-weaker, a mirrored or asymmetric variant, small jitter and gaze. The face
-examples are chosen by region cover (:mod:`usdexpr.core.selection`), the
-teeth examples by farthest-point sampling (:func:`farthest_points`) in the
-space of the layout's 3D point displacements.
+weaker, a mirrored or asymmetric variant, small jitter and gaze. The sample's
+examples are chosen by region cover (:mod:`usdexpr.core.selection`);
+:func:`farthest_points` is the whole-face selection it replaced, kept as the
+baseline it is measured against.
 """
 
 from dataclasses import dataclass

@@ -21,7 +21,7 @@ from ..io.images import write_image
 from ..io.layouts import load_layout
 from ..io.points import write_points, write_sequence
 from . import mesh, textures
-from .expressions import Expression, farthest_points, random_expression, recombined_expression
+from .expressions import Expression, random_expression, recombined_expression
 from .model import load_model
 from .pngio import write_png
 from .performer import PIVOT, animate, head_matrix
@@ -37,8 +37,6 @@ TRACK40 = list(range(17, 27)) + list(range(36, 48)) + [30, 31, 33, 35, 48, 50, 5
 IDENTITY_SIGMA = 0.9
 #: Inner-lip gap (cm) above which an expression counts as open-mouthed (teeth visible).
 OPEN_MOUTH_CM = 0.9
-#: Points compared by the teeth examples' farthest-point selection: the face points (not the teeth/tongue ones).
-FACE_POINTS = 119
 
 
 @dataclass
@@ -138,8 +136,9 @@ def _select(model, cfg, vids, rng, training_rng):
     The held-out and novel expressions are drawn first, at random, so they do
     not depend on how the examples are chosen; the examples are then chosen
     from the rest by region cover (:func:`usdexpr.core.selection.select_examples`,
-    the paper's sec. 14 criterion per subregion), the teeth examples by
-    farthest points among the remaining open-mouth expressions. The training
+    the paper's sec. 14 criterion per subregion), the teeth examples among
+    the remaining open-mouth expressions by the cover of the teeth region,
+    whose hull they share with the face examples. The training
     expressions come from a stream of their own (``training_rng``), so that
     ``--training N`` adds or removes training data without changing any
     example or held-out expression. Expression weights are continuous, so a
@@ -159,23 +158,25 @@ def _select(model, cfg, vids, rng, training_rng):
                          f"{len(pool)}; valid: fewer novel or held-out expressions")
     novel = [recombined_expression(pool[a], pool[b], names) for a, b in pairs]
     avail = np.sort(order[cfg.heldout + 2 * cfg.novel:])
-    regions = [r.points for r in load_layout("ict134").regions if not r.teeth]
+    layout = load_layout("ict134")
     cand = np.concatenate([np.zeros((1,) + disp.shape[1:]), disp[avail]])   # row 0: the neutral
-    ex = avail[np.asarray(select_examples(cand, regions, cfg.examples, 0)[1:], dtype=np.int64) - 1]
-    # Teeth: farthest points among the open mouths, each point's motion in units of its typical motion.
-    face = disp[:, :FACE_POINTS]
-    rms = np.sqrt((face ** 2).sum(axis=2).mean(axis=0))
-    feats = (face / np.maximum(rms, 0.05)[None, :, None]).reshape(len(pool), -1)
+    face_regions = [r.points for r in layout.regions if not r.teeth]
+    picks = select_examples(cand, face_regions, cfg.examples, 0)
+    ex = avail[np.asarray(picks[1:], dtype=np.int64) - 1]
+    # Teeth: open mouths that best cover the teeth region's hull, which they share with the face examples
+    # (the mouth interior is composited from both).
     gap = np.linalg.norm((model.neutral[vids[62]] + disp[:, 62]) - (model.neutral[vids[66]] + disp[:, 66]), axis=1)
-    used = set(ex.tolist())
-    open_ids = np.array([i for i in avail[gap[avail] > OPEN_MOUTH_CM] if i not in used], dtype=np.int64)
+    is_open = np.concatenate([[False], gap[avail] > OPEN_MOUTH_CM])
+    is_open[picks] = False
     teeth = []
     if cfg.teeth:
-        if len(open_ids) < cfg.teeth:
-            raise InputError(f"--teeth {cfg.teeth}: only {len(open_ids)} open-mouth expressions in the pool of "
+        if is_open.sum() < cfg.teeth:
+            raise InputError(f"--teeth {cfg.teeth}: only {int(is_open.sum())} open-mouth expressions in the pool of "
                              f"{len(pool)}; valid: fewer teeth examples")
-        start = int(np.argmax(gap[open_ids]))
-        teeth = open_ids[farthest_points(feats[open_ids], cfg.teeth, start)].tolist()
+        teeth_regions = [r.points for r in layout.regions if r.teeth]
+        more = select_examples(cand, teeth_regions, len(picks) + cfg.teeth, picks,
+                               candidates=np.flatnonzero(is_open))[len(picks):]
+        teeth = avail[np.asarray(more, dtype=np.int64) - 1].tolist()
     taken = {np.asarray(w).tobytes() for w in [pool[j].weights for j in [*ex, *teeth, *heldout]] +
              [e.weights for e in novel]}
     training = []
