@@ -21,8 +21,11 @@ grown hulls (:class:`~usdexpr.core.qp.ConvexProjector`).
 
 Farthest-point selection (:func:`usdexpr.sample.expressions.farthest_points`)
 picks the extremes of the whole-face motion and covers the regions that move
-most, mouth and jaw; on the default sample the region-cover selection raises
-usdexpr's held-out face PSNR from 31.24 to 31.62 dB.
+most, mouth and jaw. On the default sample's 30 held-out expressions (40
+training expressions) region cover raised usdexpr's face PSNR from 31.24 to
+31.62 dB and its lead over the global convex combination from 0.80 to 1.62
+dB; choosing the teeth examples by the teeth region's cover, starting from
+the face examples, raised the teeth region from 15.1 to 19.0 dB.
 """
 
 import numpy as np
