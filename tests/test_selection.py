@@ -69,17 +69,25 @@ def test_select_examples_cli_splits_a_capture(small_sample, tmp_path, capsys):
 
     cap = _capture(small_sample, tmp_path)
     names = sorted(p.stem for p in cap.glob("*.json"))
-    assert main(["select-examples", str(cap), "--count", "6", "--json", "--out", str(tmp_path / "s")]) == 0
+    assert main(["select-examples", str(cap), "--count", "6", "--teeth", "2", "--json", "--out",
+                 str(tmp_path / "s")]) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["layout"] == "ict134" and res["examples"][0] == "neutral" and len(res["examples"]) == 6
-    assert sorted(res["examples"] + res["heldout"]) == names
+    assert len(res["teeth"]) == 2 and not set(res["teeth"]) & set(res["examples"])
+    assert sorted(res["examples"] + res["teeth"] + res["heldout"]) == names
     assert all(a >= b for a, b in zip(res["uncovered"], res["uncovered"][1:])) and res["uncovered"][0] == 1.0
-    for folder, chosen in (("examples", res["examples"]), ("heldout", res["heldout"])):
+    for folder in ("examples", "teeth", "heldout"):
         got = sorted(p.name for p in (tmp_path / "s" / folder).iterdir())
-        assert got == sorted([f"{n}.json" for n in chosen] + [f"{n}.png" for n in chosen])
+        assert got == sorted([f"{n}.json" for n in res[folder]] + [f"{n}.png" for n in res[folder]])
     assert (tmp_path / "s" / "examples" / "neutral.png").read_bytes() == (cap / "neutral.png").read_bytes()
+    # the teeth examples have open mouths: the inner lips apart by more than the neutral's
+    from usdexpr.io.points import read_points
+
+    gap = [np.linalg.norm(np.subtract(*read_points(cap / f"{n}.json")[0][[62, 66], :2])) for n in res["teeth"]]
+    assert min(gap) > 2 * np.linalg.norm(np.subtract(*read_points(cap / "neutral.json")[0][[62, 66], :2]))
     # the split builds: the chosen examples are a subject
-    assert main(["build", str(tmp_path / "s" / "examples"), "--out", str(tmp_path / "subj.usda")]) == 0
+    assert main(["build", str(tmp_path / "s" / "examples"), "--teeth", str(tmp_path / "s" / "teeth"),
+                 "--out", str(tmp_path / "subj.usda")]) == 0
 
 
 def test_select_examples_cli_errors(small_sample, tmp_path, capsys):
@@ -91,6 +99,8 @@ def test_select_examples_cli_errors(small_sample, tmp_path, capsys):
     n = len(list(cap.glob("*.json")))
     assert main(["select-examples", str(cap), "--count", str(n + 1)]) == 1
     assert f"valid: 2..{n}" in capsys.readouterr().err
+    assert main(["select-examples", str(cap), "--count", "3", "--teeth", str(n)]) == 1
+    assert "open-mouth expressions besides the chosen examples" in capsys.readouterr().err
     (tmp_path / "taken").mkdir()
     assert main(["select-examples", str(cap), "--count", "3", "--out", str(tmp_path / "taken")]) == 1
     assert "already exists" in capsys.readouterr().err

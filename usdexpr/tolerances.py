@@ -122,3 +122,10 @@ LAYER_VISIBILITY_FLOOR = 0.05
 #: photographed at half the subject's size gives 0.25); points all put in one
 #: place (unannotated teeth) give 0, and the layer cannot be placed.
 LAYER_MIN_AREA_SCALE = 0.05
+
+#: ``usdexpr select-examples --teeth``: a captured expression counts as open-mouthed (teeth
+#: examples are chosen among those) when its mouth opening (the teeth region's polygon) covers
+#: more than this fraction of the face outline's area. On the default sample the open mouths
+#: (inner lips 0.9 cm apart or more) are at 1.0-5.9%, the closed and barely parted ones at
+#: 0.0-0.8%.
+OPEN_MOUTH_AREA_FRACTION = 0.01

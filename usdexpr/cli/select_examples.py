@@ -10,9 +10,13 @@ chosen examples (:mod:`usdexpr.core.selection`), after removing the head
 motion (the 2D similarity of the layout's stable points to the neutral).
 
 Prints the chosen names in pick order, the neutral first, and how much of the
-capture's motion is left uncovered after each pick. --out DIR copies the chosen
-expressions to DIR/examples and the others to DIR/heldout, ready for
-``usdexpr build DIR/examples`` and ``usdexpr eval SUBJECT DIR/heldout``.
+capture's motion is left uncovered after each pick. --teeth K also chooses K
+teeth examples (sec. 8) among the open mouths (an opening over
+``tolerances.OPEN_MOUTH_AREA_FRACTION`` of the face): those that best cover the
+teeth region, whose hull they share with the chosen examples. --out DIR copies
+the chosen expressions to DIR/examples (and DIR/teeth) and the others to
+DIR/heldout, ready for ``usdexpr build DIR/examples --teeth DIR/teeth`` and
+``usdexpr eval SUBJECT DIR/heldout``.
 """
 
 import json
@@ -31,6 +35,7 @@ ORDER = 15
 EXAMPLES = (
     "usdexpr select-examples capture/ --layout ict134 --count 15",
     "usdexpr select-examples capture/ --layout ict134 --count 12 --neutral rest --out session/",
+    "usdexpr select-examples capture/ --layout ict134 --count 15 --teeth 5 --out session/",
 )
 
 
@@ -41,6 +46,8 @@ def add_arguments(parser):
     parser.add_argument("--count", type=int, default=15, metavar="K",
                         help="examples to choose, the neutral included (default %(default)s; the paper: 10-15)")
     parser.add_argument("--neutral", default="neutral", help="name of the neutral expression (default: neutral)")
+    parser.add_argument("--teeth", type=int, default=0, metavar="K",
+                        help="also choose K teeth examples among the open mouths (default 0)")
     parser.add_argument("--out", default=None, metavar="DIR",
                         help="write DIR/examples (chosen) and DIR/heldout (the rest); DIR must not exist")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -78,29 +85,54 @@ def main(args):
     disp = aligned_displacements(layout, points[k0], points)
     regions = [r.points for r in layout.regions if not r.teeth]
     picks = select_examples(disp, regions, args.count, start=k0)
+    teeth = _teeth_picks(layout, points, disp, picks, args.teeth, capture) if args.teeth else []
     left = [uncovered(disp, regions, picks[: i + 1]) for i in range(len(picks))]
-    rest = [n for i, n in enumerate(names) if i not in set(picks)]
+    rest = [n for i, n in enumerate(names) if i not in set(picks) | set(teeth)]
     if args.out is not None:
-        _write_split(Path(args.out), items, picks)
+        _write_split(Path(args.out), items, picks, teeth)
     if args.json:
-        print(json.dumps({"layout": layout.name, "examples": [names[i] for i in picks], "heldout": rest,
-                          "uncovered": left}, indent=1))
+        print(json.dumps({"layout": layout.name, "examples": [names[i] for i in picks],
+                          "teeth": [names[i] for i in teeth], "heldout": rest, "uncovered": left}, indent=1))
     else:
         for i, u in zip(picks, left):
             print(f"{names[i]}\t{100 * u:.1f}% uncovered")
-        print(f"{len(picks)} examples of {len(names)}; {len(rest)} left as held-out ground truth"
-              + (f"; wrote {args.out}" if args.out else ""), file=sys.stderr)
+        for i in teeth:
+            print(f"{names[i]}\tteeth example")
+        print(f"{len(picks)} examples{f' and {len(teeth)} teeth examples' if teeth else ''} of {len(names)}; "
+              f"{len(rest)} left as held-out ground truth" + (f"; wrote {args.out}" if args.out else ""), file=sys.stderr)
     return 0
 
 
-def _write_split(out, items, picks):
-    """Copy the chosen expressions to out/examples, the others to out/heldout; all or nothing."""
+def _teeth_picks(layout, points, disp, picks, count, capture):
+    """Indices of ``count`` teeth examples: open mouths covering the teeth region with ``picks``."""
+    from .. import tolerances
+    from ..core.regions import polygon_area
+    from ..core.selection import select_examples
+
+    teeth = [r for r in layout.regions if r.teeth]
+    if not teeth:
+        raise InputError(f"--teeth {count}: layout {layout.name!r} has no teeth region")
+    if count < 0:
+        raise InputError(f"--teeth {count}: must be >= 0")
+    opening = np.array([polygon_area(p[teeth[0].polygon]) / max(polygon_area(p[layout.outline]), 1e-12)
+                        for p in points])
+    cand = [i for i in np.flatnonzero(opening > tolerances.OPEN_MOUTH_AREA_FRACTION) if i not in set(picks)]
+    if len(cand) < count:
+        raise InputError(f"--teeth {count}: {capture} has {len(cand)} open-mouth expressions besides the chosen "
+                         f"examples (opening over {100 * tolerances.OPEN_MOUTH_AREA_FRACTION:g}% of the face); "
+                         f"valid: --teeth 0..{len(cand)}")
+    regions = [r.points for r in teeth]
+    return select_examples(disp, regions, len(picks) + count, picks, candidates=cand)[len(picks):]
+
+
+def _write_split(out, items, picks, teeth=()):
+    """Copy the chosen expressions to out/examples (out/teeth), the others to out/heldout; all or nothing."""
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
-        chosen = set(picks)
+        chosen, teeth = set(picks), set(teeth)
         for i, (_, pts, img) in enumerate(items):
-            dst = tmp / ("examples" if i in chosen else "heldout")
+            dst = tmp / ("examples" if i in chosen else "teeth" if i in teeth else "heldout")
             dst.mkdir(exist_ok=True)
             for f in (pts, img):
                 shutil.copy2(f, dst / Path(f).name)
