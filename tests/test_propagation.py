@@ -184,8 +184,28 @@ def test_prior_fit_errors_and_infer_points_dispatch(layout, span):
     _, bases = span
     neutral = layout.reference
     pts, res, _ = infer_points(T, neutral[T] + 1.0, layout, bases, neutral, inference="prior", prior=prior)
-    assert res.start == "prior" and res.iterations == 0 and np.array_equal(pts[T], neutral[T] + 1.0)
+    assert res.start == "prior" and res.iterations >= 1 and np.array_equal(pts[T], neutral[T] + 1.0)
     with pytest.raises(SolverError, match="shape prior"):
         infer_points(T, neutral[T], layout, bases, neutral, inference="prior")
     with pytest.raises(SolverError, match="unknown inference"):
         infer_points(T, neutral[T], layout, bases, neutral, inference="magic")
+
+
+def test_prior_with_the_head_similarity_is_covariant_and_converges(layout, span):
+    """Moving the input by a similarity moves the inferred points by it; the alternation stops by itself."""
+    from usdexpr.core.propagation import prior_pose_fit
+
+    prior, modes = _prior(layout, 7)
+    _, bases = span
+    neutral = layout.reference
+    truth = neutral + np.einsum("k,knd->nd", np.random.default_rng(12).normal(0, 1, len(modes)), modes)
+    T = np.asarray(layout.subsets["track17"])
+    pts, res, sim = infer_points(T, truth[T], layout, bases, neutral, inference="prior", prior=prior, noise=0.3)
+    assert res.converged and 1 < res.iterations < 50
+    move = (1.1 * np.cos(0.2), 1.1 * np.sin(0.2), 30.0, -12.0)
+    moved, _, _ = infer_points(T, apply_similarity(move, truth[T]), layout, bases, neutral, inference="prior",
+                               prior=prior, noise=0.3)
+    np.testing.assert_allclose(moved, apply_similarity(move, pts), atol=1e-6)
+    # one step is the prior fit under the starting similarity (the stable points' one)
+    disp, s1, steps, _ = prior_pose_fit(T, truth[T], neutral, prior, sim, max_iter=1)
+    assert steps == 1 and np.allclose(s1, sim)

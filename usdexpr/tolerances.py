@@ -25,12 +25,15 @@ QP_RIDGE = 1e-12
 #: known points, and 2.09 px after 21.8 iterations at 1e-2 with 40.
 PROPAGATION_TOL = 1e-2
 
-#: Observation noise (px^2) of the shape prior's inference (``usdexpr infer --method prior``):
-#: how far the known points may sit from what the prior expects. Chosen by
-#: cross-validation on the sample's training points alone (150 fitted, 50 held
-#: back; tools/measure_prior.py): unknown-point error with 17 known points
-#: 1.88 / 1.64 / 1.63 / 1.69 / 1.78 px at 0.03 / 0.1 / 0.3 / 1 / 3 px^2
-#: (40 components), against 2.26 px for the hierarchical propagation.
+#: Default observation noise (px^2) of the shape prior's inference (``--inference prior``,
+#: ``--prior-noise``): the variance of the known points' error, i.e. the tracker's. Measured by
+#: cross-validation on the sample's training points alone (150 fitted, 50 held back;
+#: tools/measure_prior.py, 40 components, similarity re-estimated jointly), unknown-point error
+#: with 17 known points at 0.01 / 0.03 / 0.1 / 0.3 / 1 / 3 px^2:
+#: exact points 1.03 / 1.05 / 1.14 / 1.26 / 1.41 / 1.62 px (hierarchical propagation 2.26);
+#: points with 1 px of tracker noise 3.54 / 2.74 / 2.16 / 1.92 / 1.84 / 1.89 px (hierarchical 2.54).
+#: The best value is the tracker's own noise variance, as the model says; 0.3 is within 0.1 px
+#: of the best for both exact and 1-px-noisy points.
 PRIOR_NOISE_PX2 = 0.3
 
 #: Components of the shape prior (one PCA of all layout points over the

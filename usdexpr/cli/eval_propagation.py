@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import tolerances
-from ..core.propagation import MotionPropagation, global_pca_fit, prior_fit, similarity_to_neutral
+from ..core.propagation import MotionPropagation, global_pca_fit, infer_points, similarity_to_neutral
 from ..core.similarity import apply_similarity, invert_similarity
 from ..core.synthesis import Synthesizer
 from ..errors import InputError
@@ -98,8 +98,8 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
         base_global.append(np.linalg.norm(gp[U] - pts[U], axis=1).mean())
         pp = None
         if subject.prior is not None:      # the shape prior's MAP estimate (beyond the paper)
-            pp = apply_similarity(sim, neutral + prior_fit(T, dv, subject.prior))
-            pp[T] = pts[T]
+            pp = infer_points(T, pts[T], lay, subject.bases, neutral, max_iter=iterations, tol=tolerance,
+                              inference="prior", prior=subject.prior)[0]
             prior_u.append(np.linalg.norm(pp[U] - pts[U], axis=1).mean())
         if synthesis and img is not None:
             face = face_mask(lay, pts, subject.size)

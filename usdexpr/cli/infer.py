@@ -13,9 +13,11 @@ output has every point; the known ones exactly as given.
 
 --inference prior uses the subject's shape prior instead (one PCA of all
 points over the training expressions with its variances; the MAP estimate
-given the known points). Not the paper's method: from 17 points it halves the
-hierarchical propagation's excess error on the sample, but a point's change
-moves every point it correlates with (no hierarchy, no locality).
+given the known points, the head similarity re-estimated with it;
+--prior-noise is the known points' error variance, the tracker's). Not the
+paper's method: from 17 points on the sample 1.13 px of error against 2.08,
+but a point's change moves every point it correlates with (no hierarchy, no
+locality).
 """
 
 import json
@@ -153,10 +155,14 @@ def add_inference_argument(parser):
                         help="how missing points are inferred: the paper's hierarchical PCA propagation, or the "
                              "subject's shape prior (MAP estimate over all points; lower error from few points, "
                              "not local; default %(default)s)")
+    parser.add_argument("--prior-noise", type=float, default=tolerances.PRIOR_NOISE_PX2, metavar="PX2",
+                        help="with --inference prior: the known points' error variance in px^2, i.e. the "
+                             "tracker's noise (default %(default)s)")
 
 
 def complete_subject_points(subject, idx, pts, iterations=tolerances.PROPAGATION_MAX_ITER,
-                            tolerance=tolerances.PROPAGATION_TOL, source="points", inference="hierarchical"):
+                            tolerance=tolerances.PROPAGATION_TOL, source="points", inference="hierarchical",
+                            prior_noise=tolerances.PRIOR_NOISE_PX2):
     """All layout points of ``subject`` from known ``(idx, pts)``; unchanged when all are known.
 
     Returns ``(full (n, 2) float64, result or None)``.
@@ -175,8 +181,11 @@ def complete_subject_points(subject, idx, pts, iterations=tolerances.PROPAGATION
     if inference == "prior" and subject.prior is None:
         raise InputError(f"{source}: --inference prior needs the subject's shape prior, which subjects built before "
                          "it existed lack; rebuild the subject with usdexpr build")
+    if not prior_noise > 0:
+        raise InputError(f"--prior-noise must be > 0 px^2, got {prior_noise}")
     full, res, _ = infer_points(idx, pts, subject.layout, subject.bases, subject.training_neutral,
-                                max_iter=iterations, tol=tolerance, inference=inference, prior=subject.prior)
+                                max_iter=iterations, tol=tolerance, inference=inference, prior=subject.prior,
+                                noise=prior_noise)
     return full, res
 
 
@@ -192,7 +201,7 @@ def main(args):
     known = subset_indices(subject.layout, args.known) if args.known else None
     idx, pts = read_known_points(args.points, subject.layout, known)
     full, res = complete_subject_points(subject, idx, pts, args.iterations, args.tolerance, source=args.points,
-                                        inference=args.inference)
+                                        inference=args.inference, prior_noise=args.prior_noise)
     write_points(args.out, full, layout=subject.layout.name)
     if res is None:
         print(f"all {subject.layout.n} points given; wrote {args.out}", file=sys.stderr)

@@ -67,6 +67,8 @@ def main(args):
     from ..io.subject import read_subject
     from ._common import require_usd_out
 
+    if not args.prior_noise > 0:
+        args._parser.error(f"--prior-noise must be > 0 px^2, got {args.prior_noise}")
     if args.smooth < 0:
         args._parser.error(f"--smooth must be >= 0, got {args.smooth}")
     require_usd_out(args)
@@ -83,7 +85,8 @@ def main(args):
         hook = _pose_hook(args, subject, track)
     r = map_shot(subject, track, args.out, frames=frames, smooth=args.smooth, texture_dir=args.textures,
                  subject_path=args.subject, driver_path=args.driver, progress=progress, method=args.method,
-                 repair=not args.no_unfold, frame_hook=hook, inference=args.inference)
+                 repair=not args.no_unfold, frame_hook=hook, inference=args.inference,
+                 prior_noise=args.prior_noise)
     print(f"{r['path']}: {r['frames']} frames ({r['first']}-{r['last']}) in {r['seconds']:.1f} s; "
           f"face scale {r['scale']:.3f}, rotation {r['rotation_deg']:.1f} deg; "
           f"{'propagated from ' + str(len(track.indices)) + ' points' if r['propagated'] else 'all points tracked'}; "

@@ -25,13 +25,15 @@ replaces the displacements of F's points by it.
 between the known points and the neutral (sec. 12), propagate, put the
 similarity back.
 
-Beyond the paper, :func:`prior_fit` (``inference='prior'``) infers the same
-points as the MAP estimate under a Gaussian prior over all points (one PCA
-of the training displacements with its variances, ``subject.prior``). On the
-default sample it roughly halves the hierarchical propagation's excess error
-(tools/measure_prior.py, tolerances.PRIOR_NOISE_PX2), at the price of the
-hierarchy's locality: a dragged point moves every point it correlates with,
-which is why the editor keeps the hierarchical propagation.
+Beyond the paper, ``inference='prior'`` infers the same points as the MAP
+estimate under a Gaussian prior over all points (one PCA of the training
+displacements with its variances, ``subject.prior``; :func:`prior_fit`),
+with the head similarity re-estimated from all known points once the prior
+explains their expression (:func:`prior_pose_fit`). On the default sample's
+held-out expressions, from 17 known points: 1.13 px against the hierarchical
+propagation's 2.08 (tools/measure_prior.py, tolerances.PRIOR_NOISE_PX2). The
+price is the hierarchy's locality: a dragged point moves every point it
+correlates with, which is why the editor keeps the hierarchical propagation.
 """
 
 from dataclasses import dataclass, field
@@ -44,7 +46,7 @@ from .mapping import stable_rows
 from .similarity import apply_similarity, invert_similarity, similarity
 
 __all__ = ["PropagationResult", "MotionPropagation", "propagate", "infer_points", "global_pca_fit", "prior_fit",
-           "similarity_to_neutral", "INFERENCE"]
+           "similarity_to_neutral", "prior_pose_fit", "INFERENCE"]
 
 
 @dataclass
@@ -259,7 +261,8 @@ INFERENCE = ("hierarchical", "prior")
 
 
 def infer_points(known_idx, known_points, layout, bases, neutral, max_iter=tolerances.PROPAGATION_MAX_ITER,
-                 tol=tolerances.PROPAGATION_TOL, record=False, inference="hierarchical", prior=None):
+                 tol=tolerances.PROPAGATION_TOL, record=False, inference="hierarchical", prior=None,
+                 noise=tolerances.PRIOR_NOISE_PX2):
     """All layout points from a known subset of absolute points.
 
     Parameters
@@ -272,16 +275,19 @@ def infer_points(known_idx, known_points, layout, bases, neutral, max_iter=toler
     neutral : (n, 2) float64
         The neutral the bases' displacements are measured from (``subject.training_neutral``).
     inference : {'hierarchical', 'prior'}
-        The paper's propagation (sec. 10.1), or :func:`prior_fit` with ``prior``.
+        The paper's propagation (sec. 10.1), or :func:`prior_pose_fit` with ``prior``.
     prior : FeatureBasis or None
         The subject's shape prior (``subject.prior``), for ``inference='prior'``.
+    noise : float
+        The prior's observation noise, px^2 (the known points' error variance).
 
     Returns
     -------
     points : (n, 2) float64
         Known points exactly as given; the rest inferred.
     result : PropagationResult
-        In the neutral's (similarity-removed) frame (for the prior: no iterations, ``start`` "prior").
+        In the neutral's (similarity-removed) frame (for the prior: ``iterations`` are the
+        similarity re-estimations, ``start`` is "prior").
     sim : (a, b, tx, ty)
         Neutral frame -> input frame.
     """
@@ -293,9 +299,9 @@ def infer_points(known_idx, known_points, layout, bases, neutral, max_iter=toler
     if inference == "prior":
         if prior is None:
             raise SolverError("inference 'prior' needs the subject's shape prior; rebuild the subject with usdexpr build")
-        disp = prior_fit(T, local - neutral[T], prior)
-        disp[T] = local - neutral[T]
-        res = PropagationResult(disp=disp, iterations=0, history_known_err=[0.0], converged=True, start="prior")
+        disp, sim, steps, done = prior_pose_fit(T, kp, neutral, prior, sim, max_iter, tol, noise)
+        disp[T] = apply_similarity(invert_similarity(sim), kp) - neutral[T]
+        res = PropagationResult(disp=disp, iterations=steps, history_known_err=[0.0], converged=done, start="prior")
     elif inference == "hierarchical":
         res = propagate(T, local - neutral[T], layout, bases, max_iter, tol, keep_known=True, record=record)
     else:
@@ -384,3 +390,53 @@ def prior_fit(known_idx, known_disp, prior, noise=tolerances.PRIOR_NOISE_PX2):
     lhs = Bt.T @ Bt / noise + np.diag(1.0 / var)
     z = np.linalg.solve(lhs, Bt.T @ (dv.reshape(-1) - mean[sel]) / noise)
     return (mean + B @ z).reshape(-1, 2)
+
+
+def prior_pose_fit(known_idx, known_points, neutral, prior, sim, max_iter=tolerances.PROPAGATION_MAX_ITER,
+                   tol=tolerances.PROPAGATION_TOL, noise=tolerances.PRIOR_NOISE_PX2):
+    """The shape prior's estimate together with the head similarity, by alternation.
+
+    Starting from ``sim`` (the similarity of the known stable points to the
+    neutral), alternately: :func:`prior_fit` of the known points' displacements
+    in the neutral frame; then the similarity from the neutral plus that
+    displacement to the known points, on *all* known points (the expression is
+    now explained by the prior, so every known point says where the head is,
+    not only the few stable ones). Each step lowers the same objective (the
+    prior's MAP objective with a flat prior on the similarity). Stops when no
+    point moves by more than ``tol`` pixels between two steps, or after
+    ``max_iter`` steps. On the default sample with 17 known points: unknown-
+    point error 1.45 px with the stable-point similarity, 1.14 px after 30 steps.
+
+    Parameters
+    ----------
+    known_idx : (k,) int
+    known_points : (k, 2) float64
+        Pixel positions (any head position, scale, roll).
+    neutral : (n, 2) float64
+    prior : FeatureBasis
+    sim : (a, b, tx, ty)
+        Starting neutral -> input similarity.
+
+    Returns
+    -------
+    disp : (n, 2) float64
+        Displacements in the neutral frame.
+    sim : (a, b, tx, ty)
+    steps : int
+    converged : bool
+    """
+    T = np.asarray(known_idx, dtype=np.int64)
+    kp = np.asarray(known_points, dtype=np.float64)
+    neutral = np.asarray(neutral, dtype=np.float64)
+    prev = disp = None
+    steps, converged = 0, False
+    for steps in range(1, max(int(max_iter), 1) + 1):
+        if disp is not None and len(T) >= 2:
+            sim = similarity(neutral[T] + disp[T], kp)
+        disp = prior_fit(T, apply_similarity(invert_similarity(sim), kp) - neutral[T], prior, noise)
+        pts = apply_similarity(sim, neutral + disp)
+        if prev is not None and float(np.abs(pts - prev).max()) < tol:
+            converged = True
+            break
+        prev = pts
+    return disp, sim, steps, converged

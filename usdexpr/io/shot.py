@@ -706,7 +706,7 @@ def check_compatible(subject, track):
 
 def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, subject_path=None,
              driver_path=None, progress=None, frame_hook=None, method="usdexpr", max_iter=None, tol=None,
-             repair=True, inference="hierarchical"):
+             repair=True, inference="hierarchical", prior_noise=None):
     """Map a driver onto a subject and write the shot stage (or one chunk of it).
 
     Per frame: motion compensation and expression mapping
@@ -741,7 +741,8 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
         Repair folded triangles of the mapped geometry (:func:`usdexpr.core.mapping.unfold`).
     inference : {'hierarchical', 'prior'}
         How a tracked subset is completed: the paper's propagation, or the
-        subject's shape prior (:func:`usdexpr.core.propagation.prior_fit`).
+        subject's shape prior (:func:`usdexpr.core.propagation.prior_fit`, with
+        ``prior_noise`` px^2 of observation noise, default ``tolerances.PRIOR_NOISE_PX2``).
 
     Returns
     -------
@@ -777,6 +778,7 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
         if subject.prior is None:
             raise InputError("--inference prior needs the subject's shape prior, which subjects built before it "
                              "existed lack; rebuild the subject with usdexpr build")
+        noise_kw = {} if prior_noise is None else {"noise": float(prior_noise)}
     elif not full_set:
         from ..core.propagation import MotionPropagation
 
@@ -801,7 +803,7 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
         if full_set:
             pts[track.indices] = res.points[f]
         elif inference == "prior":
-            pts = neutral + prior_fit(track.indices, res.displacements[f], subject.prior)
+            pts = neutral + prior_fit(track.indices, res.displacements[f], subject.prior, **noise_kw)
             pts[track.indices] = res.points[f]
         else:
             pr = propagator.run(track.indices, res.displacements[f], **kw)
