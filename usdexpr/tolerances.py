@@ -128,7 +128,7 @@ LAYER_MIN_AREA_SCALE = 0.05
 
 #: ``usdexpr select-examples --teeth``: a captured expression counts as open-mouthed (teeth
 #: examples are chosen among those) when its mouth opening (the teeth region's polygon) covers
-#: more than this fraction of the face outline's area. On the default sample the open mouths
-#: (inner lips 0.9 cm apart or more) are at 1.0-5.9%, the closed and barely parted ones at
-#: 0.0-0.8%.
+#: more than this fraction of the face outline's area. On the default sample's 45 examples and
+#: held-out expressions the open mouths (every teeth example among them) are at 1.0-5.9%, the
+#: closed and barely parted ones at 0.0-0.8%.
 OPEN_MOUTH_AREA_FRACTION = 0.01
