@@ -268,56 +268,59 @@ def check_maps(stage, out):
             out.error(f"weight map: {msg}", "/Subject")
 
 
+def _read_basis(prim, k, label, out):
+    """``(basis (2k, c), variance (c,))`` of a PCA basis prim over ``k`` points, or None with an error when
+    its mean, basis and variance sizes disagree."""
+    mean = prim.GetAttribute("expr:mean").Get() or []
+    c = int(prim.GetAttribute("expr:components").Get() or 0)
+    basis = np.asarray(prim.GetAttribute("expr:basis").Get() or [], np.float64)
+    var = np.asarray(prim.GetAttribute("expr:variance").Get() or [], np.float64)
+    if len(mean) != 2 * k or basis.size != 2 * k * c or len(var) != c:
+        out.error(f"{label}: mean {len(mean)}, basis {basis.size}, variance {len(var)} values; "
+                  f"expected {2 * k}, {2 * k}x{c}, {c} for {k} points and {c} components", str(prim.GetPath()))
+        return None
+    return basis.reshape(2 * k, c), var
+
+
+def _orthonormality_error(basis):
+    """max |B^T B - I| of a (d, c) basis."""
+    return float(np.abs(basis.T @ basis - np.eye(basis.shape[1])).max())
+
+
 def check_bases(stage, out):
-    """Every feature set has a PCA basis of the right size with orthonormal columns."""
+    """Every feature set has a PCA basis of the right size with orthonormal columns; so has the shape prior."""
     root = _root(stage)
     if root is None:
         return
     fs_root = root.GetChild("FeatureSets")
     for p in (fs_root.GetChildren() if fs_root else []):
         path = str(p.GetPath())
-        k = len(p.GetAttribute("expr:points").Get() or [])
-        mean = p.GetAttribute("expr:mean").Get()
-        if mean is None:
+        if p.GetAttribute("expr:mean").Get() is None:
             out.error(f"feature set {p.GetName()} has no PCA basis (expr:mean, expr:basis)", path)
             continue
-        c = int(p.GetAttribute("expr:components").Get() or 0)
-        basis = np.asarray(p.GetAttribute("expr:basis").Get() or [], np.float64)
-        var = np.asarray(p.GetAttribute("expr:variance").Get() or [], np.float64)
-        if len(mean) != 2 * k or basis.size != 2 * k * c or len(var) != c:
-            out.error(f"feature set {p.GetName()}: mean {len(mean)}, basis {basis.size}, variance {len(var)} values; "
-                      f"expected {2 * k}, {2 * k}x{c}, {c} for {k} points and {c} components", path)
+        got = _read_basis(p, len(p.GetAttribute("expr:points").Get() or []), f"feature set {p.GetName()}", out)
+        if got is None:
             continue
-        if c == 0:
+        b, var = got
+        if b.shape[1] == 0:
             out.warn(f"feature set {p.GetName()} has no principal components (no motion in training)", path)
             continue
-        b = basis.reshape(2 * k, c)
-        err = float(np.abs(b.T @ b - np.eye(c)).max())
+        err = _orthonormality_error(b)
         if err > BASIS_ORTHO_TOL:
             out.error(f"feature set {p.GetName()}: basis columns are not orthonormal (max |B^T B - I| = {err:.2e})",
                       path)
         if (var < 0).any() or (np.diff(var) > 1e-9 * max(var.max(), 1.0)).any():
             out.warn(f"feature set {p.GetName()}: variances are not non-negative and descending", path)
     prior = root.GetChild("ShapePrior")
-    if prior:
-        path = str(prior.GetPath())
-        n = len(_layout_names(root))
-        mean = np.asarray(prior.GetAttribute("expr:mean").Get() or [], np.float64)
-        c = int(prior.GetAttribute("expr:components").Get() or 0)
-        basis = np.asarray(prior.GetAttribute("expr:basis").Get() or [], np.float64)
-        var = np.asarray(prior.GetAttribute("expr:variance").Get() or [], np.float64)
-        if len(mean) != 2 * n or basis.size != 2 * n * c or len(var) != c:
-            out.error(f"shape prior: mean {len(mean)}, basis {basis.size}, variance {len(var)} values; expected "
-                      f"{2 * n}, {2 * n}x{c}, {c} for {n} points and {c} components", path)
-        elif c and (not np.all(var > 0) or
-                    float(np.abs(basis.reshape(2 * n, c).T @ basis.reshape(2 * n, c) - np.eye(c)).max())
-                    > BASIS_ORTHO_TOL):
-            out.error("shape prior: variances must be positive and the basis columns orthonormal", path)
-
-
-def _layout_names(root):
-    lay = root.GetChild("Layout")
-    return (lay.GetAttribute("expr:pointNames").Get() or []) if lay else []
+    layout = _layout(stage, _Collector(stage)) if prior else None
+    if layout is None:
+        return
+    got = _read_basis(prior, layout.n, "shape prior", out)
+    if got is None or got[0].shape[1] == 0:
+        return
+    b, var = got
+    if not np.all(var > 0) or _orthonormality_error(b) > BASIS_ORTHO_TOL:
+        out.error("shape prior: variances must be positive and the basis columns orthonormal", str(prior.GetPath()))
 
 
 def check_asset_paths(stage, out):
