@@ -53,16 +53,6 @@ def add_arguments(parser):
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
-def uncovered(displacements, regions, picks):
-    """Share of the capture's motion outside the chosen examples' hulls, summed over regions (1 = neutral only)."""
-    from ..core.selection import hull_sq_distances
-
-    D = np.asarray(displacements, dtype=np.float64)
-    feats = [D[:, np.asarray(p, dtype=np.int64)].reshape(len(D), -1) for p in regions]
-    scale = [max(float(((f - f[picks[0]]) ** 2).sum()), 1e-300) for f in feats]
-    return sum(float(hull_sq_distances(f[picks], f).sum()) / s for f, s in zip(feats, scale)) / len(feats)
-
-
 def main(args):
     from ..core.selection import select_examples
     from ..io.layouts import load_layout
@@ -84,10 +74,10 @@ def main(args):
     k0 = names.index(args.neutral)
     disp = aligned_displacements(layout, points[k0], points)
     regions = [r.points for r in layout.regions if not r.teeth]
-    picks = select_examples(disp, regions, args.count, start=k0)
+    picks, left = select_examples(disp, regions, args.count, start=k0, with_uncovered=True)
     teeth = _teeth_picks(layout, points, disp, picks, args.teeth, capture) if args.teeth else []
-    left = [uncovered(disp, regions, picks[: i + 1]) for i in range(len(picks))]
-    rest = [n for i, n in enumerate(names) if i not in set(picks) | set(teeth)]
+    taken = set(picks) | set(teeth)
+    rest = [n for i, n in enumerate(names) if i not in taken]
     if args.out is not None:
         _write_split(Path(args.out), items, picks, teeth)
     if args.json:
@@ -116,7 +106,8 @@ def _teeth_picks(layout, points, disp, picks, count, capture):
         raise InputError(f"--teeth {count}: must be >= 0")
     opening = np.array([polygon_area(p[teeth[0].polygon]) / max(polygon_area(p[layout.outline]), 1e-12)
                         for p in points])
-    cand = [i for i in np.flatnonzero(opening > tolerances.OPEN_MOUTH_AREA_FRACTION) if i not in set(picks)]
+    chosen = set(picks)
+    cand = [i for i in np.flatnonzero(opening > tolerances.OPEN_MOUTH_AREA_FRACTION) if i not in chosen]
     if len(cand) < count:
         raise InputError(f"--teeth {count}: {capture} has {len(cand)} open-mouth expressions besides the chosen "
                          f"examples (opening over {100 * tolerances.OPEN_MOUTH_AREA_FRACTION:g}% of the face); "

@@ -32,7 +32,7 @@ import numpy as np
 
 from .qp import ConvexProjector
 
-__all__ = ["hull_sq_distances", "select_examples"]
+__all__ = ["hull_points", "hull_sq_distances", "select_examples"]
 
 
 def hull_sq_distances(examples, queries):
@@ -47,21 +47,28 @@ def hull_sq_distances(examples, queries):
     -------
     (q,) float64
     """
+    X = np.asarray(queries, dtype=np.float64)
+    return ((X - hull_points(examples, X)) ** 2).sum(axis=1)
+
+
+def hull_points(examples, queries):
+    """Nearest point of the convex hull of the examples to each query, ``(q, d) float64``.
+
+    One example is a point, two a segment (closed form); more go through
+    eq. 2's QP (:class:`~usdexpr.core.qp.ConvexProjector`).
+    """
     E = np.asarray(examples, dtype=np.float64)
     X = np.asarray(queries, dtype=np.float64)
     if len(E) == 1:
-        return ((X - E[0]) ** 2).sum(axis=1)
-    if len(E) == 2:                                   # a segment: closed form
+        return np.repeat(E[:1], len(X), axis=0)
+    if len(E) == 2:
         u = E[1] - E[0]
-        uu = float(u @ u)
-        t = np.clip((X - E[0]) @ u / uu, 0.0, 1.0) if uu > 0 else np.zeros(len(X))
-        return ((X - E[0] - t[:, None] * u) ** 2).sum(axis=1)
-    pr = ConvexProjector(E)
-    C = pr.weights_many(X)
-    return ((C @ E - X) ** 2).sum(axis=1)
+        t = np.clip((X - E[0]) @ u / max(float(u @ u), 1e-300), 0.0, 1.0)
+        return E[0] + t[:, None] * u
+    return ConvexProjector(E).weights_many(X) @ E
 
 
-def select_examples(displacements, regions, k, start=0, queries=None, candidates=None):
+def select_examples(displacements, regions, k, start=0, queries=None, candidates=None, with_uncovered=False):
     """Greedy region-cover selection of ``k`` examples (see the module docstring).
 
     Parameters
@@ -81,11 +88,18 @@ def select_examples(displacements, regions, k, start=0, queries=None, candidates
         The expressions the hulls must cover (default: all N).
     candidates : (c,) int or None
         The expressions that may be picked (default: all N).
+    with_uncovered : bool
+        Also return, after each pick, the cost in units of the regions'
+        motion averaged over the regions: the share of the queries' motion
+        still outside the hulls (1 with the neutral alone as ``start``).
 
     Returns
     -------
     list of int
         Selected indices into ``displacements``, in pick order, ``start`` first.
+    list of float
+        With ``with_uncovered``: one value per pick after the ``start`` ones,
+        preceded by the value for ``start``.
     """
     D = np.asarray(displacements, dtype=np.float64)
     N = len(D)
@@ -98,7 +112,12 @@ def select_examples(displacements, regions, k, start=0, queries=None, candidates
     q = np.arange(N) if queries is None else np.asarray(queries, dtype=np.int64)
     feats = [D[:, np.asarray(p, dtype=np.int64)].reshape(N, -1) for p in regions]
     scales = [max(float(((f[q] - f[sel[0]]) ** 2).sum()), 1e-300) for f in feats]
-    proj = [_project(f[sel], f[q]) for f in feats]                   # nearest hull point of each query
+    proj = [hull_points(f[sel], f[q]) for f in feats]                # nearest hull point of each query
+
+    def uncovered():
+        return sum(float(((f[q] - p) ** 2).sum()) / s for f, s, p in zip(feats, scales, proj)) / len(feats)
+
+    left = [uncovered()] if with_uncovered else None
     while len(sel) < k:
         gain = np.zeros(N)
         for f, s, p in zip(feats, scales, proj):
@@ -112,16 +131,7 @@ def select_examples(displacements, regions, k, start=0, queries=None, candidates
         c = int(np.argmax(gain))
         sel.append(c)
         allowed[c] = False
-        proj = [_project(f[sel], f[q]) for f in feats]
-    return sel
-
-
-def _project(E, X):
-    """Nearest points of conv(rows of E) to the rows of X."""
-    if len(E) == 1:
-        return np.repeat(E[:1], len(X), axis=0)
-    if len(E) == 2:
-        u = E[1] - E[0]
-        t = np.clip((X - E[0]) @ u / max(float(u @ u), 1e-300), 0.0, 1.0)
-        return E[0] + t[:, None] * u
-    return ConvexProjector(E).weights_many(X) @ E
+        proj = [hull_points(f[sel], f[q]) for f in feats]
+        if with_uncovered:
+            left.append(uncovered())
+    return (sel, left) if with_uncovered else sel
