@@ -264,7 +264,7 @@ class Subject:
         The neutral points the bases' displacements are measured from.
     prior : FeatureBasis or None
         One PCA of all points' displacements over the training expressions,
-        with its variances: the shape prior of ``usdexpr infer --method prior``
+        with its variances: the shape prior of ``usdexpr infer --inference prior``
         (:func:`usdexpr.core.propagation.prior_fit`). None for subjects built
         before it existed.
     meshes : dict or None

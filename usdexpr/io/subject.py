@@ -26,7 +26,7 @@ expressions for PCA, ``meshes/`` optional 3D examples and ``camera.json``.
    examples' points, as displacements from the neutral after removing each
    shape's 2D similarity to it (sec. 12), like the runtime does, and one PCA
    of all points' displacements with its variances (the shape prior of
-   ``usdexpr infer --method prior``, beyond the paper).
+   ``usdexpr infer --inference prior``, beyond the paper).
 
 :func:`write_subject` writes the component asset: ``subject.usda`` with
 defaultPrim ``/Subject`` (kind component, upAxis Y, metersPerUnit 0.01), and
@@ -46,10 +46,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import tolerances
 from ..core import regions as _regions
 from ..core.layers import layer_texture
 from ..core.model import Example, FeatureBasis, Layout, Subject
-from .. import tolerances
 from ..core.pca import fit_basis, fit_bases
 from ..errors import GeometryError, ImageReadError, InputError, LayoutError, PointsFormatError, StageError
 from .images import IMAGE_EXTENSIONS, image_bits, image_size, read_image, write_image
@@ -404,15 +404,22 @@ def build_subject(examples_dir, layout, teeth_dir=None, training_dir=None, neutr
                    training_neutral=tn.copy(), meshes=meshes, camera=camera, source_bits=bits, prior=prior)
 
 
-def _read_prior(root):
-    """The subject's shape prior (FeatureBasis) or None."""
-    p = root.GetChild("ShapePrior")
-    if not p or _get(p, "expr:mean") is None:
+def _read_basis(prim):
+    """The FeatureBasis stored on a prim (a feature set, the shape prior), or None when it holds none."""
+    if not prim or _get(prim, "expr:mean") is None:
         return None
-    mean = np.asarray(_get(p, "expr:mean"), np.float64)
-    c = int(_get(p, "expr:components", 0))
-    return FeatureBasis(mean=mean, basis=np.asarray(_get(p, "expr:basis", []), np.float64).reshape(len(mean), c),
-                        variance=np.asarray(_get(p, "expr:variance", []), np.float64))
+    mean = np.asarray(_get(prim, "expr:mean"), np.float64)
+    c = int(_get(prim, "expr:components", 0))
+    return FeatureBasis(mean=mean, basis=np.asarray(_get(prim, "expr:basis", []), np.float64).reshape(len(mean), c),
+                        variance=np.asarray(_get(prim, "expr:variance", []), np.float64))
+
+
+def _write_basis(prim, basis):
+    """Author a FeatureBasis's mean, basis, components and variance on a prim."""
+    _set(prim, "expr:mean", _vt("double", basis.mean))
+    _set(prim, "expr:basis", _vt("double", basis.basis))
+    _set(prim, "expr:components", int(basis.basis.shape[1]))
+    _set(prim, "expr:variance", _vt("double", basis.variance))
 
 
 # ------------------------------------------------------------------ USD writing
@@ -577,19 +584,12 @@ def _write_subject(subject, path, write_image, created):
             p.SetCustomDataByKey("exprName", fs.name)
         _set(p, "expr:level", int(fs.level))
         _set(p, "expr:points", _vt("int", fs.points))
-        b = subject.bases.get(fs.name)
-        if b is not None:
-            _set(p, "expr:mean", _vt("double", b.mean))
-            _set(p, "expr:basis", _vt("double", b.basis))
-            _set(p, "expr:components", int(b.basis.shape[1]))
-            _set(p, "expr:variance", _vt("double", b.variance))
+        if fs.name in subject.bases:
+            _write_basis(p, subject.bases[fs.name])
     if subject.prior is not None:
         p = stage.DefinePrim("/Subject/ShapePrior", "Scope")
         p.ApplyAPI("ExprShapePriorAPI")
-        _set(p, "expr:mean", _vt("double", subject.prior.mean))
-        _set(p, "expr:basis", _vt("double", subject.prior.basis))
-        _set(p, "expr:components", int(subject.prior.basis.shape[1]))
-        _set(p, "expr:variance", _vt("double", subject.prior.variance))
+        _write_basis(p, subject.prior)
     ex_root = stage.DefinePrim("/Subject/Examples", "Scope")
     for e, pname in zip(subject.examples, names):
         p = stage.DefinePrim(ex_root.GetPath().AppendChild(pname), "Scope")
@@ -804,17 +804,8 @@ def read_subject(path, load_textures=True):
             pts, counts, idx = _read_mesh(mp)
             mesh_points[name] = pts
             topo = topo or (counts, idx)
-    bases = {}
     fs_root = root.GetChild("FeatureSets")
-    for p in (fs_root.GetChildren() if fs_root else []):
-        mean = _get(p, "expr:mean")
-        if mean is None:
-            continue
-        c = int(_get(p, "expr:components", 0))
-        mean = np.asarray(mean, np.float64)
-        basis = np.asarray(_get(p, "expr:basis", []), np.float64).reshape(len(mean), c)
-        bases[_name(p)] = FeatureBasis(mean=mean, basis=basis,
-                                       variance=np.asarray(_get(p, "expr:variance", []), np.float64))
+    bases = {_name(p): b for p in (fs_root.GetChildren() if fs_root else []) if (b := _read_basis(p)) is not None}
     camera = None
     cam = root.GetChild("Camera")
     if cam and cam.HasAPI("ExprCameraAPI"):
@@ -841,4 +832,4 @@ def read_subject(path, load_textures=True):
                    examples=examples, mask=mask, blend_weight=r, blend_a=ab[:, :, 0], blend_b=ab[:, :, 1],
                    bases=bases, training_neutral=np.asarray(_get(root, "expr:trainingNeutral", []),
                                                             np.float64).reshape(-1, 2),
-                   meshes=meshes, camera=camera, source_bits=bits, prior=_read_prior(root))
+                   meshes=meshes, camera=camera, source_bits=bits, prior=_read_basis(root.GetChild("ShapePrior")))
