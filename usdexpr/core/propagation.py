@@ -295,7 +295,6 @@ def infer_points(known_idx, known_points, layout, bases, neutral, max_iter=toler
     kp = np.asarray(known_points, dtype=np.float64)
     neutral = np.asarray(neutral, dtype=np.float64)
     sim = similarity_to_neutral(T, kp, neutral, layout.stable)
-    local = apply_similarity(invert_similarity(sim), kp)
     if inference == "prior":
         if prior is None:
             raise SolverError("inference 'prior' needs the subject's shape prior; rebuild the subject with usdexpr build")
@@ -303,6 +302,7 @@ def infer_points(known_idx, known_points, layout, bases, neutral, max_iter=toler
         disp[T] = apply_similarity(invert_similarity(sim), kp) - neutral[T]
         res = PropagationResult(disp=disp, iterations=steps, history_known_err=[0.0], converged=done, start="prior")
     elif inference == "hierarchical":
+        local = apply_similarity(invert_similarity(sim), kp)
         res = propagate(T, local - neutral[T], layout, bases, max_iter, tol, keep_known=True, record=record)
     else:
         raise SolverError(f"unknown inference {inference!r}; valid: {', '.join(INFERENCE)}")

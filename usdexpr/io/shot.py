@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import tolerances
 from ..errors import InputError, StageError
 from .atomic import atomic_path
 from .images import write_image
@@ -706,7 +707,7 @@ def check_compatible(subject, track):
 
 def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, subject_path=None,
              driver_path=None, progress=None, frame_hook=None, method="usdexpr", max_iter=None, tol=None,
-             repair=True, inference="hierarchical", prior_noise=None):
+             repair=True, inference="hierarchical", prior_noise=tolerances.PRIOR_NOISE_PX2):
     """Map a driver onto a subject and write the shot stage (or one chunk of it).
 
     Per frame: motion compensation and expression mapping
@@ -742,7 +743,7 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
     inference : {'hierarchical', 'prior'}
         How a tracked subset is completed: the paper's propagation, or the
         subject's shape prior (:func:`usdexpr.core.propagation.prior_fit`, with
-        ``prior_noise`` px^2 of observation noise, default ``tolerances.PRIOR_NOISE_PX2``).
+        ``prior_noise`` px^2 of observation noise).
 
     Returns
     -------
@@ -778,7 +779,6 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
         if subject.prior is None:
             raise InputError("--inference prior needs the subject's shape prior, which subjects built before it "
                              "existed lack; rebuild the subject with usdexpr build")
-        noise_kw = {} if prior_noise is None else {"noise": float(prior_noise)}
     elif not full_set:
         from ..core.propagation import MotionPropagation
 
@@ -803,7 +803,7 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
         if full_set:
             pts[track.indices] = res.points[f]
         elif inference == "prior":
-            pts = neutral + prior_fit(track.indices, res.displacements[f], subject.prior, **noise_kw)
+            pts = neutral + prior_fit(track.indices, res.displacements[f], subject.prior, float(prior_noise))
             pts[track.indices] = res.points[f]
         else:
             pr = propagator.run(track.indices, res.displacements[f], **kw)
