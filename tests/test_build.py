@@ -123,7 +123,7 @@ def test_inspect_text_subprocess(built):
     assert "layout: ict134 (134 points" in proc.stdout and "5 face, 2 teeth" in proc.stdout
 
 
-def test_round_trip(built):
+def test_round_trip(built, raw):
     s = read_subject(built)
     out = built.parent / "copy" / "subject.usda"
     write_subject(s, out)
@@ -134,8 +134,10 @@ def test_round_trip(built):
     for name, b in s.bases.items():
         assert np.array_equal(b.basis, t.bases[name].basis)
     assert s.prior.basis.shape[0] == 2 * s.layout.n and s.prior.basis.shape[1] >= 1
-    for f in ("mean", "basis", "variance"):
+    for f in ("mean", "basis", "variance", "samples"):
         assert np.array_equal(getattr(s.prior, f), getattr(t.prior, f)), f
+    n_training = len(list((raw / "training").glob("*.json")))
+    assert s.prior.samples.shape == (len(s.examples) + n_training, s.prior.basis.shape[1])   # one row per expression
     for a, b in zip(s.examples, t.examples):
         assert a.name == b.name and a.role == b.role and np.array_equal(a.points, b.points)
         assert np.array_equal(a.texture, b.texture)

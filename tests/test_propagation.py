@@ -160,6 +160,55 @@ def test_prior_fit_is_the_gaussian_conditional_mean(layout):
     np.testing.assert_allclose(got.reshape(-1), want, atol=1e-8)
 
 
+def test_local_prior_is_the_conditional_mean_of_the_nearest_expressions(layout):
+    """With the training coefficients kept, the fit is the Gaussian of the K expressions nearest the known points."""
+    from usdexpr.core.pca import fit_basis, prior_basis
+    from usdexpr.core.propagation import prior_fit
+
+    modes = _modes(layout, 6, 13)
+    train = np.einsum("tk,knd->tnd", np.random.default_rng(14).normal(0, 1, (60, 6)), modes)
+    prior = prior_basis(train, n_components=6)
+    np.testing.assert_allclose(prior.mean + prior.samples @ prior.basis.T, train.reshape(60, -1), atol=1e-9)
+    T = np.asarray(layout.subsets["track17"])
+    dv = np.einsum("k,knd->nd", np.random.default_rng(15).normal(0, 1, 6), modes)[T]
+    noise, K = 0.3, 15
+    got = prior_fit(T, dv, prior, noise, neighbours=K)
+    sel = np.stack([2 * T, 2 * T + 1], 1).reshape(-1)
+    X = train.reshape(60, -1)
+    near = np.argsort(np.linalg.norm(X[:, sel] - dv.reshape(-1), axis=1), kind="stable")[:K]
+    mu = X[near].mean(axis=0)
+    C = (X[near] - mu).T @ (X[near] - mu) / K                      # sample covariance of the neighbourhood
+    want = mu + C[:, sel] @ np.linalg.solve(C[np.ix_(sel, sel)] + noise * np.eye(len(sel)), dv.reshape(-1) - mu[sel])
+    np.testing.assert_allclose(got.reshape(-1), want, atol=1e-8)
+    # as many neighbours as expressions, or none kept: the global prior
+    glob = prior_fit(T, dv, fit_basis(train, n_components=6), noise)
+    np.testing.assert_allclose(prior_fit(T, dv, prior, noise, neighbours=60), glob, atol=1e-12)
+    np.testing.assert_allclose(prior_fit(T, dv, prior, noise, neighbours=None), glob, atol=1e-12)
+    with pytest.raises(SolverError, match="neighbours must be 2 or more"):
+        prior_fit(T, dv, prior, noise, neighbours=1)
+
+
+def test_local_prior_follows_an_expression_a_global_gaussian_cannot(layout):
+    """Unknown points moving with |a| while the known ones move with a: no linear estimate can tell the sign
+    apart, the local one can (as a grimace and an open jaw part the lips alike and move the jaw differently)."""
+    from usdexpr.core.pca import prior_basis
+    from usdexpr.core.propagation import prior_fit
+
+    T = np.asarray(layout.subsets["track17"])
+    U = np.setdiff1d(np.arange(layout.n), T)
+    rng = np.random.default_rng(16)
+    u = np.zeros((layout.n, 2))
+    u[T] = rng.normal(0, 1, (len(T), 2))
+    w = np.zeros((layout.n, 2))
+    w[U] = rng.normal(0, 1, (len(U), 2))
+    a = np.linspace(-1, 1, 201)
+    prior = prior_basis(a[:, None, None] * u + np.abs(a)[:, None, None] * w, n_components=2)
+    truth = 0.8 * u + 0.8 * w
+    err = {k: np.abs(prior_fit(T, truth[T], prior, 1e-3, neighbours=k) - truth)[U].max() for k in (None, 10)}
+    assert err[None] > 0.2 * np.abs(w).max()          # the global Gaussian guesses the mean of |a|
+    assert err[10] < 0.02 * err[None]
+
+
 def test_prior_fit_exact_when_all_known_without_noise(layout):
     from usdexpr.core.propagation import prior_fit
 

@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from usdexpr.core.pca import fit_basis, fit_bases  # noqa: E402
+from usdexpr.core.pca import fit_bases, prior_basis  # noqa: E402
 from usdexpr.core.propagation import prior_pose_fit, propagate, similarity_to_neutral  # noqa: E402
 from usdexpr.core.similarity import apply_similarity, invert_similarity  # noqa: E402
 from usdexpr.io.layouts import load_layout  # noqa: E402
@@ -40,6 +40,8 @@ def main(argv=None):
     ap.add_argument("--known", default="track17,interior27,track40")
     ap.add_argument("--components", default="15,30,40,60")
     ap.add_argument("--noise", default="0.01,0.03,0.1,0.3,1,3")
+    ap.add_argument("--neighbours", default="all,20,40,80",
+                    help="training expressions in the local Gaussian ('all': the global prior)")
     ap.add_argument("--point-noise", type=float, default=0.0, metavar="PX",
                     help="Gaussian noise (sigma, px) added to the known points, like a tracker's (seeded)")
     args = ap.parse_args(argv)
@@ -73,10 +75,12 @@ def main(argv=None):
         hier = error(lambda p, sim, dv: (propagate(T, dv, lay, bases).disp, sim))
         row = {"hierarchical": round(hier, 3), "prior": {}}
         for c in (int(v) for v in args.components.split(",")):
-            prior = fit_basis(fit, n_components=c)
-            for s2 in (float(v) for v in args.noise.split(",")):
-                row["prior"][f"{c} components, noise {s2:g}"] = round(
-                    error(lambda p, sim, dv: prior_pose_fit(T, p[T], neutral, prior, sim, noise=s2)[:2]), 3)
+            prior = prior_basis(fit, n_components=c)
+            for k in args.neighbours.split(","):
+                nb = None if k == "all" else int(k)
+                for s2 in (float(v) for v in args.noise.split(",")):
+                    row["prior"][f"{c} components, {k} neighbours, noise {s2:g}"] = round(error(
+                        lambda p, sim, dv: prior_pose_fit(T, p[T], neutral, prior, sim, noise=s2, neighbours=nb)[:2]), 3)
         best = min(row["prior"], key=row["prior"].get)
         print(f"{name}: hierarchical {hier:.2f} px; prior best {row['prior'][best]:.2f} px ({best})", file=sys.stderr)
         out["known"][name] = row

@@ -41,6 +41,16 @@ PRIOR_NOISE_PX2 = 0.3
 #: components give 2.12 / 1.63 / 1.63 / 1.63 px at 0.3 px^2 (17 known).
 PRIOR_COMPONENTS = 40
 
+#: Training expressions in the shape prior's local Gaussian (prior_fit: the
+#: neighbourhood nearest the known points). Chosen by cross-validation on
+#: training points only (tools/measure_prior.py, 40 components, 17 known),
+#: unknown-point error with all (the global prior) / 20 / 40 / 80 neighbours:
+#: 150 expressions fitted, exact points, 0.3 px^2: 1.26 / 1.17 / 1.02 / 1.11 px;
+#: 1500 fitted, exact points, 0.3 px^2: 1.21 / 0.65 / 0.55 / 0.54 px (0.03 px^2:
+#: 1.02 / 0.53 / 0.42 / 0.41); 150 fitted, 1 px of tracker noise, 1 px^2:
+#: 1.84 / 1.62 / 1.54 / 1.71 px. 40 is the best or within 0.01 px of it each time.
+PRIOR_NEIGHBOURS = 40
+
 #: Default maximum number of motion propagation iterations (paper Fig. 12).
 PROPAGATION_MAX_ITER = 50
 

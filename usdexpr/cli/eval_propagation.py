@@ -52,12 +52,17 @@ def add_arguments(parser):
                         help="iterations recorded (and the stop criterion's limit; default %(default)s)")
     parser.add_argument("--tolerance", type=float, default=tolerances.PROPAGATION_TOL, metavar="T",
                         help="stop criterion on the known points' mean progress, px (default %(default)s)")
+    parser.add_argument("--prior-noise", type=float, default=tolerances.PRIOR_NOISE_PX2, metavar="PX2",
+                        help="the shape prior's known-point error variance, px^2 (default %(default)s, a "
+                             "tracker's; held-out points are exact, for which cross-validation on the training "
+                             "points gives 0.03: tools/measure_prior.py)")
     parser.add_argument("--no-synthesis", action="store_true", help="skip the Fig. 13 synthesis comparison")
     parser.add_argument("--report", metavar="DIR", default=None, help="write propagation.json and propagation.png")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
 
 
-def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesis=True, progress=None):
+def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesis=True, progress=None,
+                         prior_noise=tolerances.PRIOR_NOISE_PX2):
     """The ``--json`` object for ``frames`` = [(name, points (n, 2), image or None)]."""
     lay = subject.layout
     T = np.asarray(known, dtype=np.int64)
@@ -99,7 +104,7 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
         pp = None
         if subject.prior is not None:      # the shape prior's MAP estimate (beyond the paper)
             pp = infer_points(T, pts[T], lay, subject.bases, neutral, max_iter=iterations, tol=tolerance,
-                              inference="prior", prior=subject.prior)[0]
+                              inference="prior", prior=subject.prior, noise=prior_noise)[0]
             prior_u.append(np.linalg.norm(pp[U] - pts[U], axis=1).mean())
         if synthesis and img is not None:
             face = face_mask(lay, pts, subject.size)
@@ -132,6 +137,10 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
         "start_set": res.start,
         "prior": None if not prior_u else {
             "components": int(subject.prior.basis.shape[1]),
+            "expressions": None if subject.prior.samples is None else int(len(subject.prior.samples)),
+            "neighbours": (None if subject.prior.samples is None
+                           else min(tolerances.PRIOR_NEIGHBOURS, len(subject.prior.samples))),
+            "noise_px2": float(prior_noise),
             "error_unknown_px": float(np.mean(prior_u)),
             "synthesis_psnr_known_only": float(np.mean(prior_psnr)) if prior_psnr else None,
         },
@@ -164,6 +173,8 @@ def main(args):
         args._parser.error("--iterations must be at least 2")
     if not args.tolerance >= 0:
         args._parser.error("--tolerance must be >= 0")
+    if not args.prior_noise > 0:
+        args._parser.error(f"--prior-noise must be > 0 (px^2), got {args.prior_noise}")
     subject = read_subject(args.subject, load_textures=not args.no_synthesis)
     if not subject.bases:
         raise InputError(f"{args.subject}: the subject has no PCA bases; build it with --training")
@@ -171,7 +182,7 @@ def main(args):
     frames = read_frames(args.heldout, subject.layout, subject.size, not args.no_synthesis)
     with tqdm(total=len(frames), desc="propagation", unit="frame", file=sys.stderr, disable=None) as bar:
         out = evaluate_propagation(subject, frames, known, args.iterations, args.tolerance,
-                                   synthesis=not args.no_synthesis, progress=bar)
+                                   synthesis=not args.no_synthesis, progress=bar, prior_noise=args.prior_noise)
     if args.report:
         folder = Path(args.report)
         write_json(folder / "propagation.json", out)
@@ -197,7 +208,10 @@ def main(args):
                   f"placed at the true ones {out['synthesis_psnr_weights_from_known_only']:.2f} dB")
         pr = out["prior"]
         if pr is not None:
-            print(f"shape prior ({pr['components']} components, not the paper's): unknown-point error "
+            local = (f", local to the {pr['neighbours']} of {pr['expressions']} training expressions nearest"
+                     if pr["neighbours"] is not None else "")
+            print(f"shape prior ({pr['components']} components{local}, noise {pr['noise_px2']:g} px^2, not the "
+                  f"paper's): unknown-point error "
                   f"{pr['error_unknown_px']:.2f} px"
                   + (f", synthesis PSNR {pr['synthesis_psnr_known_only']:.2f} dB"
                      if pr["synthesis_psnr_known_only"] is not None else ""))

@@ -227,11 +227,16 @@ class FeatureBasis:
         Orthonormal columns, principal directions.
     variance : (c,) float64
         Explained variance of each component.
+    samples : (m, c) float64 or None
+        The coefficients of the expressions it was fitted to (kept for the
+        shape prior, whose neighbourhoods they are: see
+        :func:`usdexpr.core.propagation.prior_fit`); None for the feature sets.
     """
 
     mean: np.ndarray
     basis: np.ndarray
     variance: np.ndarray
+    samples: np.ndarray = None
 
 
 @dataclass

@@ -14,9 +14,10 @@ and their principal directions computed by an SVD of the centred data.
 
 import numpy as np
 
+from .. import tolerances
 from .model import FeatureBasis
 
-__all__ = ["fit_basis", "fit_bases", "project"]
+__all__ = ["fit_basis", "fit_bases", "prior_basis", "project"]
 
 #: Singular values below this fraction of the largest are numerical noise
 #: (float64 SVD of at most a few hundred rows), not directions of motion.
@@ -96,6 +97,25 @@ def fit_bases(layout, displacements, **kw):
     """
     d = np.asarray(displacements, dtype=np.float64)
     return {fs.name: fit_basis(d[:, fs.points], **kw) for fs in layout.feature_sets}
+
+
+def prior_basis(displacements, n_components=tolerances.PRIOR_COMPONENTS):
+    """The shape prior: one PCA of all layout points' displacements, keeping every expression's coefficients.
+
+    Parameters
+    ----------
+    displacements : (m, n, 2) float64
+
+    Returns
+    -------
+    FeatureBasis
+        With ``samples`` (m, c), the coefficients of each expression (the
+        neighbourhoods of :func:`usdexpr.core.propagation.prior_fit`).
+    """
+    d = np.asarray(displacements, dtype=np.float64)
+    b = fit_basis(d, n_components=n_components)
+    b.samples = (d.reshape(len(d), -1) - b.mean) @ b.basis
+    return b
 
 
 def project(basis, displacement):

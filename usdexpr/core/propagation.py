@@ -344,7 +344,8 @@ def global_pca_fit(known_idx, known_disp, basis, points):
     return (mean + B @ c).reshape(-1, 2)
 
 
-def prior_fit(known_idx, known_disp, prior, noise=tolerances.PRIOR_NOISE_PX2):
+def prior_fit(known_idx, known_disp, prior, noise=tolerances.PRIOR_NOISE_PX2,
+              neighbours=tolerances.PRIOR_NEIGHBOURS):
     """All points' displacements under a Gaussian shape prior: the MAP (best linear) estimate. Not the paper's.
 
     The training displacements of every layout point, as one PCA basis with
@@ -359,15 +360,31 @@ def prior_fit(known_idx, known_disp, prior, noise=tolerances.PRIOR_NOISE_PX2):
     weighs every direction by how much the training data moves along it,
     so few known points do not extrapolate a direction they barely see.
 
+    Expressions are not one Gaussian: a grimace and an open jaw part the lips
+    alike and move the lower teeth very differently. When the prior keeps its
+    training expressions' coefficients (``prior.samples``, written by
+    ``usdexpr build``), the Gaussian is the one of the ``neighbours`` training
+    expressions nearest to the known displacements (local mean and sample
+    covariance, in the prior's coefficients), with the same noise:
+
+        z = mu + C^T (C_T C_T^T + K noise I)^-1 C_T (dv - mean_T - B_T mu)
+
+    (``C`` the K centred coefficient rows, ``C_T = C B_T^T``): the Gaussian
+    conditional mean of that neighbourhood. With at least as many neighbours
+    as samples it is the global prior above.
+
     Parameters
     ----------
     known_idx : (k,) int
     known_disp : (k, 2) float64
         Known displacements from the neutral, similarity removed.
     prior : FeatureBasis
-        Over all n layout points (mean (2n,), basis (2n, c), variance (c,)).
+        Over all n layout points (mean (2n,), basis (2n, c), variance (c,),
+        optionally samples (m, c)).
     noise : float
         Observation noise variance, px^2 (> 0).
+    neighbours : int or None
+        Training expressions in the local Gaussian; None for the global prior.
 
     Returns
     -------
@@ -387,13 +404,26 @@ def prior_fit(known_idx, known_disp, prior, noise=tolerances.PRIOR_NOISE_PX2):
                           f"variances (got {B.shape}, {len(var)} variances)")
     sel = np.stack([2 * T, 2 * T + 1], axis=1).reshape(-1)
     Bt = B[sel]
-    lhs = Bt.T @ Bt / noise + np.diag(1.0 / var)
-    z = np.linalg.solve(lhs, Bt.T @ (dv.reshape(-1) - mean[sel]) / noise)
-    return (mean + B @ z).reshape(-1, 2)
+    r = dv.reshape(-1) - mean[sel]
+    Z = prior.samples
+    if Z is None or neighbours is None or int(neighbours) >= len(Z):
+        lhs = Bt.T @ Bt / noise + np.diag(1.0 / var)
+        z = np.linalg.solve(lhs, Bt.T @ r / noise)
+        return (mean + B @ z).reshape(-1, 2)
+    if int(neighbours) < 2:
+        raise SolverError(f"prior fit: neighbours must be 2 or more (got {neighbours}), or None for the global prior")
+    Z = np.asarray(Z, dtype=np.float64)
+    near = np.argsort(np.linalg.norm(Z @ Bt.T - r, axis=1), kind="stable")[:int(neighbours)]
+    mu = Z[near].mean(axis=0)
+    C = Z[near] - mu
+    Ct = C @ Bt.T                                                          # (K, 2k)
+    a = np.linalg.solve(Ct @ Ct.T + len(near) * noise * np.eye(len(near)), Ct @ (r - Bt @ mu))
+    return (mean + B @ (mu + C.T @ a)).reshape(-1, 2)
 
 
 def prior_pose_fit(known_idx, known_points, neutral, prior, sim, max_iter=tolerances.PROPAGATION_MAX_ITER,
-                   tol=tolerances.PROPAGATION_TOL, noise=tolerances.PRIOR_NOISE_PX2):
+                   tol=tolerances.PROPAGATION_TOL, noise=tolerances.PRIOR_NOISE_PX2,
+                   neighbours=tolerances.PRIOR_NEIGHBOURS):
     """The shape prior's estimate together with the head similarity, by alternation.
 
     Starting from ``sim`` (the similarity of the known stable points to the
@@ -401,11 +431,15 @@ def prior_pose_fit(known_idx, known_points, neutral, prior, sim, max_iter=tolera
     in the neutral frame; then the similarity from the neutral plus that
     displacement to the known points, on *all* known points (the expression is
     now explained by the prior, so every known point says where the head is,
-    not only the few stable ones). Each step lowers the same objective (the
-    prior's MAP objective with a flat prior on the similarity). Stops when no
-    point moves by more than ``tol`` pixels between two steps, or after
-    ``max_iter`` steps. On the default sample with 17 known points: unknown-
-    point error 1.45 px with the stable-point similarity, 1.14 px after 30 steps.
+    not only the few stable ones). For a global prior each step lowers the
+    same objective (the prior's MAP objective with a flat prior on the
+    similarity); a local one may change its neighbourhood between steps, so
+    ``max_iter`` bounds the loop. Stops when no point moves by more than
+    ``tol`` pixels between two steps, or after ``max_iter`` steps. On the
+    default sample (2000 training expressions) with 17 known points, noise
+    0.3 px^2: unknown-point error 1.00 px after the first step (the stable
+    points' similarity), 0.60 px at the stop (18 steps on average; 28 of 30
+    held-out expressions stop before 50).
 
     Parameters
     ----------
@@ -433,7 +467,7 @@ def prior_pose_fit(known_idx, known_points, neutral, prior, sim, max_iter=tolera
     for steps in range(1, max(int(max_iter), 1) + 1):
         if disp is not None and len(T) >= 2:
             sim = similarity(neutral[T] + disp[T], kp)
-        disp = prior_fit(T, apply_similarity(invert_similarity(sim), kp) - neutral[T], prior, noise)
+        disp = prior_fit(T, apply_similarity(invert_similarity(sim), kp) - neutral[T], prior, noise, neighbours)
         pts = apply_similarity(sim, neutral + disp)
         if prev is not None and float(np.abs(pts - prev).max()) < tol:
             converged = True

@@ -46,11 +46,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import tolerances
 from ..core import regions as _regions
 from ..core.layers import layer_texture
 from ..core.model import Example, FeatureBasis, Layout, Subject
-from ..core.pca import fit_basis, fit_bases
+from ..core.pca import fit_bases, prior_basis
 from ..errors import GeometryError, ImageReadError, InputError, LayoutError, PointsFormatError, StageError
 from .images import IMAGE_EXTENSIONS, image_bits, image_size, read_image, write_image
 from .layouts import complete_points, load_layout
@@ -387,7 +386,7 @@ def build_subject(examples_dir, layout, teeth_dir=None, training_dir=None, neutr
     tn = neutral_item["points"]
     disp = aligned_displacements(layout, tn, shapes)
     bases = fit_bases(layout, disp)
-    prior = fit_basis(disp, n_components=tolerances.PRIOR_COMPONENTS)
+    prior = prior_basis(disp)
     meshes = camera = None
     if meshes_dir:
         meshes = _read_meshes(meshes_dir, layout, [it["name"] for it in items])
@@ -410,8 +409,10 @@ def _read_basis(prim):
         return None
     mean = np.asarray(_get(prim, "expr:mean"), np.float64)
     c = int(_get(prim, "expr:components", 0))
+    samples = _get(prim, "expr:samples")
     return FeatureBasis(mean=mean, basis=np.asarray(_get(prim, "expr:basis", []), np.float64).reshape(len(mean), c),
-                        variance=np.asarray(_get(prim, "expr:variance", []), np.float64))
+                        variance=np.asarray(_get(prim, "expr:variance", []), np.float64),
+                        samples=None if samples is None or c == 0 else np.asarray(samples, np.float64).reshape(-1, c))
 
 
 def _write_basis(prim, basis):
@@ -420,6 +421,8 @@ def _write_basis(prim, basis):
     _set(prim, "expr:basis", _vt("double", basis.basis))
     _set(prim, "expr:components", int(basis.basis.shape[1]))
     _set(prim, "expr:variance", _vt("double", basis.variance))
+    if basis.samples is not None:
+        _set(prim, "expr:samples", _vt("double", basis.samples))
 
 
 # ------------------------------------------------------------------ USD writing

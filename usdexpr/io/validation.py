@@ -321,6 +321,13 @@ def check_bases(stage, out):
     b, var = got
     if not np.all(var > 0) or _orthonormality_error(b) > BASIS_ORTHO_TOL:
         out.error("shape prior: variances must be positive and the basis columns orthonormal", str(prior.GetPath()))
+    samples = prior.GetAttribute("expr:samples").Get() if prior.GetAttribute("expr:samples") else None
+    if samples is None:
+        out.warn("shape prior: no expr:samples (an older build), so --inference prior falls back to the global "
+                 "Gaussian; rebuild the subject with usdexpr build", str(prior.GetPath()))
+    elif len(samples) % b.shape[1] or len(samples) < 2 * b.shape[1]:
+        out.error(f"shape prior: expr:samples has {len(samples)} values; expected m x {b.shape[1]} "
+                  f"(m >= 2 expressions, {b.shape[1]} components)", str(prior.GetPath()))
 
 
 def check_asset_paths(stage, out):

@@ -49,7 +49,7 @@ class SampleConfig:
     seed: int = 0
     examples: int = 15
     teeth: int = 5
-    training: int = 200
+    training: int = 2000
     heldout: int = 30
     novel: int = 20
     performer_frames: int = 240
