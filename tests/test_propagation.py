@@ -161,7 +161,8 @@ def test_prior_fit_is_the_gaussian_conditional_mean(layout):
 
 
 def test_local_prior_is_the_conditional_mean_of_the_nearest_expressions(layout):
-    """With the training coefficients kept, the fit is the Gaussian of the K expressions nearest the known points."""
+    """With the training coefficients kept, the fit is the Gaussian of the training expressions weighted by a
+    kernel of their distance on the known points (bandwidth: the K-th nearest)."""
     from usdexpr.core.pca import fit_basis, prior_basis
     from usdexpr.core.propagation import prior_fit
 
@@ -175,9 +176,11 @@ def test_local_prior_is_the_conditional_mean_of_the_nearest_expressions(layout):
     got = prior_fit(T, dv, prior, noise, neighbours=K)
     sel = np.stack([2 * T, 2 * T + 1], 1).reshape(-1)
     X = train.reshape(60, -1)
-    near = np.argsort(np.linalg.norm(X[:, sel] - dv.reshape(-1), axis=1), kind="stable")[:K]
-    mu = X[near].mean(axis=0)
-    C = (X[near] - mu).T @ (X[near] - mu) / K                      # sample covariance of the neighbourhood
+    d = np.linalg.norm(X[:, sel] - dv.reshape(-1), axis=1)
+    w = np.exp(-0.5 * (d / np.sort(d)[K - 1]) ** 2)
+    w /= w.sum()
+    mu = w @ X
+    C = (X - mu).T @ ((X - mu) * w[:, None])                        # the kernel-weighted covariance
     want = mu + C[:, sel] @ np.linalg.solve(C[np.ix_(sel, sel)] + noise * np.eye(len(sel)), dv.reshape(-1) - mu[sel])
     np.testing.assert_allclose(got.reshape(-1), want, atol=1e-8)
     # as many neighbours as expressions, or none kept: the global prior
@@ -207,6 +210,27 @@ def test_local_prior_follows_an_expression_a_global_gaussian_cannot(layout):
     err = {k: np.abs(prior_fit(T, truth[T], prior, 1e-3, neighbours=k) - truth)[U].max() for k in (None, 10)}
     assert err[None] > 0.2 * np.abs(w).max()          # the global Gaussian guesses the mean of |a|
     assert err[10] < 0.02 * err[None]
+
+
+def test_local_prior_is_continuous_where_the_nearest_expressions_change(layout):
+    """At a query where the K-th and the (K+1)-th nearest expressions tie, a hard neighbourhood would jump;
+    the kernel's estimate does not (no popping in a mapped shot)."""
+    from usdexpr.core.pca import prior_basis
+    from usdexpr.core.propagation import prior_fit
+
+    T = np.asarray(layout.subsets["track17"])
+    U = np.setdiff1d(np.arange(layout.n), T)
+    rng = np.random.default_rng(17)
+    u = np.zeros((layout.n, 2))
+    u[T] = rng.normal(0, 1, (len(T), 2))
+    w = np.zeros((layout.n, 2))
+    w[U] = rng.normal(0, 1, (len(U), 2))
+    a = np.arange(41) / 20.0                     # from a = 10.5 / 20, the 5th and 6th nearest tie (8 and 13)
+    prior = prior_basis(a[:, None, None] * u + np.sin(6 * a)[:, None, None] * w, n_components=2)
+    fits = [prior_fit(T, (10.5 / 20 + e) * u[T], prior, 1e-3, neighbours=5) for e in (-1e-7, 1e-7)]
+    assert np.abs(fits[0] - fits[1]).max() < 1e-4           # the 5 nearest alone: 2.3e-2
+    truth = 10.5 / 20 * u + np.sin(6 * 10.5 / 20) * w
+    assert np.abs(fits[0] - truth).max() < 0.02 * np.abs(w).max()
 
 
 def test_prior_fit_exact_when_all_known_without_noise(layout):

@@ -90,6 +90,33 @@ def test_select_examples_cli_splits_a_capture(small_sample, tmp_path, capsys):
                  "--out", str(tmp_path / "subj.usda")]) == 0
 
 
+def test_select_examples_cli_covers_a_performance(small_sample, tmp_path, capsys):
+    """--cover: expressions that are not candidates pull the captured one that covers them forward."""
+    import json
+
+    from usdexpr.cli.main import main
+    from usdexpr.io.points import read_points, write_points
+
+    cap = _capture(small_sample, tmp_path)
+    assert main(["select-examples", str(cap), "--count", "3", "--json"]) == 0
+    plain = json.loads(capsys.readouterr().out)["examples"]
+    neutral = read_points(cap / "neutral.json")[0][:, :2]
+    rest = sorted(set(p.stem for p in cap.glob("*.json")) - set(plain) - {"neutral"})
+    motion = {n: np.abs(read_points(cap / f"{n}.json")[0][:, :2] - neutral).sum() for n in rest}
+    last = max(rest, key=motion.get)
+    perf = tmp_path / "performance"
+    perf.mkdir()
+    target = read_points(cap / f"{last}.json")[0][:, :2]
+    for k, a in enumerate(np.linspace(0.9, 1.1, 60)):        # a performance that keeps making that expression
+        write_points(perf / f"f{k:02d}.json", neutral + a * (target - neutral), layout="ict134")
+    assert main(["select-examples", str(cap), "--count", "3", "--cover", str(perf), "--json"]) == 0
+    covered = json.loads(capsys.readouterr().out)
+    assert last in covered["examples"] and last not in plain
+    assert all(n in [p.stem for p in cap.glob("*.json")] for n in covered["examples"])   # candidates: the capture
+    assert main(["select-examples", str(cap), "--cover", str(tmp_path / "none")]) == 1
+    assert "not a folder" in capsys.readouterr().err
+
+
 def test_select_examples_cli_errors(small_sample, tmp_path, capsys):
     from usdexpr.cli.main import main
 

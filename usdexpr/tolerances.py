@@ -27,13 +27,13 @@ PROPAGATION_TOL = 1e-2
 
 #: Default observation noise (px^2) of the shape prior's inference (``--inference prior``,
 #: ``--prior-noise``): the variance of the known points' error, i.e. the tracker's. Measured by
-#: cross-validation on the sample's training points alone (150 fitted, 50 held back;
-#: tools/measure_prior.py, 40 components, similarity re-estimated jointly), unknown-point error
-#: with 17 known points at 0.01 / 0.03 / 0.1 / 0.3 / 1 / 3 px^2:
-#: exact points 1.03 / 1.05 / 1.14 / 1.26 / 1.41 / 1.62 px (hierarchical propagation 2.26);
-#: points with 1 px of tracker noise 3.54 / 2.74 / 2.16 / 1.92 / 1.84 / 1.89 px (hierarchical 2.54).
-#: The best value is the tracker's own noise variance, as the model says; 0.3 is within 0.1 px
-#: of the best for both exact and 1-px-noisy points.
+#: cross-validation on the sample's training points alone (1500 fitted, 500 held back;
+#: tools/measure_prior.py, 40 components, local with PRIOR_NEIGHBOURS, similarity re-estimated
+#: jointly), unknown-point error with 17 known points at 0.03 / 0.1 / 0.3 / 1 / 3 px^2:
+#: exact points 0.37 / 0.43 / 0.50 / 0.61 / - px (hierarchical propagation 2.21);
+#: points with 1 px of tracker noise - / 1.65 / 1.35 / 1.18 / 1.15 px (hierarchical 2.56).
+#: The best value is about the tracker's own noise variance, as the model says; 0.3 is within
+#: 0.2 px of the best for both exact and 1-px-noisy points.
 PRIOR_NOISE_PX2 = 0.3
 
 #: Components of the shape prior (one PCA of all layout points over the
@@ -41,15 +41,16 @@ PRIOR_NOISE_PX2 = 0.3
 #: components give 2.12 / 1.63 / 1.63 / 1.63 px at 0.3 px^2 (17 known).
 PRIOR_COMPONENTS = 40
 
-#: Training expressions in the shape prior's local Gaussian (prior_fit: the
-#: neighbourhood nearest the known points). Chosen by cross-validation on
-#: training points only (tools/measure_prior.py, 40 components, 17 known),
-#: unknown-point error with all (the global prior) / 20 / 40 / 80 neighbours:
-#: 150 expressions fitted, exact points, 0.3 px^2: 1.26 / 1.17 / 1.02 / 1.11 px;
-#: 1500 fitted, exact points, 0.3 px^2: 1.21 / 0.65 / 0.55 / 0.54 px (0.03 px^2:
-#: 1.02 / 0.53 / 0.42 / 0.41); 150 fitted, 1 px of tracker noise, 1 px^2:
-#: 1.84 / 1.62 / 1.54 / 1.71 px. 40 is the best or within 0.01 px of it each time.
-PRIOR_NEIGHBOURS = 40
+#: Kernel width of the shape prior's local Gaussian (prior_fit): the distance
+#: of this many-th nearest training expression on the known points. Chosen by
+#: cross-validation on training points only (tools/measure_prior.py, 40
+#: components, 17 known), unknown-point error with the global prior / 10 / 20 /
+#: 40 / 80: 1500 expressions fitted, exact points, 0.3 px^2: 1.21 / - / 0.50 /
+#: 0.57 / 0.66 px (0.03 px^2: 1.02 / - / 0.37 / 0.43 / 0.51); 1 px of tracker
+#: noise, 1 px^2: 1.83 / - / 1.18 / 1.28 / 1.38; 150 fitted, exact, 0.3 px^2:
+#: 1.26 / 0.84 / 0.91 / 1.00 / - px. 20 is the best with 1500 and within
+#: 0.07 px of it with 150.
+PRIOR_NEIGHBOURS = 20
 
 #: Default maximum number of motion propagation iterations (paper Fig. 12).
 PROPAGATION_MAX_ITER = 50

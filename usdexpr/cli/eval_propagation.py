@@ -208,7 +208,8 @@ def main(args):
                   f"placed at the true ones {out['synthesis_psnr_weights_from_known_only']:.2f} dB")
         pr = out["prior"]
         if pr is not None:
-            local = (f", local to the {pr['neighbours']} of {pr['expressions']} training expressions nearest"
+            local = (f", local: kernel width the {pr['neighbours']}th nearest of {pr['expressions']} training "
+                     "expressions"
                      if pr["neighbours"] is not None else "")
             print(f"shape prior ({pr['components']} components{local}, noise {pr['noise_px2']:g} px^2, not the "
                   f"paper's): unknown-point error "

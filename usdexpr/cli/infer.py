@@ -12,12 +12,12 @@ and put back after, so head motion does not leak into the expression. The
 output has every point; the known ones exactly as given.
 
 --inference prior uses the subject's shape prior instead (one PCA of all
-points over the training expressions with its variances; the MAP estimate
-given the known points, the head similarity re-estimated with it;
---prior-noise is the known points' error variance, the tracker's). Not the
-paper's method: from 17 points on the sample 1.13 px of error against 2.08,
-but a point's change moves every point it correlates with (no hierarchy, no
-locality).
+points over the training expressions; the Gaussian of the 40 training
+expressions nearest the known points, its conditional mean given them, the
+head similarity re-estimated with it; --prior-noise is the known points'
+error variance, the tracker's). Not the paper's method: from 17 points on the
+sample (2000 training expressions) 0.60 px of error against 2.15, but a
+point's change moves every point it correlates with (no hierarchy).
 """
 
 import json
@@ -153,8 +153,8 @@ def add_inference_argument(parser):
     """``--inference {hierarchical,prior}`` for the commands that complete partial points."""
     parser.add_argument("--inference", choices=INFERENCE, default="hierarchical",
                         help="how missing points are inferred: the paper's hierarchical PCA propagation, or the "
-                             "subject's shape prior (MAP estimate over all points; lower error from few points, "
-                             "not local; default %(default)s)")
+                             "subject's shape prior (the Gaussian of the training expressions nearest the known "
+                             "points; lower error from few points, no hierarchy; default %(default)s)")
     parser.add_argument("--prior-noise", type=float, default=tolerances.PRIOR_NOISE_PX2, metavar="PX2",
                         help="with --inference prior: the known points' error variance in px^2, i.e. the "
                              "tracker's noise (default %(default)s)")
@@ -206,8 +206,12 @@ def main(args):
     if res is None:
         print(f"all {subject.layout.n} points given; wrote {args.out}", file=sys.stderr)
     elif args.inference == "prior":
+        local = ("global" if subject.prior.samples is None else
+                 f"local: kernel width the {min(tolerances.PRIOR_NEIGHBOURS, len(subject.prior.samples))}th nearest "
+                 f"of {len(subject.prior.samples)} training expressions")
         print(f"inferred {subject.layout.n - len(idx)} points from {len(idx)} with the shape prior "
-              f"({subject.prior.basis.shape[1]} components); wrote {args.out}", file=sys.stderr)
+              f"({subject.prior.basis.shape[1]} components, {local}; {res.iterations} head-similarity steps, "
+              f"{'converged' if res.converged else 'iteration limit'}); wrote {args.out}", file=sys.stderr)
     else:
         print(f"inferred {subject.layout.n - len(idx)} points from {len(idx)} in {res.iterations} iterations "
               f"({'converged' if res.converged else 'iteration limit'}; known-point error "

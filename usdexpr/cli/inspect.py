@@ -48,6 +48,7 @@ def subject_summary(path):
         "feature_sets": len(s.layout.feature_sets),
         "components": {k: int(b.basis.shape[1]) for k, b in s.bases.items()},
         "shape_prior_components": None if s.prior is None else int(s.prior.basis.shape[1]),
+        "shape_prior_expressions": None if s.prior is None or s.prior.samples is None else int(len(s.prior.samples)),
         "subsets": sorted(s.layout.subsets),
         "mask_pixels": {r.name: int((s.mask == i + 1).sum()) for i, r in enumerate(s.layout.regions)},
         "meshes": 0 if not s.meshes else len(s.meshes["points"]),
@@ -78,7 +79,10 @@ def main(args):
         comps = info["components"].values()
         print(f"  feature sets: {info['feature_sets']} (PCA {min(comps, default=0)}-{max(comps, default=0)} components)")
         if info["shape_prior_components"] is not None:
-            print(f"  shape prior: {info['shape_prior_components']} components (usdexpr infer --inference prior)")
+            m = info["shape_prior_expressions"]
+            print(f"  shape prior: {info['shape_prior_components']} components"
+                  + (f", {m} expressions" if m is not None else ", no expressions kept (global only)")
+                  + " (usdexpr infer --inference prior)")
         print(f"  subsets: {', '.join(info['subsets'])}")
         print(f"  meshes: {info['meshes']}  camera: {'yes' if info['camera'] else 'no'}")
         return 0

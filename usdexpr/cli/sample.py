@@ -47,8 +47,8 @@ def add_arguments(p):
     p.add_argument("--teeth", type=_count(0), default=5, help="open-mouth teeth examples (default 5)")
     p.add_argument("--training", type=_count(0), default=2000,
                    help="points-only training expressions for the PCA bases and the shape prior (default 2000, "
-                        "about 80 s of a tracked performance; drawn apart from the examples and held-out ones, which "
-                        "do not change with it)")
+                        "about 80 s of a tracked performance; drawn apart from the examples and held-out ones; the "
+                        "examples are chosen to cover them, the held-out set does not change with it)")
     p.add_argument("--heldout", type=_count(1), default=30, help="held-out ground-truth expressions (default 30)")
     p.add_argument("--novel", type=_count(0), default=20,
                    help="held-out recombined expressions, upper and lower face from two others (default 20)")

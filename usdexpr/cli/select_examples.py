@@ -8,6 +8,10 @@ truth. Here the cover is measured per face subregion, as synthesis uses it:
 every captured expression's distance to each subregion's convex hull of the
 chosen examples (:mod:`usdexpr.core.selection`), after removing the head
 motion (the 2D similarity of the layout's stable points to the neutral).
+--cover DIR adds expressions to cover that are not candidates: points only,
+such as the subject's tracked performance (the training points of ``usdexpr
+build --training``), so that the examples span what the subject does, not only
+what was photographed.
 
 Prints the chosen names in pick order, the neutral first, and how much of the
 capture's motion is left uncovered after each pick. --teeth K also chooses K
@@ -36,6 +40,7 @@ EXAMPLES = (
     "usdexpr select-examples capture/ --layout ict134 --count 15",
     "usdexpr select-examples capture/ --layout ict134 --count 12 --neutral rest --out session/",
     "usdexpr select-examples capture/ --layout ict134 --count 15 --teeth 5 --out session/",
+    "usdexpr select-examples capture/ --layout ict134 --count 15 --cover performance/ --out session/",
 )
 
 
@@ -48,6 +53,9 @@ def add_arguments(parser):
     parser.add_argument("--neutral", default="neutral", help="name of the neutral expression (default: neutral)")
     parser.add_argument("--teeth", type=int, default=0, metavar="K",
                         help="also choose K teeth examples among the open mouths (default 0)")
+    parser.add_argument("--cover", default=None, metavar="DIR",
+                        help="points files of more expressions the examples must cover (not candidates), e.g. the "
+                             "subject's tracked performance")
     parser.add_argument("--out", default=None, metavar="DIR",
                         help="write DIR/examples (chosen) and DIR/heldout (the rest); DIR must not exist")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -73,8 +81,14 @@ def main(args):
     points = [read_layout_points(p, layout) for _, p, _ in items]
     k0 = names.index(args.neutral)
     disp = aligned_displacements(layout, points[k0], points)
+    if args.cover is not None:
+        more = [read_layout_points(p, layout) for _, p, _ in find_examples(Path(args.cover), images=False)]
+        if not more:
+            raise InputError(f"--cover {args.cover}: no points files (NAME.json|pts|csv|npy)")
+        disp = np.concatenate([disp, aligned_displacements(layout, points[k0], more)])
     regions = [r.points for r in layout.regions if not r.teeth]
-    picks, left = select_examples(disp, regions, args.count, start=k0, with_uncovered=True)
+    picks, left = select_examples(disp, regions, args.count, start=k0, candidates=np.arange(len(names)),
+                                  with_uncovered=True)
     teeth = _teeth_picks(layout, points, disp, picks, args.teeth, capture) if args.teeth else []
     taken = set(picks) | set(teeth)
     rest = [n for i, n in enumerate(names) if i not in taken]

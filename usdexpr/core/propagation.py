@@ -363,15 +363,19 @@ def prior_fit(known_idx, known_disp, prior, noise=tolerances.PRIOR_NOISE_PX2,
     Expressions are not one Gaussian: a grimace and an open jaw part the lips
     alike and move the lower teeth very differently. When the prior keeps its
     training expressions' coefficients (``prior.samples``, written by
-    ``usdexpr build``), the Gaussian is the one of the ``neighbours`` training
-    expressions nearest to the known displacements (local mean and sample
-    covariance, in the prior's coefficients), with the same noise:
+    ``usdexpr build``), the Gaussian is local to the known displacements: the
+    training expressions weighted by a Gaussian kernel of their distance on the
+    known points, ``w_i = exp(-(d_i / h)^2 / 2)``, with ``h`` the distance of
+    the ``neighbours``-th nearest. Its weighted mean ``mu`` and covariance
+    ``S`` (in the prior's coefficients) give the conditional mean
 
-        z = mu + C^T (C_T C_T^T + K noise I)^-1 C_T (dv - mean_T - B_T mu)
+        z = mu + S B_T^T (B_T S B_T^T + noise I)^-1 (dv - mean_T - B_T mu)
 
-    (``C`` the K centred coefficient rows, ``C_T = C B_T^T``): the Gaussian
-    conditional mean of that neighbourhood. With at least as many neighbours
-    as samples it is the global prior above.
+    The kernel (not the K nearest alone) keeps the estimate continuous in the
+    known points: along a blend of two expressions, hard neighbourhoods jumped
+    up to 11 px between frames, the kernel 0.2 px (the hierarchical
+    propagation 0.1). With at least as many neighbours as samples it is the
+    global prior above.
 
     Parameters
     ----------
@@ -413,12 +417,16 @@ def prior_fit(known_idx, known_disp, prior, noise=tolerances.PRIOR_NOISE_PX2,
     if int(neighbours) < 2:
         raise SolverError(f"prior fit: neighbours must be 2 or more (got {neighbours}), or None for the global prior")
     Z = np.asarray(Z, dtype=np.float64)
-    near = np.argsort(np.linalg.norm(Z @ Bt.T - r, axis=1), kind="stable")[:int(neighbours)]
-    mu = Z[near].mean(axis=0)
-    C = Z[near] - mu
-    Ct = C @ Bt.T                                                          # (K, 2k)
-    a = np.linalg.solve(Ct @ Ct.T + len(near) * noise * np.eye(len(near)), Ct @ (r - Bt @ mu))
-    return (mean + B @ (mu + C.T @ a)).reshape(-1, 2)
+    d = np.linalg.norm(Z @ Bt.T - r, axis=1)
+    h = max(float(np.partition(d, int(neighbours) - 1)[int(neighbours) - 1]), 1e-9)
+    w = np.exp(-0.5 * (d / h) ** 2)
+    w /= w.sum()
+    mu = w @ Z
+    C = Z - mu
+    S = (C * w[:, None]).T @ C                                             # (c, c) weighted covariance
+    SBt = S @ Bt.T
+    z = mu + SBt @ np.linalg.solve(Bt @ SBt + noise * np.eye(len(sel)), r - Bt @ mu)
+    return (mean + B @ z).reshape(-1, 2)
 
 
 def prior_pose_fit(known_idx, known_points, neutral, prior, sim, max_iter=tolerances.PROPAGATION_MAX_ITER,

@@ -119,19 +119,27 @@ def select_examples(displacements, regions, k, start=0, queries=None, candidates
 
     left = [uncovered()] if with_uncovered else None
     while len(sel) < k:
-        gain = np.zeros(N)
+        cand = np.flatnonzero(allowed)
+        gain = np.zeros(len(cand))
         for f, s, p in zip(feats, scales, proj):
+            fc = f[cand]
             v = f[q] - p                                   # (Q, d) query minus its hull point
-            u = f[:, None, :] - p[None]                    # (N, Q, d) candidate minus the hull point
-            vu = np.einsum("qd,nqd->nq", v, u)
-            uu = np.einsum("nqd,nqd->nq", u, u)
+            # with u = candidate - hull point: v.u and |u|^2 for every (candidate, query), as products
+            vu = fc @ v.T - (v * p).sum(axis=1)
+            uu = (fc ** 2).sum(axis=1)[:, None] - 2.0 * (fc @ p.T) + (p ** 2).sum(axis=1)
+            np.maximum(uu, 0.0, out=uu)
             t = np.clip(vu / np.maximum(uu, 1e-300), 0.0, 1.0)
             gain += (2.0 * t * vu - t * t * uu).sum(axis=1) / s
-        gain[~allowed] = -np.inf
-        c = int(np.argmax(gain))
+        c = int(cand[np.argmax(gain)])
         sel.append(c)
         allowed[c] = False
-        proj = [hull_points(f[sel], f[q]) for f in feats]
+        # A query whose hull point p does not move towards the new vertex c ((x - p).(c - p) <= 0) keeps p:
+        # every point of the grown hull is on a segment [h, c] with h in the old hull, where the
+        # optimality condition (x - p).(y - p) <= 0 holds at both ends. Only the others are projected again.
+        for f, p in zip(feats, proj):
+            move = np.flatnonzero(((f[q] - p) * (f[c] - p)).sum(axis=1) > 0)
+            if len(move):
+                p[move] = hull_points(f[sel], f[q][move])
         if with_uncovered:
             left.append(uncovered())
     return (sel, left) if with_uncovered else sel

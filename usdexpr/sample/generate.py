@@ -138,12 +138,14 @@ def _select(model, cfg, vids, rng, training_rng):
     from the rest by region cover (:func:`usdexpr.core.selection.select_examples`,
     the paper's sec. 14 criterion per subregion), the teeth examples among
     the remaining open-mouth expressions by the cover of the teeth region,
-    whose hull they share with the face examples. The training
-    expressions come from a stream of their own (``training_rng``), so that
-    ``--training N`` adds or removes training data without changing any
-    example or held-out expression. Expression weights are continuous, so a
-    training expression equal to a held-out one has probability 0; one that
-    is equal anyway is skipped.
+    whose hull they share with the face examples. The hulls must cover the
+    candidates and the training expressions (the subject's performance,
+    points only). The training expressions come from a stream of their own
+    (``training_rng``), so that ``--training N`` adds or removes training data
+    without changing any held-out expression (the examples follow the
+    expressions they must cover). Expression weights are continuous, so a
+    training expression equal to a pool one has probability 0; one that is
+    equal anyway is skipped.
     """
     names = model.expression_names
     n_total = cfg.examples + cfg.teeth + cfg.heldout + 2 * cfg.novel
@@ -158,10 +160,20 @@ def _select(model, cfg, vids, rng, training_rng):
                          f"{len(pool)}; valid: fewer novel or held-out expressions")
     novel = [recombined_expression(pool[a], pool[b], names) for a, b in pairs]
     avail = np.sort(order[cfg.heldout + 2 * cfg.novel:])
+    taken = {np.asarray(e.weights).tobytes() for e in pool + novel}
+    training = []
+    while len(training) < cfg.training:
+        e = random_expression(training_rng, names)
+        if np.asarray(e.weights).tobytes() not in taken:
+            training.append(e)
     layout = load_layout("ict134")
     cand = np.concatenate([np.zeros((1,) + disp.shape[1:]), disp[avail]])   # row 0: the neutral
+    # The hulls must cover the expressions the subject makes: the candidates and the training performance.
+    tdisp = np.tensordot(np.array([e.weights for e in training]).reshape(len(training), -1),
+                         model.expressions[:, vids], 1) if training else np.zeros((0,) + disp.shape[1:])
+    cover = np.concatenate([cand, tdisp])
     face_regions = [r.points for r in layout.regions if not r.teeth]
-    picks = select_examples(cand, face_regions, cfg.examples, 0)
+    picks = select_examples(cover, face_regions, cfg.examples, 0, candidates=np.arange(len(cand)))
     ex = avail[np.asarray(picks[1:], dtype=np.int64) - 1]
     # Teeth: open mouths that best cover the teeth region's hull, which they share with the face examples
     # (the mouth interior is composited from both).
@@ -174,16 +186,9 @@ def _select(model, cfg, vids, rng, training_rng):
             raise InputError(f"--teeth {cfg.teeth}: only {int(is_open.sum())} open-mouth expressions in the pool of "
                              f"{len(pool)}; valid: fewer teeth examples")
         teeth_regions = [r.points for r in layout.regions if r.teeth]
-        more = select_examples(cand, teeth_regions, len(picks) + cfg.teeth, picks,
+        more = select_examples(cover, teeth_regions, len(picks) + cfg.teeth, picks,
                                candidates=np.flatnonzero(is_open))[len(picks):]
         teeth = avail[np.asarray(more, dtype=np.int64) - 1].tolist()
-    taken = {np.asarray(w).tobytes() for w in [pool[j].weights for j in [*ex, *teeth, *heldout]] +
-             [e.weights for e in novel]}
-    training = []
-    while len(training) < cfg.training:
-        e = random_expression(training_rng, names)
-        if np.asarray(e.weights).tobytes() not in taken:
-            training.append(e)
     neutral = Expression(np.zeros(len(names)), "neutral", "plain")
     return ([("neutral", neutral)] + [(f"e{i + 1:02d}_{pool[j].base}", pool[j]) for i, j in enumerate(ex)],
             [(f"t{i + 1:02d}_{pool[j].base}", pool[j]) for i, j in enumerate(teeth)],
