@@ -191,19 +191,25 @@ def test_local_prior_is_the_conditional_mean_of_the_nearest_expressions(layout):
         prior_fit(T, dv, prior, noise, neighbours=1)
 
 
+def _known_and_unknown_motion(layout, seed):
+    """track17 (T), the other points (U), and a random motion of each set alone: u on T, w on U."""
+    T = np.asarray(layout.subsets["track17"])
+    U = np.setdiff1d(np.arange(layout.n), T)
+    rng = np.random.default_rng(seed)
+    u = np.zeros((layout.n, 2))
+    u[T] = rng.normal(0, 1, (len(T), 2))
+    w = np.zeros((layout.n, 2))
+    w[U] = rng.normal(0, 1, (len(U), 2))
+    return T, U, u, w
+
+
 def test_local_prior_follows_an_expression_a_global_gaussian_cannot(layout):
     """Unknown points moving with |a| while the known ones move with a: no linear estimate can tell the sign
     apart, the local one can (as a grimace and an open jaw part the lips alike and move the jaw differently)."""
     from usdexpr.core.pca import prior_basis
     from usdexpr.core.propagation import prior_fit
 
-    T = np.asarray(layout.subsets["track17"])
-    U = np.setdiff1d(np.arange(layout.n), T)
-    rng = np.random.default_rng(16)
-    u = np.zeros((layout.n, 2))
-    u[T] = rng.normal(0, 1, (len(T), 2))
-    w = np.zeros((layout.n, 2))
-    w[U] = rng.normal(0, 1, (len(U), 2))
+    T, U, u, w = _known_and_unknown_motion(layout, 16)
     a = np.linspace(-1, 1, 201)
     prior = prior_basis(a[:, None, None] * u + np.abs(a)[:, None, None] * w, n_components=2)
     truth = 0.8 * u + 0.8 * w
@@ -218,13 +224,7 @@ def test_local_prior_is_continuous_where_the_nearest_expressions_change(layout):
     from usdexpr.core.pca import prior_basis
     from usdexpr.core.propagation import prior_fit
 
-    T = np.asarray(layout.subsets["track17"])
-    U = np.setdiff1d(np.arange(layout.n), T)
-    rng = np.random.default_rng(17)
-    u = np.zeros((layout.n, 2))
-    u[T] = rng.normal(0, 1, (len(T), 2))
-    w = np.zeros((layout.n, 2))
-    w[U] = rng.normal(0, 1, (len(U), 2))
+    T, U, u, w = _known_and_unknown_motion(layout, 17)
     a = np.arange(41) / 20.0                     # from a = 10.5 / 20, the 5th and 6th nearest tie (8 and 13)
     prior = prior_basis(a[:, None, None] * u + np.sin(6 * a)[:, None, None] * w, n_components=2)
     fits = [prior_fit(T, (10.5 / 20 + e) * u[T], prior, 1e-3, neighbours=5) for e in (-1e-7, 1e-7)]
