@@ -12,12 +12,13 @@ and put back after, so head motion does not leak into the expression. The
 output has every point; the known ones exactly as given.
 
 --inference prior uses the subject's shape prior instead (one PCA of all
-points over the training expressions; the Gaussian of the 40 training
-expressions nearest the known points, its conditional mean given them, the
-head similarity re-estimated with it; --prior-noise is the known points'
-error variance, the tracker's). Not the paper's method: from 17 points on the
-sample (2000 training expressions) 0.60 px of error against 2.15, but a
-point's change moves every point it correlates with (no hierarchy).
+points over the training expressions; the Gaussian of the training
+expressions weighted by their nearness to the known points, its conditional
+mean given them, the head similarity re-estimated with it; --prior-noise is
+the known points' error variance, the tracker's). Not the paper's method: from
+17 points on the sample (2000 training expressions) 0.45 px of error against
+2.15, but a point's change moves every point it correlates with (no
+hierarchy).
 """
 
 import json

@@ -372,10 +372,11 @@ def prior_fit(known_idx, known_disp, prior, noise=tolerances.PRIOR_NOISE_PX2,
         z = mu + S B_T^T (B_T S B_T^T + noise I)^-1 (dv - mean_T - B_T mu)
 
     The kernel (not the K nearest alone) keeps the estimate continuous in the
-    known points: along a blend of two expressions, hard neighbourhoods jumped
-    up to 11 px between frames, the kernel 0.2 px (the hierarchical
-    propagation 0.1). With at least as many neighbours as samples it is the
-    global prior above.
+    known points: along 60-frame blends of two held-out expressions (17
+    known), the largest second difference of an inferred point between frames
+    was up to 11 px with the 40 nearest alone, up to 0.6 px with the kernel
+    (99th percentile 0.2 px; the hierarchical propagation 0.1 px). With at
+    least as many neighbours as samples it is the global prior above.
 
     Parameters
     ----------
@@ -445,9 +446,9 @@ def prior_pose_fit(known_idx, known_points, neutral, prior, sim, max_iter=tolera
     ``max_iter`` bounds the loop. Stops when no point moves by more than
     ``tol`` pixels between two steps, or after ``max_iter`` steps. On the
     default sample (2000 training expressions) with 17 known points, noise
-    0.3 px^2: unknown-point error 1.00 px after the first step (the stable
-    points' similarity), 0.60 px at the stop (18 steps on average; 28 of 30
-    held-out expressions stop before 50).
+    0.3 px^2: unknown-point error 0.87 px after the first step (the stable
+    points' similarity), 0.45 px at the stop (18 steps on average, 31 at
+    most, on the 30 held-out expressions).
 
     Parameters
     ----------
