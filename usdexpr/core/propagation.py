@@ -372,11 +372,12 @@ def prior_fit(known_idx, known_disp, prior, noise=tolerances.PRIOR_NOISE_PX2,
         z = mu + S B_T^T (B_T S B_T^T + noise I)^-1 (dv - mean_T - B_T mu)
 
     The kernel (not the K nearest alone) keeps the estimate continuous in the
-    known points: along 60-frame blends of two held-out expressions (17
+    known points: along 61-frame blends of two held-out expressions (17
     known), the largest second difference of an inferred point between frames
-    was up to 11 px with the 40 nearest alone, up to 0.6 px with the kernel
-    (99th percentile 0.2 px; the hierarchical propagation 0.1 px). With at
-    least as many neighbours as samples it is the global prior above.
+    was up to 11 px with the 40 nearest alone, 0.61 px with the kernel (99th
+    percentile 0.11 px; the hierarchical propagation at most 0.10 px;
+    tools/measure_inference_smoothness.py). With at least as many neighbours
+    as samples it is the global prior above.
 
     Parameters
     ----------
