@@ -441,3 +441,18 @@ def test_points_slightly_off_the_frame_are_a_cropped_face(raw, tmp_path):
     out = tmp_path / "crop_out" / "subject.usda"
     assert main(["build", str(work / "examples"), "--layout", "ict134", "--out", str(out)]) == 0
     assert main(["validate", str(out)]) == 0
+
+
+def test_prior_inference_without_a_shape_prior_names_the_subject(built, raw, tmp_path, capsys):
+    s = read_subject(built)
+    s.prior = None
+    old = tmp_path / "old" / "subject.usda"
+    write_subject(s, old)
+    pts = next((raw / "examples").glob("*.json"))
+    args = ["infer", str(old), str(pts), "--known", "track17", "--inference", "prior", "--out", str(tmp_path / "f.json")]
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert f"{old}: --inference prior needs the subject's shape prior" in err and "rebuild" in err
+    assert not (tmp_path / "f.json").exists()
+    args[1] = str(built)
+    assert main(args) == 0 and (tmp_path / "f.json").exists()

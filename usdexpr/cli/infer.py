@@ -163,7 +163,7 @@ def add_inference_argument(parser):
 
 def complete_subject_points(subject, idx, pts, iterations=tolerances.PROPAGATION_MAX_ITER,
                             tolerance=tolerances.PROPAGATION_TOL, source="points", inference="hierarchical",
-                            prior_noise=tolerances.PRIOR_NOISE_PX2):
+                            prior_noise=tolerances.PRIOR_NOISE_PX2, subject_source="the subject"):
     """All layout points of ``subject`` from known ``(idx, pts)``; unchanged when all are known.
 
     Returns ``(full (n, 2) float64, result or None)``.
@@ -179,9 +179,10 @@ def complete_subject_points(subject, idx, pts, iterations=tolerances.PROPAGATION
     if not subject.bases:
         raise InputError(f"{source}: only {len(idx)} of {n} points are given and the subject has no PCA bases "
                          f"to infer the rest; build it with --training")
-    if inference == "prior" and subject.prior is None:
-        raise InputError(f"{source}: --inference prior needs the subject's shape prior, which subjects built before "
-                         "it existed lack; rebuild the subject with usdexpr build")
+    if inference == "prior":
+        from ..io.subject import require_prior
+
+        require_prior(subject, subject_source)
     if not prior_noise > 0:
         raise InputError(f"--prior-noise must be > 0 px^2, got {prior_noise}")
     full, res, _ = infer_points(idx, pts, subject.layout, subject.bases, subject.training_neutral,
@@ -202,6 +203,7 @@ def main(args):
     known = subset_indices(subject.layout, args.known) if args.known else None
     idx, pts = read_known_points(args.points, subject.layout, known)
     full, res = complete_subject_points(subject, idx, pts, args.iterations, args.tolerance, source=args.points,
+                                        subject_source=args.subject,
                                         inference=args.inference, prior_noise=args.prior_noise)
     write_points(args.out, full, layout=subject.layout.name)
     if res is None:

@@ -63,7 +63,8 @@ def main(args):
     if raw.shape[1] == 3:
         return _synth_mesh(args, subject, raw)
     idx, pts = read_known_points(args.points, subject.layout)
-    full, res = complete_subject_points(subject, idx, pts, source=args.points, inference=args.inference,
+    full, res = complete_subject_points(subject, idx, pts, source=args.points, subject_source=args.subject,
+                                        inference=args.inference,
                                         prior_noise=args.prior_noise)
     syn = Synthesizer(subject, teeth_from=args.teeth_from)
     out = syn.synthesize(full, method=args.method)

@@ -775,10 +775,9 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
     full_set = len(track.indices) == lay.n and np.array_equal(np.sort(track.indices), np.arange(lay.n))
     if not full_set and inference == "prior":
         from ..core.propagation import prior_fit
+        from .subject import require_prior
 
-        if subject.prior is None:
-            raise InputError("--inference prior needs the subject's shape prior, which subjects built before it "
-                             "existed lack; rebuild the subject with usdexpr build")
+        require_prior(subject, subject_path or "the subject")
     elif not full_set:
         from ..core.propagation import MotionPropagation
 

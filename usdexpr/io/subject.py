@@ -403,6 +403,14 @@ def build_subject(examples_dir, layout, teeth_dir=None, training_dir=None, neutr
                    training_neutral=tn.copy(), meshes=meshes, camera=camera, source_bits=bits, prior=prior)
 
 
+def require_prior(subject, source):
+    """``subject.prior``, or an InputError naming ``source`` (the subject file) when it has none."""
+    if subject.prior is None:
+        raise InputError(f"{source}: --inference prior needs the subject's shape prior, which subjects built "
+                         "before it existed lack; rebuild the subject with usdexpr build")
+    return subject.prior
+
+
 def _read_basis(prim):
     """The FeatureBasis stored on a prim (a feature set, the shape prior), or None when it holds none."""
     if not prim or _get(prim, "expr:mean") is None:
