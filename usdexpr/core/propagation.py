@@ -346,7 +346,7 @@ def global_pca_fit(known_idx, known_disp, basis, points):
 
 def prior_fit(known_idx, known_disp, prior, noise=tolerances.PRIOR_NOISE_PX2,
               neighbours=tolerances.PRIOR_NEIGHBOURS):
-    """All points' displacements under a Gaussian shape prior: the MAP (best linear) estimate. Not the paper's.
+    """All points' displacements under a Gaussian shape prior, global or local to the known points. Not the paper's.
 
     The training displacements of every layout point, as one PCA basis with
     its variances (``subject.prior``), are a Gaussian prior on the shape;
@@ -390,7 +390,9 @@ def prior_fit(known_idx, known_disp, prior, noise=tolerances.PRIOR_NOISE_PX2,
     noise : float
         Observation noise variance, px^2 (> 0).
     neighbours : int or None
-        Training expressions in the local Gaussian; None for the global prior.
+        Kernel width of the local Gaussian: the distance of this many-th
+        nearest training expression (``tolerances.PRIOR_NEIGHBOURS``); None
+        for the global prior.
 
     Returns
     -------
