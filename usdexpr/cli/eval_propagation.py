@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import tolerances
-from ..core.propagation import MotionPropagation, global_pca_fit, infer_points, similarity_to_neutral
+from ..core.propagation import (MotionPropagation, global_pca_fit, infer_points, prior_neighbours,
+                                similarity_to_neutral)
 from ..core.similarity import apply_similarity, invert_similarity
 from ..core.synthesis import Synthesizer
 from ..errors import InputError
@@ -138,8 +139,7 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
         "prior": None if not prior_u else {
             "components": int(subject.prior.basis.shape[1]),
             "expressions": None if subject.prior.samples is None else int(len(subject.prior.samples)),
-            "neighbours": (None if subject.prior.samples is None
-                           else min(tolerances.PRIOR_NEIGHBOURS, len(subject.prior.samples))),
+            "neighbours": prior_neighbours(subject.prior),
             "noise_px2": float(prior_noise),
             "error_unknown_px": float(np.mean(prior_u)),
             "synthesis_psnr_known_only": float(np.mean(prior_psnr)) if prior_psnr else None,

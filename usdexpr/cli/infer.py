@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import tolerances
-from ..core.propagation import INFERENCE, infer_points
+from ..core.propagation import INFERENCE, infer_points, prior_neighbours
 from ..errors import InputError, PointsFormatError
 from ..io.points import read_points, write_points
 
@@ -209,9 +209,9 @@ def main(args):
     if res is None:
         print(f"all {subject.layout.n} points given; wrote {args.out}", file=sys.stderr)
     elif args.inference == "prior":
-        local = ("global" if subject.prior.samples is None else
-                 f"local: kernel width the {min(tolerances.PRIOR_NEIGHBOURS, len(subject.prior.samples))}th nearest "
-                 f"of {len(subject.prior.samples)} training expressions")
+        k = prior_neighbours(subject.prior)
+        local = ("global" if k is None else
+                 f"local: kernel width the {k}th nearest of {len(subject.prior.samples)} training expressions")
         print(f"inferred {subject.layout.n - len(idx)} points from {len(idx)} with the shape prior "
               f"({subject.prior.basis.shape[1]} components, {local}; {res.iterations} head-similarity steps, "
               f"{'converged' if res.converged else 'iteration limit'}); wrote {args.out}", file=sys.stderr)

@@ -45,7 +45,7 @@ from ..errors import SolverError
 from .mapping import stable_rows
 from .similarity import apply_similarity, invert_similarity, similarity
 
-__all__ = ["PropagationResult", "MotionPropagation", "propagate", "infer_points", "global_pca_fit", "prior_fit",
+__all__ = ["PropagationResult", "MotionPropagation", "propagate", "infer_points", "global_pca_fit", "prior_fit", "prior_neighbours",
            "similarity_to_neutral", "prior_pose_fit", "INFERENCE"]
 
 
@@ -344,6 +344,14 @@ def global_pca_fit(known_idx, known_disp, basis, points):
     return (mean + B @ c).reshape(-1, 2)
 
 
+def prior_neighbours(prior, neighbours=tolerances.PRIOR_NEIGHBOURS):
+    """The kernel width :func:`prior_fit` uses with ``prior``: ``neighbours``, or None for the global prior
+    (no training coefficients kept, or no more of them than ``neighbours``)."""
+    if prior.samples is None or neighbours is None or int(neighbours) >= len(prior.samples):
+        return None
+    return int(neighbours)
+
+
 def prior_fit(known_idx, known_disp, prior, noise=tolerances.PRIOR_NOISE_PX2,
               neighbours=tolerances.PRIOR_NEIGHBOURS):
     """All points' displacements under a Gaussian shape prior, global or local to the known points. Not the paper's.
@@ -413,16 +421,16 @@ def prior_fit(known_idx, known_disp, prior, noise=tolerances.PRIOR_NOISE_PX2,
     sel = np.stack([2 * T, 2 * T + 1], axis=1).reshape(-1)
     Bt = B[sel]
     r = dv.reshape(-1) - mean[sel]
-    Z = prior.samples
-    if Z is None or neighbours is None or int(neighbours) >= len(Z):
+    K = prior_neighbours(prior, neighbours)
+    if K is None:
         lhs = Bt.T @ Bt / noise + np.diag(1.0 / var)
         z = np.linalg.solve(lhs, Bt.T @ r / noise)
         return (mean + B @ z).reshape(-1, 2)
-    if int(neighbours) < 2:
+    if K < 2:
         raise SolverError(f"prior fit: neighbours must be 2 or more (got {neighbours}), or None for the global prior")
-    Z = np.asarray(Z, dtype=np.float64)
+    Z = np.asarray(prior.samples, dtype=np.float64)
     d = np.linalg.norm(Z @ Bt.T - r, axis=1)
-    h = max(float(np.partition(d, int(neighbours) - 1)[int(neighbours) - 1]), 1e-9)
+    h = max(float(np.partition(d, K - 1)[K - 1]), 1e-9)
     w = np.exp(-0.5 * (d / h) ** 2)
     w /= w.sum()
     mu = w @ Z
