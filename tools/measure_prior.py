@@ -10,10 +10,12 @@ variances) at several sizes and noise levels. For each known subset, the
 mean error of the unknown points of the held-back expressions, inferred the
 way ``usdexpr infer`` does: the paper's hierarchical propagation (the
 similarity to the neutral from the known stable points only, the known
-points' displacements in that frame) against the prior's MAP estimate with
-the similarity re-estimated jointly (:func:`usdexpr.core.propagation.prior_pose_fit`). No held-out or
-example expression is used, so the chosen constants
-(``tolerances.PRIOR_COMPONENTS``, ``tolerances.PRIOR_NOISE_PX2``) are not
+points' displacements in that frame) against the prior's estimate, global
+or local (``--neighbours K``: a kernel whose width is the distance of the K-th
+nearest training expression), with the similarity re-estimated jointly
+(:func:`usdexpr.core.propagation.prior_pose_fit`). No held-out or example
+expression is used, so the chosen constants (``tolerances.PRIOR_COMPONENTS``,
+``tolerances.PRIOR_NOISE_PX2``, ``tolerances.PRIOR_NEIGHBOURS``) are not
 fitted to the evaluation.
 """
 
