@@ -37,8 +37,10 @@ PROPAGATION_TOL = 1e-2
 PRIOR_NOISE_PX2 = 0.3
 
 #: Components of the shape prior (one PCA of all layout points over the
-#: training expressions), at most; chosen with PRIOR_NOISE_PX2: 15 / 30 / 40 / 60
-#: components give 2.12 / 1.63 / 1.63 / 1.63 px at 0.3 px^2 (17 known).
+#: training expressions), at most; chosen with PRIOR_NOISE_PX2 by cross-validation
+#: on training points (tools/measure_prior.py, 1500 fitted, 17 known, local with
+#: PRIOR_NEIGHBOURS): 15 / 30 / 40 / 60 components give 1.30 / 0.52 / 0.50 / 0.50 px
+#: at 0.3 px^2 (the global prior with 150 fitted: 2.12 / 1.63 / 1.63 / 1.63 px).
 PRIOR_COMPONENTS = 40
 
 #: Kernel width of the shape prior's local Gaussian (prior_fit): the distance
