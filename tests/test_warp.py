@@ -6,7 +6,7 @@ from scipy.ndimage import gaussian_filter
 from scipy.spatial import Delaunay
 
 from usdexpr.core.warp import (Warp, barycentric_coordinates, folded_triangles, raster_triangles,
-                               sample_bilinear, source_positions, warp_image)
+                               sample_bilinear, sample_cubic, source_positions, warp_image)
 
 
 def _grid_geometry(w, h, rng, jitter=0.0):
@@ -132,6 +132,35 @@ def test_sample_bilinear_interpolates_linearly():
     q = np.array([[3.25, 4.75], [0.5, 0.5], [11.5, 9.5], [6.0, 2.1]])
     got = sample_bilinear(img, q)
     np.testing.assert_allclose(got[:, 0], 2 * q[:, 0] + 3 * q[:, 1], atol=1e-5)
+
+
+def test_sample_cubic_is_exact_on_centres_and_quadratics_and_sharper_than_bilinear():
+    h, w = 20, 24
+    yy, xx = np.mgrid[0:h, 0:w] + 0.5                              # pixel centres
+    quad = (0.02 * xx ** 2 - 0.03 * xx * yy + 0.5 * yy + 1.0).astype(np.float32)[..., None]
+    rng = np.random.default_rng(5)
+    xy = np.stack([rng.uniform(2.5, w - 2.5, 500), rng.uniform(2.5, h - 2.5, 500)], 1)
+    want = 0.02 * xy[:, 0] ** 2 - 0.03 * xy[:, 0] * xy[:, 1] + 0.5 * xy[:, 1] + 1.0
+    np.testing.assert_allclose(sample_cubic(quad, xy)[:, 0], want, atol=1e-4)     # Keys reproduces quadratics
+    assert np.abs(sample_bilinear(quad, xy)[:, 0] - want).max() > 1e-3          # bilinear does not
+    img = rng.random((h, w, 3)).astype(np.float32)
+    centres = np.stack([xx.ravel(), yy.ravel()], 1)
+    np.testing.assert_allclose(sample_cubic(img, centres), img.reshape(-1, 3), atol=1e-6)
+    # outside the image the edge pixels repeat, as for bilinear
+    np.testing.assert_allclose(sample_cubic(img, [[-3.0, 0.5], [w + 4.0, h - 0.5]]), img[[0, h - 1], [0, w - 1]],
+                               atol=1e-6)
+    # aligning with a cubic and warping back keeps more of an image's detail than two bilinear passes
+    img = gaussian_filter(img, (1.0, 1.0, 0))
+    tris = Delaunay(_grid_geometry(w, h, rng)).simplices
+    src = _grid_geometry(w, h, np.random.default_rng(1), jitter=0.8)
+    dst = _grid_geometry(w, h, np.random.default_rng(2), jitter=0.8)
+    err = {}
+    for cubic in (False, True):
+        there, _ = Warp(dst, tris, (w, h)).apply(img, src, cubic=cubic)
+        back, cov = Warp(src, tris, (w, h)).apply(there, dst)
+        inner = cov & (xx > 3) & (xx < w - 3) & (yy > 3) & (yy < h - 3)
+        err[cubic] = float(np.mean((back - img)[inner] ** 2))
+    assert err[True] < 0.8 * err[False]
 
 
 def test_folded_triangles():

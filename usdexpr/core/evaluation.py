@@ -141,7 +141,7 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all"):
                                            "pixels": int(rm.sum())}
             per[m].append(entry)
         # misalignment: the ground truth aligned to the standard shape and warped back
-        aligned = to_std.apply(gt, lay.with_margin(pts))[0].reshape(-1, 3)
+        aligned = to_std.apply(gt, lay.with_margin(pts), cubic=True)[0].reshape(-1, 3)   # as build aligns
         base = syn.base.copy()
         base[to_std.flat] = aligned[to_std.flat]
         layer = None
@@ -181,8 +181,9 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all"):
             "roundtrip_psnr": mean(roundtrip),
             "usdexpr_psnr": methods["usdexpr"]["psnr"],
             "explained_fraction_of_usdexpr_mse": float(mse_rt / mse_u) if mse_u > 0 else float("nan"),
-            "note": "ground truth aligned to the standard shape and warped back (two bilinear resamplings, "
-                    "as every synthesized image); the fraction is mean MSE(roundtrip) / mean MSE(usdexpr)",
+            "note": "ground truth aligned to the standard shape and warped back (a cubic resampling as the "
+                    "build aligns the examples, then the bilinear one of every synthesized image); the fraction "
+                    "is mean MSE(roundtrip) / mean MSE(usdexpr)",
         },
     }
     return summary, sheet

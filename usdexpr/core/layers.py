@@ -36,7 +36,7 @@ import numpy as np
 
 from .. import tolerances
 from ..errors import GeometryError
-from .warp import _raster_ids, sample_bilinear
+from .warp import _raster_ids, sample_bilinear, sample_cubic
 
 __all__ = ["PIECES", "anchor_transform", "apply_affine", "below_curve", "layer_map", "layer_pieces", "piece_anchors",
            "layer_triangles", "paint_order", "layer_domains", "layer_texture", "pixel_centres", "visible_layer"]
@@ -236,7 +236,7 @@ def layer_texture(layout, standard, image, points, size):
 
     Every domain pixel of :func:`layer_domains` is mapped by each piece's
     anchor transform (standard anchors -> the example's anchors) into the
-    example photo and sampled bilinearly; the fourth channel is 1 where that
+    example photo and sampled there (cubic, :func:`sample_cubic`); the fourth channel is 1 where that
     position shows the example's own opening *and* lies on that piece's side
     of the split there (bilinear in that mask, so 0..1 at its edge). Piece 1
     is all zero for regions of one piece; everything is zero outside the
@@ -267,6 +267,6 @@ def layer_texture(layout, standard, image, points, size):
             q = apply_affine(layer_map(r, std, pts, piece, std), xy)
             mask = np.zeros(h * w, dtype=np.float32)
             mask[seen[side == piece]] = 1.0
-            out[piece, flat, :3] = sample_bilinear(img, q)
+            out[piece, flat, :3] = sample_cubic(img, q)
             out[piece, flat, 3] = sample_bilinear(mask.reshape(h, w, 1), q)[:, 0]
     return out.reshape(PIECES, h, w, 4)

@@ -27,8 +27,9 @@ import numpy as np
 
 from .. import tolerances
 
-__all__ = ["raster_triangles", "warp_image", "Warp", "folded_triangles", "sample_bilinear", "bilinear_footprint",
-           "signed_areas", "source_positions", "barycentric_coordinates", "scatter_rows", "gather_rows"]
+__all__ = ["raster_triangles", "warp_image", "Warp", "folded_triangles", "sample_bilinear", "sample_cubic",
+           "bilinear_footprint", "signed_areas", "source_positions", "barycentric_coordinates", "scatter_rows",
+           "gather_rows"]
 
 #: Barycentric slack so that pixel centres exactly on a shared edge are not lost
 #: to rounding (they then belong to the later triangle, which is harmless:
@@ -291,6 +292,54 @@ def sample_bilinear(image, xy):
     return a
 
 
+def sample_cubic(image, xy):
+    """Sample an image with Keys' cubic convolution (a = -0.5) at pixel positions (edge pixels repeated).
+
+    Sharper than :func:`sample_bilinear` (it reproduces quadratics exactly;
+    bilinear blurs what falls between pixel centres) at four times the reads.
+    The build aligns the example photos with it, once per subject; the
+    per-frame warp stays bilinear.
+
+    Parameters
+    ----------
+    image : (H, W, C) float32
+    xy : (P, 2) float64
+        Positions in pixel coordinates (corner origin; centres at +0.5).
+
+    Returns
+    -------
+    (P, C) float32
+        May overshoot the input's range slightly next to sharp edges.
+    """
+    img = np.ascontiguousarray(image, dtype=np.float32)
+    h, w = img.shape[:2]
+    flat_img = img.reshape(h * w, -1)
+    xy = np.asarray(xy, dtype=np.float64)
+    u = np.clip(xy[:, 0] - 0.5, 0.0, w - 1.0)
+    v = np.clip(xy[:, 1] - 0.5, 0.0, h - 1.0)
+    i0 = np.floor(u).astype(np.int64)
+    j0 = np.floor(v).astype(np.int64)
+    wu = _keys_weights(u - i0)
+    wv = _keys_weights(v - j0)
+    out = np.zeros((len(xy), flat_img.shape[1]), dtype=np.float32)
+    for b in range(4):
+        row = np.clip(j0 + (b - 1), 0, h - 1) * w
+        acc = np.zeros_like(out)
+        for a in range(4):
+            acc += wu[a][:, None] * gather_rows(flat_img, row + np.clip(i0 + (a - 1), 0, w - 1))
+        out += wv[b][:, None] * acc
+    return out
+
+
+def _keys_weights(f):
+    """Keys' cubic weights (a = -0.5) of the samples at offsets -1, 0, 1, 2 for fractions ``f``: 4 x (P,) float32."""
+    f = np.asarray(f, dtype=np.float64)
+    f2 = f * f
+    f3 = f2 * f
+    return [w.astype(np.float32) for w in (-0.5 * f3 + f2 - 0.5 * f, 1.5 * f3 - 2.5 * f2 + 1.0,
+                                           -1.5 * f3 + 2.0 * f2 + 0.5 * f, 0.5 * f3 - 0.5 * f2)]
+
+
 def scatter_rows(dst, rows, values):
     """``dst[rows] = values`` for C-contiguous 2D arrays, fast (rows copied as raw bytes).
 
@@ -391,7 +440,7 @@ class Warp:
                          + np.take(aff[:, d, 2], self.tri))
         return out
 
-    def apply(self, image, src_points, fill=0.0):
+    def apply(self, image, src_points, fill=0.0, cubic=False):
         """Warp ``image`` (geometry ``src_points``) onto the destination geometry.
 
         Parameters
@@ -400,6 +449,8 @@ class Warp:
         src_points : (N, 2) float64
         fill : float
             Value of the uncovered destination pixels.
+        cubic : bool
+            Sample with :func:`sample_cubic` instead of :func:`sample_bilinear`.
 
         Returns
         -------
@@ -413,7 +464,8 @@ class Warp:
             img = img[:, :, None]
         w, h = self.size
         out = np.full((h * w, img.shape[2]), fill, dtype=np.float32)
-        scatter_rows(out, self.flat, sample_bilinear(img, self.positions(src_points)))
+        sample = sample_cubic if cubic else sample_bilinear
+        scatter_rows(out, self.flat, sample(img, self.positions(src_points)))
         out = out.reshape(h, w, img.shape[2])
         return (out[:, :, 0] if squeeze else out), self.covered.copy()
 

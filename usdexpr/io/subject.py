@@ -243,7 +243,7 @@ def _folds(layout, pts, ref):
 
 
 def align_examples(layout, standard, items, size):
-    """Warp every example image onto the standard shape; raise on folded triangles.
+    """Warp every example image onto the standard shape (cubic: once per subject, so sharper); raise on folds.
 
     Returns
     -------
@@ -260,7 +260,7 @@ def align_examples(layout, standard, items, size):
             raise GeometryError(f"{it['points_path']}: {len(bad)} triangles fold over after alignment to the "
                                 f"standard shape (first: points {t.tolist()}); the points cross each other there, "
                                 "fix them or leave this example out")
-        img, covered = warp.apply(it["image"], layout.with_margin(it["points"]))
+        img, covered = warp.apply(it["image"], layout.with_margin(it["points"]), cubic=True)
         img[~covered] = it["image"][~covered]
         out.append(img)
     return out
