@@ -103,7 +103,7 @@ def evaluate_propagation(subject, frames, known, iterations, tolerance, synthesi
         gp = apply_similarity(sim, neutral + g)
         base_global.append(np.linalg.norm(gp[U] - pts[U], axis=1).mean())
         pp = None
-        if subject.prior is not None:      # the shape prior's MAP estimate (beyond the paper)
+        if subject.prior is not None:      # the shape prior's estimate (beyond the paper)
             pp = infer_points(T, pts[T], lay, subject.bases, neutral, max_iter=iterations, tol=tolerance,
                               inference="prior", prior=subject.prior, noise=prior_noise)[0]
             prior_u.append(np.linalg.norm(pp[U] - pts[U], axis=1).mean())
