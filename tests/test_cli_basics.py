@@ -54,3 +54,15 @@ def test_image_writes_are_byte_identical(tmp_path):
         write_image(b, img, bits=32 if ext == "exr" else None)
         assert a.read_bytes() == b.read_bytes(), ext
         assert np.abs(read_image(a) - img).max() <= (0.5 / 255 if ext == "png" else 0)
+
+
+@pytest.mark.parametrize("command", [["infer", "s.usda", "p.json", "--out", "f.json"], ["synth", "s.usda", "p.json",
+                                     "--out", "f.png"], ["map", "--subject", "s.usda", "--driver", "d.usda", "--out",
+                                     "o.usda"], ["eval-propagation", "s.usda", "heldout"]])
+def test_prior_noise_must_be_positive_everywhere(command, capsys):
+    """One --prior-noise argument for every command that has it: 0 or a non-number is a usage error."""
+    for bad in ("0", "-1", "x"):
+        with pytest.raises(SystemExit) as exc:
+            cli_main.main(command + ["--prior-noise", bad])
+        assert exc.value.code == 2
+        assert "--prior-noise" in capsys.readouterr().err

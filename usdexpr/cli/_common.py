@@ -32,6 +32,19 @@ def size_type(minimum=1, maximum=None):
     return parse
 
 
+def positive_float(text):
+    """An argparse ``type`` for a number > 0; anything else is a usage error (exit status 2) naming the value."""
+    import argparse
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid number {text!r}; valid: a number > 0") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return v
+
+
 def layout_from_files(folder):
     """The layout named by the first points file of ``folder`` that names one; a LayoutError if none does."""
     import json

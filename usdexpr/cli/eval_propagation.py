@@ -53,10 +53,11 @@ def add_arguments(parser):
                         help="iterations recorded (and the stop criterion's limit; default %(default)s)")
     parser.add_argument("--tolerance", type=float, default=tolerances.PROPAGATION_TOL, metavar="T",
                         help="stop criterion on the known points' mean progress, px (default %(default)s)")
-    parser.add_argument("--prior-noise", type=float, default=tolerances.PRIOR_NOISE_PX2, metavar="PX2",
-                        help="the shape prior's known-point error variance, px^2 (default %(default)s, a "
-                             "tracker's; held-out points are exact, for which cross-validation on the training "
-                             "points gives 0.03: tools/measure_prior.py)")
+    from .infer import add_prior_noise_argument
+
+    add_prior_noise_argument(parser, "the shape prior's known-point error variance, px^2 (default %(default)s, a "
+                                     "tracker's; held-out points are exact, for which cross-validation on the "
+                                     "training points gives 0.03: tools/measure_prior.py)")
     parser.add_argument("--no-synthesis", action="store_true", help="skip the Fig. 13 synthesis comparison")
     parser.add_argument("--report", metavar="DIR", default=None, help="write propagation.json and propagation.png")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
@@ -173,8 +174,6 @@ def main(args):
         args._parser.error("--iterations must be at least 2")
     if not args.tolerance >= 0:
         args._parser.error("--tolerance must be >= 0")
-    if not args.prior_noise > 0:
-        args._parser.error(f"--prior-noise must be > 0 (px^2), got {args.prior_noise}")
     subject = read_subject(args.subject, load_textures=not args.no_synthesis)
     if not subject.bases:
         raise InputError(f"{args.subject}: the subject has no PCA bases; build it with --training")

@@ -156,9 +156,16 @@ def add_inference_argument(parser):
                         help="how missing points are inferred: the paper's hierarchical PCA propagation, or the "
                              "subject's shape prior (the Gaussian of the training expressions nearest the known "
                              "points; lower error from few points, no hierarchy; default %(default)s)")
-    parser.add_argument("--prior-noise", type=float, default=tolerances.PRIOR_NOISE_PX2, metavar="PX2",
-                        help="with --inference prior: the known points' error variance in px^2, i.e. the "
-                             "tracker's noise (default %(default)s)")
+    add_prior_noise_argument(parser, "with --inference prior: the known points' error variance in px^2, i.e. "
+                                     "the tracker's noise (default %(default)s)")
+
+
+def add_prior_noise_argument(parser, help):
+    """``--prior-noise PX2`` (> 0, default ``tolerances.PRIOR_NOISE_PX2``)."""
+    from ._common import positive_float
+
+    parser.add_argument("--prior-noise", type=positive_float, default=tolerances.PRIOR_NOISE_PX2, metavar="PX2",
+                        help=help)
 
 
 def complete_subject_points(subject, idx, pts, iterations=tolerances.PROPAGATION_MAX_ITER,
@@ -183,8 +190,6 @@ def complete_subject_points(subject, idx, pts, iterations=tolerances.PROPAGATION
         from ..io.subject import require_prior
 
         require_prior(subject, subject_source)
-    if not prior_noise > 0:
-        raise InputError(f"--prior-noise must be > 0 px^2, got {prior_noise}")
     full, res, _ = infer_points(idx, pts, subject.layout, subject.bases, subject.training_neutral,
                                 max_iter=iterations, tol=tolerance, inference=inference, prior=subject.prior,
                                 noise=prior_noise)

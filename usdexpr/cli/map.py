@@ -67,8 +67,6 @@ def main(args):
     from ..io.subject import read_subject
     from ._common import require_usd_out
 
-    if not args.prior_noise > 0:
-        args._parser.error(f"--prior-noise must be > 0 px^2, got {args.prior_noise}")
     if args.smooth < 0:
         args._parser.error(f"--smooth must be >= 0, got {args.smooth}")
     require_usd_out(args)
