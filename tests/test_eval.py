@@ -171,7 +171,8 @@ def test_points_of_another_layout_are_mapped_or_refused(tmp_path):
 @pytest.mark.slow
 def test_shape_prior_inference_on_small_sample(small_sample, small_subject, tmp_path, capsys):
     """The shape prior (beyond the paper) beats the hierarchical propagation and both baselines on the
-    small sample's held-out points (measured at 150x200, track17: 0.80 px vs 0.93, neutral 1.67, global 0.92)."""
+    small sample's held-out points (measured at 150x200, track17: local prior 0.46 px vs 0.66, neutral 1.67,
+    global PCA 0.68)."""
     rc = main(["eval-propagation", str(small_subject), str(small_sample / "heldout"), "--known", "track17",
                "--json", "--no-synthesis"])
     assert rc == 0

@@ -43,7 +43,8 @@ def main(argv=None):
     ap.add_argument("--components", default="15,30,40,60")
     ap.add_argument("--noise", default="0.01,0.03,0.1,0.3,1,3")
     ap.add_argument("--neighbours", default="all,20,40,80",
-                    help="training expressions in the local Gaussian ('all': the global prior)")
+                    help="kernel widths of the local prior, as the K-th nearest training expression "
+                         "('all': the global prior)")
     ap.add_argument("--point-noise", type=float, default=0.0, metavar="PX",
                     help="Gaussian noise (sigma, px) added to the known points, like a tracker's (seeded)")
     args = ap.parse_args(argv)

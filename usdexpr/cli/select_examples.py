@@ -14,7 +14,7 @@ build --training``), so that the examples span what the subject does, not only
 what was photographed.
 
 Prints the chosen names in pick order, the neutral first, and how much of the
-capture's motion is left uncovered after each pick. --teeth K also chooses K
+capture's motion (with --cover's) is left uncovered after each pick. --teeth K also chooses K
 teeth examples (sec. 8) among the open mouths (an opening over
 ``tolerances.OPEN_MOUTH_AREA_FRACTION`` of the face): those that best cover the
 teeth region, whose hull they share with the chosen examples. --out DIR copies

@@ -25,13 +25,14 @@ replaces the displacements of F's points by it.
 between the known points and the neutral (sec. 12), propagate, put the
 similarity back.
 
-Beyond the paper, ``inference='prior'`` infers the same points as the MAP
-estimate under a Gaussian prior over all points (one PCA of the training
-displacements with its variances, ``subject.prior``; :func:`prior_fit`),
-with the head similarity re-estimated from all known points once the prior
-explains their expression (:func:`prior_pose_fit`). On the default sample's
-held-out expressions, from 17 known points: 1.13 px against the hierarchical
-propagation's 2.08 (tools/measure_prior.py, tolerances.PRIOR_NOISE_PX2). The
+Beyond the paper, ``inference='prior'`` infers the same points as the
+conditional mean under a Gaussian prior over all points (one PCA of the
+training displacements, ``subject.prior``), local to the training expressions
+nearest the known points (:func:`prior_fit`), with the head similarity
+re-estimated from all known points once the prior explains their expression
+(:func:`prior_pose_fit`). On the default sample's held-out expressions, from
+17 known points: 0.45 px against the hierarchical propagation's 2.15
+(``usdexpr eval-propagation``; constants from tools/measure_prior.py). The
 price is the hierarchy's locality: a dragged point moves every point it
 correlates with, which is why the editor keeps the hierarchical propagation.
 """
@@ -45,8 +46,8 @@ from ..errors import SolverError
 from .mapping import stable_rows
 from .similarity import apply_similarity, invert_similarity, similarity
 
-__all__ = ["PropagationResult", "MotionPropagation", "propagate", "infer_points", "global_pca_fit", "prior_fit", "prior_neighbours",
-           "similarity_to_neutral", "prior_pose_fit", "INFERENCE"]
+__all__ = ["PropagationResult", "MotionPropagation", "propagate", "infer_points", "global_pca_fit", "prior_fit",
+           "prior_neighbours", "similarity_to_neutral", "prior_pose_fit", "INFERENCE"]
 
 
 @dataclass

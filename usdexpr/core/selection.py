@@ -16,8 +16,9 @@ count as much as the jaw. :func:`select_examples` grows ``S`` greedily from
 the neutral. Each step scores every candidate ``c`` by how much the segment
 from each query's nearest hull point to ``c`` (which lies in the grown hull)
 brings the query closer, a lower bound on its true gain computed for all
-candidates at once, adds the best, and projects the queries exactly onto the
-grown hulls (:class:`~usdexpr.core.qp.ConvexProjector`).
+candidates at once, adds the best, and projects exactly onto the grown hulls
+(:class:`~usdexpr.core.qp.ConvexProjector`) the queries the new example can
+move (the others keep their nearest point).
 
 Farthest-point selection (:func:`usdexpr.sample.expressions.farthest_points`)
 picks the extremes of the whole-face motion and covers the regions that move

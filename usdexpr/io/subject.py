@@ -25,8 +25,9 @@ expressions for PCA, ``meshes/`` optional 3D examples and ``camera.json``.
 5. fits the PCA bases of the 21 feature sets from the training points plus the
    examples' points, as displacements from the neutral after removing each
    shape's 2D similarity to it (sec. 12), like the runtime does, and one PCA
-   of all points' displacements with its variances (the shape prior of
-   ``usdexpr infer --inference prior``, beyond the paper).
+   of all points' displacements with its variances and every expression's
+   coefficients (the shape prior of ``usdexpr infer --inference prior``,
+   beyond the paper).
 
 :func:`write_subject` writes the component asset: ``subject.usda`` with
 defaultPrim ``/Subject`` (kind component, upAxis Y, metersPerUnit 0.01), and
@@ -424,7 +425,7 @@ def _read_basis(prim):
 
 
 def _write_basis(prim, basis):
-    """Author a FeatureBasis's mean, basis, components and variance on a prim."""
+    """Author a FeatureBasis's mean, basis, components and variance on a prim (and its samples, when kept)."""
     _set(prim, "expr:mean", _vt("double", basis.mean))
     _set(prim, "expr:basis", _vt("double", basis.basis))
     _set(prim, "expr:components", int(basis.basis.shape[1]))

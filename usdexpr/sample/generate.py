@@ -150,8 +150,12 @@ def _select(model, cfg, vids, rng, training_rng):
     names = model.expression_names
     n_total = cfg.examples + cfg.teeth + cfg.heldout + 2 * cfg.novel
     pool = [random_expression(rng, names) for _ in range(max(400, 3 * n_total))]
-    w = np.array([e.weights for e in pool])
-    disp = np.tensordot(w, model.expressions[:, vids], 1)  # (m, 134, 3)
+
+    def displacements(expressions):                     # (m, 134, 3) of the layout's vertices
+        w = np.array([e.weights for e in expressions], dtype=np.float64).reshape(len(expressions), len(names))
+        return np.tensordot(w, model.expressions[:, vids], 1)
+
+    disp = displacements(pool)
     order = rng.permutation(len(pool))
     heldout = order[: cfg.heldout].tolist()
     pairs = order[cfg.heldout: cfg.heldout + 2 * cfg.novel].reshape(-1, 2)
@@ -169,9 +173,7 @@ def _select(model, cfg, vids, rng, training_rng):
     layout = load_layout("ict134")
     cand = np.concatenate([np.zeros((1,) + disp.shape[1:]), disp[avail]])   # row 0: the neutral
     # The hulls must cover the expressions the subject makes: the candidates and the training performance.
-    tdisp = np.tensordot(np.array([e.weights for e in training]).reshape(len(training), -1),
-                         model.expressions[:, vids], 1) if training else np.zeros((0,) + disp.shape[1:])
-    cover = np.concatenate([cand, tdisp])
+    cover = np.concatenate([cand, displacements(training)])
     face_regions = [r.points for r in layout.regions if not r.teeth]
     picks = select_examples(cover, face_regions, cfg.examples, 0, candidates=np.arange(len(cand)))
     ex = avail[np.asarray(picks[1:], dtype=np.int64) - 1]
