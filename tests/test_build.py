@@ -114,7 +114,8 @@ def test_inspect_json_counts(built, capsys):
     assert info["size"] == list(SIZE) and info["neutral"] == "neutral"
     assert all(1 <= c <= 15 for c in info["components"].values())
     assert info["mask_pixels"]["teeth"] > 0 and info["mask_pixels"]["forehead"] > 0
-    assert list(info["layers"]) == ["teeth"] and len(info["layers"]["teeth"]["split"]) == 5
+    assert list(info["layers"]) == ["eye_r", "eye_l", "teeth"] and len(info["layers"]["teeth"]["split"]) == 5
+    assert info["layers"]["eye_r"]["anchors"] == info["layers"]["eye_l"]["anchors"] and not info["layers"]["eye_r"]["split"]
 
 
 def test_inspect_text_subprocess(built):
@@ -146,7 +147,7 @@ def test_round_trip(built, raw):
     for a, b in zip(s.layout.regions, t.layout.regions):
         for f in ("anchors", "lower_anchors", "split"):
             assert np.array_equal(getattr(a, f), getattr(b, f)), (a.name, f)
-    assert [r.name for r in t.layout.regions if len(r.anchors)] == ["teeth"]
+    assert [r.name for r in t.layout.regions if len(r.anchors)] == ["eye_r", "eye_l", "teeth"]
     # the stage text is identical too (deterministic writer)
     assert out.read_text() == built.read_text()
 

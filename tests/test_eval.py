@@ -142,10 +142,13 @@ def test_eval_ordering_on_small_sample(small_sample, small_subject, capsys):
 def test_subregions_win_on_recombined_expressions(small_sample, small_subject, capsys):
     """Upper face of one expression, lower of another (heldout_novel): outside the hull of whole-face
     examples, so the global combination loses where the subregions don't (measured at 150x200, 4 frames:
-    face +1.16 dB, brows +1.7 / +2.2, forehead +0.8 at 40 dB, where little is left to gain)."""
+    face +0.97 dB over global and +2.94 over warp_only, brows +2.2 / +2.6, forehead +0.9 at 40 dB, where
+    little is left to gain; before the eyeballs were layers, +1.16 over global: the layer mends every
+    method's eyes, the global combination's most)."""
     assert main(["eval", str(small_subject), str(small_sample / "heldout_novel"), "--json"]) == 0
     m = json.loads(capsys.readouterr().out)["methods"]
-    assert m["usdexpr"]["psnr"] > m["global"]["psnr"] + 1.0 > m["warp_only"]["psnr"] + 1.0
+    assert m["usdexpr"]["psnr"] > m["global"]["psnr"] + 0.75
+    assert m["global"]["psnr"] > m["warp_only"]["psnr"] + 1.0
     gain = {r: m["usdexpr"]["regions"][r]["psnr"] - m["global"]["regions"][r]["psnr"] for r in m["usdexpr"]["regions"]}
     assert gain["brow_r"] > 1.0 and gain["brow_l"] > 1.0 and gain["forehead"] > 0.5, gain
 

@@ -74,7 +74,15 @@ def test_the_teeth_are_two_pieces_split_at_the_upper_incisal_edge(subject):
     one = copy.deepcopy(teeth)                       # a one-piece layer: everything is piece 0
     one.lower_anchors = one.split = np.zeros(0, np.int64)
     assert (layer_pieces(one, std, xy) == 0).all()
-    assert [r.name for r in lay.regions if len(r.anchors)] == ["teeth"]     # eyeballs: see make_layouts
+    assert [r.name for r in lay.regions if len(r.anchors)] == ["eye_r", "eye_l", "teeth"]
+
+
+def test_the_eyeballs_are_one_piece_layers_moved_by_the_skull(subject):
+    lay = subject.layout
+    for name in ("eye_r", "eye_l"):
+        r = lay.region(name)
+        assert r.anchors.tolist() == np.asarray(lay.pose).tolist()
+        assert not len(r.lower_anchors) and not len(r.split) and not r.teeth
 
 
 def test_openings_are_painted_first(subject):
@@ -117,12 +125,15 @@ def test_layer_texture_of_the_standard_is_the_image_itself(subject):
             np.testing.assert_allclose(lt[piece].reshape(-1, 4)[flat, :3], img.reshape(-1, 3)[flat], atol=1e-5)
 
 
-def _without_layers(subject):
+def _without_layers(subject, names=None):
+    """The subject with the layers of the regions ``names`` (default: all) drawn by the triangulation instead."""
     plain = copy.deepcopy(subject)
     for r in plain.layout.regions:
-        r.anchors = r.lower_anchors = r.split = np.zeros(0, np.int64)
-    for e in plain.examples:
-        e.layer_texture = None
+        if names is None or r.name in names:
+            r.anchors = r.lower_anchors = r.split = np.zeros(0, np.int64)
+    if not any(len(r.anchors) for r in plain.layout.regions):
+        for e in plain.examples:
+            e.layer_texture = None
     return plain
 
 
@@ -137,6 +148,44 @@ def test_layers_beat_the_triangulation_in_the_teeth(subject, heldout):
         for name, syn in (("layered", layered), ("plain", plain)):
             sse[name] += float(((syn.synthesize(pts).image[m] - gt[m]) ** 2).sum())
     assert sse["layered"] < 0.9 * sse["plain"], sse
+
+
+def test_layers_beat_the_triangulation_in_the_eyes(subject, heldout):
+    """Held-out ground truth: the eyeballs through their layer have less error than carried by the lids
+    (measured at 150x200, 6 frames: 27.2 against 23.7 dB; at 600x800, 30 frames: 25.0 against 19.5)."""
+    layered, plain = Synthesizer(subject), Synthesizer(_without_layers(subject, ("eye_r", "eye_l")))
+    names = [r.name for r in subject.layout.regions]
+    sse = {"layered": 0.0, "plain": 0.0}
+    for _, gt, pts in heldout:
+        lab = layered.labels(pts)
+        m = (lab == names.index("eye_r") + 1) | (lab == names.index("eye_l") + 1)
+        for name, syn in (("layered", layered), ("plain", plain)):
+            sse[name] += float(((syn.synthesize(pts).image[m] - gt[m]) ** 2).sum())
+    assert sse["layered"] < 0.8 * sse["plain"], sse
+
+
+def test_the_eyeball_does_not_stretch_with_the_lids(subject):
+    """Lids opened wider over a still skull: the eyeball the neutral showed stays on the same pixels, exactly
+    (the layer's map is the identity when its anchors do not move), where the lids' triangulation
+    would stretch it."""
+    lay = subject.layout
+    syn = Synthesizer(subject)
+    pts = np.asarray(subject.example(subject.neutral).points, dtype=np.float64).copy()
+    upper = [37, 38, 43, 44]                                   # the upper lids, right and left
+    assert not set(upper) & set(np.concatenate([lay.region("eye_r").anchors, lay.region("eye_l").anchors]))
+    pts[upper, 1] -= 1.5
+    img = syn.synthesize(pts, method="warp_only").image.reshape(-1, 3)
+    photo = np.asarray(subject.neutral_image, dtype=np.float32).reshape(-1, 3)
+    before = visible_layer(lay, subject.example(subject.neutral).points, subject.size)
+    after = visible_layer(lay, pts, subject.size)
+    for name in ("eye_r", "eye_l"):
+        k = lay.regions.index(lay.region(name)) + 1
+        seen = np.flatnonzero((before == k) & (after == k))
+        assert len(seen) > 10
+        np.testing.assert_allclose(img[seen], photo[seen], atol=1e-5)
+        plain = Synthesizer(_without_layers(subject, ("eye_r", "eye_l")))
+        stretched = plain.synthesize(pts, method="warp_only").image.reshape(-1, 3)
+        assert np.abs(stretched[seen] - photo[seen]).max() > 0.02        # the triangulation moves it
 
 
 def test_a_layout_with_bad_anchors_is_refused():

@@ -3,7 +3,7 @@
 The dense implementation is the straightforward reading of sec. 6-7: for every
 region, every example composited at every pixel of the image (no pixel lists,
 no skipping of negligible weights), the blend of eq. 7 evaluated at every
-pixel from the stack of region images, the layered regions (the teeth)
+pixel from the stack of region images, the layered regions (teeth, eyeballs)
 composited from every example over their whole domains, the QP set up from
 scratch per region, and the warp by scipy.ndimage.map_coordinates. Both run in the same process on
 the same frame; the script prints the per-stage medians, the ratio and the

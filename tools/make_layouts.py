@@ -496,17 +496,35 @@ def ict134(model_path):
         vertex_ids=vid, correspondences={"ibug68": {"indices": list(range(68))}}, notice=ICT_NOTICE,
         collapsible_pairs=[(48, 60), (54, 64)], collapsible_sets=[range(48, 68)],
         # the upper teeth move with the skull, the lower teeth and the tongue with the jaw, split at the
-        # upper incisal edge. The eyeballs are not layers: gaze differs between examples and is not in the
-        # points, so a layer mixing per pixel the examples that see it put two irises in one eye wherever
-        # a mapped eye opened wider than its weighted examples (held-out eyes were 0.9 dB better, mapped
-        # shots visibly worse); the lids' warp carries one coherent iris.
+        # upper incisal edge; the eyeballs move with the skull (eye_layers).
         layers={"teeth": {"anchors": I("teeth_upper_c", "teeth_upper_1_r", "teeth_upper_1_l", "teeth_upper_2_r",
                                        "teeth_upper_2_l", "gum_upper_r", "gum_upper_l"),
                           "lower_anchors": I("teeth_lower_c", "teeth_lower_1_r", "teeth_lower_1_l",
                                              "teeth_lower_2_r", "teeth_lower_2_l", "gum_lower_r", "gum_lower_l",
                                              "tongue_tip"),
                           "split": I("teeth_upper_2_r", "teeth_upper_1_r", "teeth_upper_c", "teeth_upper_1_l",
-                                     "teeth_upper_2_l")}})
+                                     "teeth_upper_2_l")},
+                **eye_layers(pose)})
+
+
+def eye_layers(pose):
+    """The eye openings as layers moved by the skull: ``{"eye_r": {"anchors": pose}, "eye_l": ...}``.
+
+    The eyeball is a rigid body behind the lids, like the teeth. Carried by
+    the lids' triangulation instead, every example's iris lands somewhere else
+    in the standard image (a squint pulls it up, a wide eye down), is
+    stretched with the opening, and a combination of examples ghosts it. Drawn
+    as a layer mapped by the pose points (the points the head pose is solved
+    from, which move with the skull: the hairline and the inner eye corners),
+    every example's eyeball lands on the same pixels of the standard image,
+    round, behind the target's opening. On the sample's 30 held-out
+    expressions the eye regions went from 19.5 to 25.0 dB (usdexpr) and from
+    16.7 to 23.1 dB (global); with the stable points as anchors (which add the
+    outer eye corners, which move with a squint, and the temples) 23.2 and
+    21.4 dB. Gaze is not in these layouts' points: an eyeball keeps the gaze
+    of the examples it is composited from.
+    """
+    return {"eye_r": {"anchors": list(pose)}, "eye_l": {"anchors": list(pose)}}
 
 
 def design_frame(xy):
@@ -613,7 +631,8 @@ def ibug68(model_path):
         "ibug68", names, ref, skin=list(range(len(names))), outline=outline, region_polys=regions,
         teeth_points=[], natural=natural, sets=sets, subsets=subsets, stable=stable, pose=pose, mirror=mirror,
         vertex_ids=vid, correspondences={"ibug68": {"indices": list(range(68))}}, notice=ICT_NOTICE,
-        derived=derived, collapsible_pairs=[(48, 60), (54, 64)], collapsible_sets=[range(48, 68)])
+        derived=derived, collapsible_pairs=[(48, 60), (54, 64)], collapsible_sets=[range(48, 68)],
+        layers=eye_layers(pose))
 
 
 # ---------------------------------------------------------------- mediapipe478
@@ -834,7 +853,7 @@ def mediapipe478(model_path, obj_path):
         teeth_points=[], natural=natural, sets=sets, subsets=subsets, stable=stable, pose=pose, mirror=mirror,
         vertex_ids=None, correspondences={}, notice=MP_NOTICE,
         extra_constraints=[e for loop in MP_LOOPS.values() for e in polygon_edges(loop)],
-        collapsible_sets=[MP_LOOPS["lips_outer"] + MP_LOOPS["lips_inner"]])
+        collapsible_sets=[MP_LOOPS["lips_outer"] + MP_LOOPS["lips_inner"]], layers=eye_layers(pose))
 
 
 # ---------------------------------------------------------------- debug rendering

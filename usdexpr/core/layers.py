@@ -1,10 +1,11 @@
-"""Layered regions: what is seen through an opening of the face (the teeth).
+"""Layered regions: what is seen through an opening of the face (the teeth, the eyeballs).
 
 The teeth do not stretch with the lips around them: they move rigidly with
-the skull and the jaw. A plain triangulation warp drives the inside of the
-mouth by its contour (the inner lip), so every example's teeth land somewhere
-else in the standard image, and a combination of examples ghosts them
-(sec. 8 and the blur of sec. 14).
+the skull and the jaw; nor do the eyeballs with the lids: they move with the
+skull. A plain triangulation warp drives the inside of an opening by its
+contour (the inner lip, the lid margins), so every example's teeth and irises
+land somewhere else in the standard image, stretched with the opening, and a
+combination of examples ghosts them (sec. 8 and the blur of sec. 14).
 
 A region with ``anchors`` (``Region.anchors``) is drawn as a layer behind the
 skin: its content is mapped by affine maps fitted to its anchor points only
@@ -19,11 +20,13 @@ examples that see each pixel (``sum w_i v_i T_i / sum w_i v_i``).
 Transforms: rigid parts, each a least-squares affine map of its anchors
 (exactly invertible, so aligning an example and warping back returns it):
 
-- one piece: a rigid part under three or more anchors (not used by ict134:
-  eyeballs as layers were tried and dropped; gaze differs between examples and
-  is not in the points, so mixing per pixel the examples that see a pixel put
-  two irises in one eye wherever a mapped eye opened wider than its weighted
-  examples, while the lids' warp carries one coherent iris);
+- one piece: a rigid part under three or more anchors. The eyeballs of the
+  bundled layouts: each eye's anchors are the layout's pose points (the
+  hairline and the inner eye corners, which move with the skull). Gaze is not
+  in these layouts' points; an eyeball keeps the gaze of the examples it is
+  composited from (the sample's eyeballs never turn: its gaze blendshapes move
+  only the lids). On the sample's held-out set the eye regions went from 19.5
+  to 25.0 dB;
 - two pieces split by a curve (``Region.lower_anchors``, ``Region.split``):
   the upper teeth move with the skull, the lower teeth and the tongue with the
   jaw; a pixel above the upper incisal edge belongs to the upper piece.

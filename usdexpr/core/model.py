@@ -35,7 +35,7 @@ class Region:
     teeth : bool
         True for the mouth-interior region filled from teeth examples (sec. 8).
     anchors : (a,) int64
-        For a layered region (the teeth: see :mod:`usdexpr.core.layers`),
+        For a layered region (the teeth, the eyeballs: see :mod:`usdexpr.core.layers`),
         the points its content moves with rigidly (an affine map, a >= 3);
         empty for a region of skin, which the triangulation warp carries.
     lower_anchors : (b,) int64

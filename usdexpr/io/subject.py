@@ -18,7 +18,7 @@ expressions for PCA, ``meshes/`` optional 3D examples and ``camera.json``.
 3. aligns every example photo to the standard shape with the layout's
    piecewise-affine warp (pixels beyond the margin keep the photo's own
    pixels) and rejects examples whose triangles fold; for a layout with
-   layered regions (ict134: the teeth) it also samples each example's layers
+   layered regions (ict134: the teeth and the eyeballs) it also samples each example's layers
    through their anchor maps onto the standard frame, with visibility
    (:func:`usdexpr.core.layers.layer_texture`);
 4. rasterises the subregion mask and the boundary weight map on the standard;
