@@ -96,3 +96,56 @@ def test_degenerate_and_bad_inputs():
         ConvexProjector(np.eye(3)).weights(np.array([np.nan, 0.0, 0.0]))
     with pytest.raises(SolverError):
         RegionSolver(np.zeros((3, 5, 2)), [np.array([0, 9])])
+
+
+# ---------------------------------------------------------------- locality term
+
+def _objective(G, Gi, c, lam):
+    """||G - sum c_i G_i||^2 + lam sum_i d_i c_i^2 with d_i = ||G - G_i||^2 (both terms scale alike)."""
+    return float(np.sum((G - c @ Gi) ** 2) + lam * np.sum(np.sum((G - Gi) ** 2, axis=1) * c ** 2))
+
+
+@pytest.mark.parametrize("lam", [0.05, 0.5, 3.0])
+def test_locality_weights_satisfy_their_kkt_conditions_and_minimise_their_objective(lam):
+    rng = np.random.default_rng(5)
+    worst = 0.0
+    for G, Gi in _cases(6, 120):
+        c = convex_weights(G, Gi, locality=lam)
+        assert (c >= 0).all() and abs(c.sum() - 1.0) < 1e-12
+        worst = max(worst, max(kkt_residuals(G, Gi, c, locality=lam).values()))
+        best = _objective(G, Gi, c, lam)
+        for other in rng.dirichlet(np.ones(len(Gi)) * 0.3, 50):
+            assert _objective(G, Gi, other, lam) >= best * (1 - 1e-9) - 1e-9
+    assert worst <= tolerances.KKT_TOL, worst
+    # and the eq. 2 solution does not satisfy the locality problem's KKT conditions in general
+    G, Gi = next(_cases(6, 1))
+    assert max(kkt_residuals(G, Gi, convex_weights(G, Gi), locality=lam).values()) > 1e-6
+
+
+def test_locality_prefers_near_examples_over_far_ones_that_average_to_the_target():
+    """The origin is the midpoint of two far examples and of two near ones: eq. 2 cannot tell them apart
+    (both pairs reproduce it exactly); with the locality term the weights are in inverse proportion to
+    the squared distances (100 and 1), and the fit stays exact."""
+    Gi = np.array([[-10.0, 0.0], [10.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    G = np.zeros(2)
+    c = convex_weights(G, Gi, locality=0.5)
+    np.testing.assert_allclose(c, np.array([1.0, 1.0, 100.0, 100.0]) / 202.0, atol=1e-9)
+    assert np.sum((G - c @ Gi) ** 2) < 1e-18
+
+
+def test_locality_keeps_an_examples_own_weights_and_is_eq2_at_zero():
+    rng = np.random.default_rng(7)
+    Gi = rng.normal(0, 50, (6, 20))
+    for i in range(6):
+        np.testing.assert_allclose(convex_weights(Gi[i], Gi, locality=0.3), np.eye(6)[i], atol=1e-9)
+    for G, Gi in _cases(8, 30):
+        np.testing.assert_array_equal(convex_weights(G, Gi, locality=0.0), convex_weights(G, Gi))
+        # invariant to units, like eq. 2
+        np.testing.assert_allclose(convex_weights(G, Gi, 0.2), convex_weights(1e3 * G + 7.0, 1e3 * Gi + 7.0, 0.2),
+                                   atol=1e-7)
+
+
+@pytest.mark.parametrize("bad", [-0.1, float("nan"), float("inf"), "x"])
+def test_a_bad_locality_is_refused(bad):
+    with pytest.raises(SolverError, match="locality must be a finite number >= 0"):
+        ConvexProjector(np.eye(3), locality=bad)

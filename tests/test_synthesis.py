@@ -55,7 +55,7 @@ def test_weights_are_convex_and_kkt(teeth_subject, teeth_from):
             if reg.teeth and teeth_from == "teeth":
                 assert len(other) == len(syn.face_idx)
             Gi = syn.normalised_examples[role][:, reg.points].reshape(len(role), -1)
-            r = kkt_residuals(norm[reg.points].ravel(), Gi, w[role])
+            r = kkt_residuals(norm[reg.points].ravel(), Gi, w[role], locality=syn.locality)
             assert max(r.values()) <= 1e-8
 
 

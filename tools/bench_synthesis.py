@@ -42,7 +42,7 @@ def dense_frame(subject, points, syn):
     for k, r in enumerate(lay.regions):
         role = teeth if r.teeth else face
         Gi = np.stack([exn[i][r.points].ravel() for i in role])
-        W[k, role] = ConvexProjector(Gi).weights(norm[r.points].ravel())
+        W[k, role] = ConvexProjector(Gi, syn.locality).weights(norm[r.points].ravel())
     t1 = time.perf_counter()
     tm["weights"] = t1 - t0
     tex = [e.texture for e in subject.examples]

@@ -7,6 +7,15 @@ NEGLIGIBLE_WEIGHT = 1e-4
 
 #: KKT residual bound the QP solutions are tested against (issue 4).
 KKT_TOL = 1e-8
+#: Weight lambda of the locality term of synthesis' convex weights (usdexpr.core.qp; 0 is
+#: the paper's eq. 2): lambda * sum_i ||G - G_i||^2 c_i^2 added to ||G - sum_i c_i G_i||^2.
+#: Chosen by leave-one-out over the sample's 14 face examples (each synthesized at its own
+#: points from the others; python tools/measure_locality.py SUBJECT EXAMPLES), face PSNR at
+#: 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1 / 3: usdexpr 30.09 / 30.26 / 30.29 / 30.30 / 30.30 / 30.29 /
+#: 30.16 dB (best 0.5); global 29.05 / 29.09 / 29.11 / 29.15 / 29.23 / 29.29 / 29.30. The same
+#: value serves both methods. On the held-out set, not used to choose it: usdexpr 33.09 ->
+#: 33.65 dB, global 31.69 -> 31.79 (at its own best, 3, global is 31.62).
+QP_LOCALITY = 0.5
 
 #: A triangle whose signed area is below this fraction of its area in the
 #: reference shape counts as folded (inverted) after alignment.

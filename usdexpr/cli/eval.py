@@ -19,6 +19,7 @@ from ..core.evaluation import evaluate
 from ..core.synthesis import METHODS
 from ..io.atomic import write_text
 from ..io.subject import read_heldout
+from ._common import add_locality_argument
 
 NAME = "eval"
 HELP = "compare synthesis with held-out ground truth (PSNR, SSIM; usdexpr vs warp_only vs global)"
@@ -39,6 +40,7 @@ def add_arguments(parser):
                              "(teeth and face examples; default %(default)s)")
     parser.add_argument("--sheet-frames", type=int, default=6, metavar="N",
                         help="frames in the contact sheet (default %(default)s)")
+    add_locality_argument(parser)
 
 
 def _table(summary):
@@ -85,7 +87,7 @@ def main(args):
     frames = read_heldout(args.heldout, subject.layout, subject.size)
     with tqdm(total=len(frames), desc="eval", unit="frame", file=sys.stderr, disable=None) as bar:
         summary, sheet = evaluate(subject, frames, args.sheet_frames if args.report else 0, progress=bar,
-                                  teeth_from=args.teeth_from)
+                                  teeth_from=args.teeth_from, locality=args.locality)
     if args.report:
         write_report(args.report, summary, sheet)
     if args.json:

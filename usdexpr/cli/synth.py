@@ -24,6 +24,7 @@ from ..errors import InputError
 from ..io.atomic import write_text
 from ..io.images import write_image
 from ..io.points import check_points, read_points
+from ._common import add_locality_argument
 
 MESH_EXTENSIONS = (".usda", ".usdc", ".usd")
 
@@ -52,6 +53,7 @@ def add_arguments(parser):
     from .infer import add_inference_argument
 
     add_inference_argument(parser)
+    add_locality_argument(parser)
 
 
 def main(args):
@@ -66,7 +68,7 @@ def main(args):
     full, res = complete_subject_points(subject, idx, pts, source=args.points, subject_source=args.subject,
                                         inference=args.inference,
                                         prior_noise=args.prior_noise)
-    syn = Synthesizer(subject, teeth_from=args.teeth_from)
+    syn = Synthesizer(subject, teeth_from=args.teeth_from, locality=args.locality)
     out = syn.synthesize(full, method=args.method)
     write_image(args.out, out.image)
     if args.weights_out:

@@ -89,7 +89,7 @@ def face_mask(layout, points, size):
 
 # ------------------------------------------------------------------ evaluation
 
-def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all"):
+def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all", locality=None):
     """Run the three methods on every frame and measure them.
 
     Parameters
@@ -98,6 +98,9 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all"):
     frames : list of (name, image, points)
     sheet_frames : int
         How many frames to keep images of for a contact sheet.
+    teeth_from, locality
+        As :class:`~usdexpr.core.synthesis.Synthesizer`'s (``locality`` None:
+        its default).
 
     Returns
     -------
@@ -105,7 +108,8 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all"):
         The ``--json`` object.
     sheet : list of (name, [gt, usdexpr, warp_only, global, error])
     """
-    syn = Synthesizer(subject, teeth_from=teeth_from)
+    syn = (Synthesizer(subject, teeth_from=teeth_from) if locality is None
+           else Synthesizer(subject, teeth_from=teeth_from, locality=locality))
     lay = subject.layout
     names = [r.name for r in lay.regions]
     per = {m: [] for m in METHODS}
@@ -177,6 +181,7 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all"):
         "methods": methods,
         "seconds_per_frame": float(np.mean(times["usdexpr"])),
         "teeth_from": teeth_from,
+        "locality": syn.locality,
         "misalignment": {
             "roundtrip_psnr": mean(roundtrip),
             "usdexpr_psnr": methods["usdexpr"]["psnr"],

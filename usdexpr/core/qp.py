@@ -16,6 +16,21 @@ only semidefinite; ``tolerances.QP_RIDGE`` (relative to its trace) makes it
 strictly convex, and the active set quadprog finds is then polished by
 solving the equality-constrained least squares on it exactly.
 
+Locality (beyond the paper). With ``locality`` lambda > 0 the objective gains
+``lambda * sum_i d_i c_i^2`` with ``d_i = ||G - G_i||^2`` (both terms scale
+alike, so lambda has no unit), the locality term of locality-constrained
+linear coding (Wang et al., CVPR 2010) under the simplex constraint. Eq. 2 alone accepts any
+combination that reproduces the points, and on a region with few points and
+many examples the exact fit often mixes expressions that look nothing alike
+(a concentrated mouth made of a skeptical, a sad and a puffed-cheek one), and
+so their textures. The locality term makes a far example's weight cost more
+than a near one's: where several combinations fit, the weights go to the
+examples near the target, in inverse proportion to their squared distances.
+It also makes the problem strictly convex for every query that is not exactly
+an example, and an example's own geometry still gives exactly that example
+(both terms vanish there). Synthesis uses ``tolerances.QP_LOCALITY``;
+lambda = 0 is eq. 2.
+
 Examples
 --------
 >>> import numpy as np
@@ -35,26 +50,30 @@ from ..errors import SolverError
 _ACTIVE = tolerances.QP_ACTIVE_WEIGHT
 _DUAL_SLACK = tolerances.QP_DUAL_SLACK
 
-__all__ = ["convex_weights", "kkt_residuals", "ConvexProjector", "RegionSolver", "region_weights"]
+__all__ = ["check_locality", "convex_weights", "kkt_residuals", "ConvexProjector", "RegionSolver", "region_weights"]
 
 
 class ConvexProjector:
     """Eq. 2 for fixed examples and many query geometries.
 
     Everything that depends only on the examples (centring, scale, Hessian,
-    its inverse Cholesky factor, the constraint matrix) is computed once.
+    its inverse Cholesky factor, the constraint matrix) is computed once; the
+    locality term adds a diagonal that depends on the query.
 
     Parameters
     ----------
     Gi : (m, d) float64
         Example geometries, one per row.
+    locality : float
+        Weight lambda >= 0 of the locality term (module docstring); 0 is eq. 2.
     """
 
-    def __init__(self, Gi):
+    def __init__(self, Gi, locality=0.0):
         Gi = np.asarray(Gi, dtype=np.float64)
         if Gi.ndim != 2 or Gi.shape[0] < 1 or not np.isfinite(Gi).all():
             raise SolverError(f"convex projection needs a finite (m, d) example matrix with m >= 1, "
                               f"got shape {Gi.shape}")
+        self.locality = check_locality(locality)
         self.m, self.d = Gi.shape
         self.mean = Gi.mean(axis=0)
         A = Gi - self.mean
@@ -98,29 +117,43 @@ class ConvexProjector:
         if not np.isfinite(g).all():
             raise SolverError("convex projection: the query geometry has NaN or infinite coordinates")
         q = self.A @ g
+        H = self.hessian(g)
         try:
-            c = quadprog.solve_qp(self._rinv, q, self._C, self._b, meq=1, factorized=True)[0]
+            if H is self.H:
+                c = quadprog.solve_qp(self._rinv, q, self._C, self._b, meq=1, factorized=True)[0]
+            else:
+                ridge = tolerances.QP_RIDGE * max(float(np.trace(H)), 1.0)
+                c = quadprog.solve_qp(H + ridge * np.eye(self.m), q, self._C, self._b, meq=1)[0]
         except ValueError as exc:
             raise SolverError(f"convex projection failed: {exc}") from None
-        c = self._polish(c, q)
-        return c
+        return self._polish(c, q, H)
+
+    def hessian(self, g):
+        """``H`` of the objective ``c^T H c - 2 q^T c`` (``q = A g``) for the normalised query ``g``.
+
+        ``A A^T`` for eq. 2 (the same array, ``self.H``); the locality term
+        adds ``lambda * diag(||g - A_i||^2)``.
+        """
+        if not self.locality > 0:
+            return self.H
+        return self.H + np.diag(self.locality * ((self.A - g) ** 2).sum(axis=1))
 
     def weights_many(self, Gs):
         """Convex weights for many geometries, ``(F, d) -> (F, m)``."""
         Gs = np.asarray(Gs, dtype=np.float64)
         return np.stack([self.weights(g) for g in Gs]) if len(Gs) else np.zeros((0, self.m))
 
-    def _eq_ls(self, support, q):
+    def _eq_ls(self, support, q, H):
         """Minimiser of f on ``{c : c_j = 0 off support, sum c = 1}`` (minimum norm if not unique)."""
         k = len(support)
         K = np.zeros((k + 1, k + 1))
-        K[:k, :k] = self.H[np.ix_(support, support)]
+        K[:k, :k] = H[np.ix_(support, support)]
         K[:k, k] = 1.0
         K[k, :k] = 1.0
         rhs = np.concatenate([q[support], [1.0]])
         return np.linalg.lstsq(K, rhs, rcond=None)[0][:k]
 
-    def _polish(self, c, q):
+    def _polish(self, c, q, H):
         """Make the active-set solution exact: primal active-set steps from quadprog's answer.
 
         quadprog solves the ridged problem up to rounding, leaving weights of
@@ -133,14 +166,14 @@ class ConvexProjector:
         """
         c0 = np.where(c > 0, c, 0.0)
         c0 /= c0.sum()
-        f0 = self._objective(c0, q)
+        f0 = self._objective(c0, q, H)
         c = np.where(c0 > _ACTIVE, c0, 0.0)
         c /= c.sum()
         support = list(np.flatnonzero(c > 0))
         for _ in range(3 * self.m + 3):
             # inner loop: exact solve on the support, stepping back to feasibility when needed
             for _ in range(self.m + 1):
-                z = self._eq_ls(np.array(support), q)
+                z = self._eq_ls(np.array(support), q, H)
                 if z.min() > 0:
                     c = np.zeros(self.m)
                     c[support] = z
@@ -154,7 +187,7 @@ class ConvexProjector:
                 c[np.array(support)[keep]] = cs[keep]
                 c /= c.sum()
                 support = [s for s, k in zip(support, keep) if k]
-            grad = 2.0 * (self.H @ c - q)
+            grad = 2.0 * (H @ c - q)
             nu = float(grad[support].mean())
             mult = grad - nu
             mult[support] = np.inf
@@ -164,10 +197,11 @@ class ConvexProjector:
             support = sorted(support + [j])
         c = np.where(c > 0, c, 0.0)
         c /= c.sum()
-        return c if self._objective(c, q) <= f0 + 1e-12 * max(1.0, abs(f0)) else c0
+        return c if self._objective(c, q, H) <= f0 + 1e-12 * max(1.0, abs(f0)) else c0
 
-    def _objective(self, c, q):
-        return float(c @ self.H @ c - 2.0 * q @ c)
+    @staticmethod
+    def _objective(c, q, H):
+        return float(c @ H @ c - 2.0 * q @ c)
 
 
 def kept_weights(weights):
@@ -191,8 +225,19 @@ def kept_weights(weights):
     return keep, w[keep] / w[keep].sum()
 
 
-def convex_weights(G, Gi):
-    """Solve eq. 2 exactly for one region.
+def check_locality(locality):
+    """``locality`` as a float, or a :class:`SolverError` unless it is finite and >= 0."""
+    try:
+        lam = float(locality)
+    except (TypeError, ValueError):
+        lam = float("nan")
+    if not (np.isfinite(lam) and lam >= 0):
+        raise SolverError(f"locality must be a finite number >= 0 (0 is the paper's eq. 2), got {locality!r}")
+    return lam
+
+
+def convex_weights(G, Gi, locality=0.0):
+    """Solve eq. 2 exactly for one region (with the locality term when ``locality`` > 0).
 
     Parameters
     ----------
@@ -200,19 +245,23 @@ def convex_weights(G, Gi):
         The new expression's coordinates on the region (x0, y0, x1, y1, ...).
     Gi : (m, d) float64
         The examples' coordinates on the region.
+    locality : float
+        lambda of the locality term (module docstring); 0 is eq. 2.
 
     Returns
     -------
     (m,) float64
-        Convex weights (>= 0, sum 1) of the hull point closest to ``G``.
+        Convex weights (>= 0, sum 1); with ``locality`` 0, those of the hull
+        point closest to ``G``.
     """
-    return ConvexProjector(Gi).weights(G)
+    return ConvexProjector(Gi, locality).weights(G)
 
 
-def kkt_residuals(G, Gi, c):
-    """KKT residuals of a candidate solution of eq. 2, in the normalised problem.
+def kkt_residuals(G, Gi, c, locality=0.0):
+    """KKT residuals of a candidate solution of eq. 2 (with its locality term), in the normalised problem.
 
-    With ``f(c) = c^T H c - 2 q^T c`` (normalised units) the KKT conditions
+    With ``f(c) = c^T H c - 2 q^T c`` (normalised units; ``H`` includes the
+    locality term) the KKT conditions
     are ``grad_i = nu`` on the support, ``grad_j >= nu`` off it,
     ``(grad_i - nu) c_i = 0``, ``sum c = 1``, ``c >= 0``.
 
@@ -221,6 +270,7 @@ def kkt_residuals(G, Gi, c):
     G : (d,) float64
     Gi : (m, d) float64
     c : (m,) float64
+    locality : float
 
     Returns
     -------
@@ -229,10 +279,10 @@ def kkt_residuals(G, Gi, c):
     (max |(grad_i - nu) c_i|), ``feasibility`` (max of |sum c - 1| and the
     largest negative weight).
     """
-    proj = ConvexProjector(Gi)
+    proj = ConvexProjector(Gi, locality)
     c = np.asarray(c, dtype=np.float64)
     g = proj.normalise(G)
-    grad = 2.0 * (proj.H @ c - proj.A @ g)
+    grad = 2.0 * (proj.hessian(g) @ c - proj.A @ g)
     support = c > 1e-12
     nu = float(np.mean(grad[support])) if support.any() else float(grad.min())
     mult = grad - nu
@@ -254,9 +304,11 @@ class RegionSolver:
         e.g. similarity-normalised to the standard shape).
     region_points : list of (k_r,) int
         Layout point indices of each region (``Region.points``).
+    locality : float
+        lambda of the locality term (module docstring); 0 is eq. 2.
     """
 
-    def __init__(self, example_points, region_points):
+    def __init__(self, example_points, region_points, locality=0.0):
         ex = np.asarray(example_points, dtype=np.float64)
         if ex.ndim != 3 or ex.shape[2] not in (2, 3):
             raise SolverError(f"example points must be (m, n, 2|3), got shape {ex.shape}")
@@ -265,7 +317,8 @@ class RegionSolver:
         for r, p in enumerate(self.region_points):
             if len(p) == 0 or p.min() < 0 or p.max() >= self.n:
                 raise SolverError(f"region {r} has point indices outside 0..{self.n - 1} or none at all")
-        self.projectors = [ConvexProjector(ex[:, p].reshape(self.m, -1)) for p in self.region_points]
+        self.locality = check_locality(locality)
+        self.projectors = [ConvexProjector(ex[:, p].reshape(self.m, -1), self.locality) for p in self.region_points]
 
     def solve(self, points):
         """Weights of each region for one frame.
@@ -286,7 +339,7 @@ class RegionSolver:
         return np.stack([self.solve(f) for f in np.asarray(frames, dtype=np.float64)])
 
 
-def region_weights(points, example_points, region_points):
+def region_weights(points, example_points, region_points, locality=0.0):
     """Eq. 2 for every region; ``points`` (n, 2) gives (R, m), (F, n, 2) gives (F, R, m).
 
     Parameters
@@ -294,11 +347,12 @@ def region_weights(points, example_points, region_points):
     points : (n, 2) or (F, n, 2) float64
     example_points : (m, n, 2) float64
     region_points : list of (k_r,) int
+    locality : float
 
     Returns
     -------
     (R, m) or (F, R, m) float64
     """
-    solver = RegionSolver(example_points, region_points)
+    solver = RegionSolver(example_points, region_points, locality)
     pts = np.asarray(points, dtype=np.float64)
     return solver.solve(pts) if pts.ndim == 2 else solver.solve_many(pts)

@@ -18,8 +18,9 @@ the subject:
 Per frame (:meth:`Synthesizer.synthesize`):
 
 1. remove the 2D similarity between the input and the standard shape (eq. 8-9);
-2. per region, the exact convex weights of eq. 2 (the teeth region over
-   the teeth examples, and by default the face examples too: see ``teeth_from``);
+2. per region, the exact convex weights of eq. 2 with a locality term (the
+   teeth region over the teeth examples, and by default the face examples
+   too: see ``teeth_from``; ``locality``);
 3. composite each region's slice with its weights (eq. 6), skipping weights
    below ``tolerances.NEGLIGIBLE_WEIGHT`` (the kept ones renormalised);
 4. blended slices: ``r I^a + (1 - r) I^b`` (eq. 7);
@@ -107,6 +108,10 @@ class Synthesizer:
         mouth carry mouth-interior texture too. Closed-mouth examples cannot
         spoil it: their weight is only large when the target mouth is closed,
         and then the mouth interior is hidden behind the lips.
+    locality : float
+        lambda of the convex weights' locality term (:mod:`usdexpr.core.qp`),
+        for every region and the ``global`` baseline alike; 0 is the paper's
+        eq. 2. Default ``tolerances.QP_LOCALITY``.
 
     Examples
     --------
@@ -115,7 +120,7 @@ class Synthesizer:
     >>> res.image.shape, sorted(res.weights)[:2]            # doctest: +SKIP
     """
 
-    def __init__(self, subject, teeth_from="all"):
+    def __init__(self, subject, teeth_from="all", locality=tolerances.QP_LOCALITY):
         self.subject = subject
         lay = subject.layout
         self.layout = lay
@@ -156,10 +161,12 @@ class Synthesizer:
             self._teeth_from = np.concatenate([self.face_idx, self.teeth_idx])
         else:
             self._teeth_from = self.teeth_idx
-        self.face_solver = RegionSolver(norm[self.face_idx], [self.regions[k].points for k in self.face_regions])
-        self.teeth_solver = (RegionSolver(norm[self._teeth_from], [self.regions[k].points for k in self.teeth_regions])
-                             if self.teeth_regions else None)
-        self.global_solver = RegionSolver(norm[self.face_idx], [np.arange(lay.n)])
+        self.face_solver = RegionSolver(norm[self.face_idx], [self.regions[k].points for k in self.face_regions],
+                                        locality)
+        self.teeth_solver = (RegionSolver(norm[self._teeth_from], [self.regions[k].points for k in self.teeth_regions],
+                                          locality) if self.teeth_regions else None)
+        self.global_solver = RegionSolver(norm[self.face_idx], [np.arange(lay.n)], locality)
+        self.locality = self.face_solver.locality
 
         self._prepare_pixels()
         self._prepare_layers()

@@ -1,0 +1,80 @@
+"""Choose the locality of the convex weights by leave-one-out over the subject's own examples (issue 4).
+
+    usdexpr sample --out /tmp/s600
+    usdexpr build /tmp/s600/examples --layout ict134 --teeth /tmp/s600/teeth --training /tmp/s600/training \
+        --out /tmp/s600/subject/subject.usda
+    python tools/measure_locality.py /tmp/s600/subject/subject.usda /tmp/s600/examples \
+        [--locality 0,0.1,0.2,0.3,0.5,1,3] [--heldout /tmp/s600/heldout]
+
+Every face example but the neutral is synthesized at its own points from the
+other examples (the subject without it; its aligned texture and layers
+removed) and compared with its photo inside the face, for ``usdexpr`` and
+``global`` at each locality (``usdexpr.core.qp``; 0 is the paper's eq. 2).
+No held-out image is used to choose: the examples are the only images a
+real subject has. ``--heldout`` adds the held-out face PSNR at each locality,
+to report, not to choose. Prints one JSON object.
+"""
+
+import argparse
+import copy
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from usdexpr.core.evaluation import face_mask, masked_psnr  # noqa: E402
+from usdexpr.core.synthesis import Synthesizer  # noqa: E402
+from usdexpr.errors import InputError  # noqa: E402
+from usdexpr.io.images import read_image  # noqa: E402
+from usdexpr.io.subject import find_examples, read_heldout, read_subject  # noqa: E402
+
+
+def _mean_psnr(syn, frames, lay, size, method):
+    return float(np.mean([masked_psnr(syn.synthesize(p, method=method).image, img, face_mask(lay, p, size))
+                          for _, img, p in frames]))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("subject")
+    ap.add_argument("examples", help="the folder the subject's face examples were built from (photos + points)")
+    ap.add_argument("--locality", default="0,0.1,0.2,0.3,0.5,1,3", help="comma-separated values to try")
+    ap.add_argument("--heldout", default=None, help="also report the held-out face PSNR at each value")
+    args = ap.parse_args(argv)
+    lams = [float(v) for v in args.locality.split(",")]
+    sub = read_subject(args.subject)
+    lay = sub.layout
+    photos = {name: img for name, _, img in find_examples(args.examples)}
+    folds = [e for e in sub.examples if e.role == "face" and e.name != sub.neutral]
+    missing = [e.name for e in folds if e.name not in photos]
+    if missing:
+        raise InputError(f"{args.examples}: no photo of the subject's example {missing[0]!r}; give the folder the "
+                         "subject was built from")
+    loo = {m: {lam: [] for lam in lams} for m in ("usdexpr", "global")}
+    for k, e in enumerate(folds):
+        rest = copy.copy(sub)
+        rest.examples = [x for x in sub.examples if x.name != e.name]
+        frame = [(e.name, read_image(photos[e.name]), np.asarray(e.points, dtype=np.float64))]
+        for lam in lams:
+            syn = Synthesizer(rest, locality=lam)
+            for m in loo:
+                loo[m][lam].append(_mean_psnr(syn, frame, lay, sub.size, m))
+        print(f"[{k + 1}/{len(folds)}] {e.name}", file=sys.stderr)
+    out = {"folds": len(folds), "leave_one_out": {m: {str(lam): float(np.mean(v)) for lam, v in loo[m].items()}
+                                                  for m in loo}}
+    best = max(lams, key=lambda lam: np.mean(loo["usdexpr"][lam]))
+    out["best"] = best
+    if args.heldout:
+        frames = read_heldout(args.heldout, lay, sub.size)
+        out["heldout"] = {}
+        for lam in lams:
+            syn = Synthesizer(sub, locality=lam)
+            out["heldout"][str(lam)] = {m: _mean_psnr(syn, frames, lay, sub.size, m) for m in ("usdexpr", "global")}
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
