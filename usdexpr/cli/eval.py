@@ -4,7 +4,8 @@ For every held-out image and its points (HELDOUT_DIR/NAME.png + NAME.json, as
 `usdexpr sample` writes them): synthesize with the paper's method (usdexpr),
 with traditional expression mapping (warp_only: the neutral photo warped to
 the points) and with one convex combination over all points (global:
-Pighin-style, no subregions), all warped to the same geometry, and compare
+Pighin-style, no subregions; the same convex-weight solver, with the same
+--locality), all warped to the same geometry, and compare
 with the real image inside the face and per region
 (:func:`usdexpr.core.evaluation.evaluate` says how).
 --json prints one object; --report DIR writes eval.json, eval.txt and
