@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from _synthetic_subject import tiny_subject
+from usdexpr import tolerances
 from usdexpr.cli.main import main
 from usdexpr.core.synthesis import Synthesizer
 from usdexpr.io.images import read_image, write_image
@@ -135,19 +136,21 @@ def test_eval_ordering_on_small_sample(small_sample, small_subject, capsys):
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     assert out["frames"] >= 6
-    assert out["methods"]["usdexpr"]["psnr"] > out["methods"]["warp_only"]["psnr"]
+    # measured at 150x200, 6 frames: usdexpr 32.94 dB, global 31.10, warp_only 29.01
+    assert out["methods"]["usdexpr"]["psnr"] > out["methods"]["global"]["psnr"] + 1.0
+    assert out["methods"]["global"]["psnr"] > out["methods"]["warp_only"]["psnr"]
+    assert out["locality"] == tolerances.QP_LOCALITY
 
 
 @pytest.mark.slow
 def test_subregions_win_on_recombined_expressions(small_sample, small_subject, capsys):
     """Upper face of one expression, lower of another (heldout_novel): outside the hull of whole-face
     examples, so the global combination loses where the subregions don't (measured at 150x200, 4 frames:
-    face +0.97 dB over global and +2.94 over warp_only, brows +2.2 / +2.6, forehead +0.9 at 40 dB, where
-    little is left to gain; before the eyeballs were layers, +1.16 over global: the layer mends every
-    method's eyes, the global combination's most)."""
+    face +1.46 dB over global and +3.38 over warp_only, brows +2.8 / +3.4, forehead +6.1; with eq. 2
+    alone (no locality term) +0.97 over global)."""
     assert main(["eval", str(small_subject), str(small_sample / "heldout_novel"), "--json"]) == 0
     m = json.loads(capsys.readouterr().out)["methods"]
-    assert m["usdexpr"]["psnr"] > m["global"]["psnr"] + 0.75
+    assert m["usdexpr"]["psnr"] > m["global"]["psnr"] + 1.0
     assert m["global"]["psnr"] > m["warp_only"]["psnr"] + 1.0
     gain = {r: m["usdexpr"]["regions"][r]["psnr"] - m["global"]["regions"][r]["psnr"] for r in m["usdexpr"]["regions"]}
     assert gain["brow_r"] > 1.0 and gain["brow_l"] > 1.0 and gain["forehead"] > 0.5, gain
