@@ -66,3 +66,13 @@ def test_prior_noise_must_be_positive_everywhere(command, capsys):
             cli_main.main(command + ["--prior-noise", bad])
         assert exc.value.code == 2
         assert "--prior-noise" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", [["synth", "s.usda", "p.json", "--out", "f.png"], ["eval", "s.usda", "heldout"]])
+def test_locality_must_be_a_nonnegative_number(command, capsys):
+    """--locality 0 is the paper's eq. 2; a negative, infinite or non-number value is a usage error."""
+    for bad in ("-0.1", "inf", "nan", "x"):
+        with pytest.raises(SystemExit) as exc:
+            cli_main.main(command + ["--locality", bad])
+        assert exc.value.code == 2
+        assert "--locality" in capsys.readouterr().err
