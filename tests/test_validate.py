@@ -150,6 +150,24 @@ def test_strict_turns_warnings_into_failure(good, tmp_path, capsys):
     assert capsys.readouterr().out.strip().splitlines()[-1].startswith("Failed")
 
 
+def test_a_subject_from_an_older_layout_is_told_to_rebuild(good, tmp_path, capsys):
+    """A subject built before the eyeballs were layers (its recorded eye regions have no anchors) validates,
+    with a warning that names the regions and the fix."""
+    stage = _copy(good, tmp_path)
+
+    def drop(s):
+        for name in ("eye_r", "eye_l"):
+            s.GetPrimAtPath(f"/Subject/Layout/Regions/{name}").RemoveProperty("expr:anchors")
+
+    _edit(stage, drop)
+    assert main(["validate", str(stage)]) == 0
+    out = capsys.readouterr().out
+    assert "built with an older ict134 layout: eye_r, eye_l are layers in the current one" in out
+    assert "rebuild the subject with usdexpr build" in out
+    assert main(["validate", str(good)]) == 0
+    assert "older" not in capsys.readouterr().out
+
+
 def test_not_a_usdexpr_stage(tmp_path, capsys):
     from pxr import Usd
 

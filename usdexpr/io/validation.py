@@ -110,6 +110,22 @@ def check_structure(stage, out):
             out.error(f"{p.GetPath()} has no ExprExampleAPI", str(p.GetPath()))
 
 
+def _check_against_shipped(layout, out):
+    """Warn when a subject recorded an older version of a shipped layout, whose newer regions are layers."""
+    from .layouts import available_layouts, load_layout
+
+    if layout.name not in available_layouts():
+        return
+    shipped = load_layout(layout.name)
+    if shipped.n != layout.n or [r.name for r in shipped.regions] != [r.name for r in layout.regions]:
+        return
+    newer = [r.name for r, s in zip(layout.regions, shipped.regions) if len(s.anchors) and not len(r.anchors)]
+    if newer:
+        out.warn(f"built with an older {layout.name} layout: {', '.join(newer)} are layers in the current one "
+                 "(drawn behind their opening, moved rigidly by their anchors); rebuild the subject with "
+                 "usdexpr build to use them", "/Subject/Layout")
+
+
 def check_layout(stage, out):
     """The recorded layout is consistent and every point array has the layout's point count."""
     from .layouts import check_layout as _check
@@ -122,6 +138,7 @@ def check_layout(stage, out):
         _check(layout, "/Subject/Layout")
     except UsdExprError as exc:
         out.error(str(exc), "/Subject/Layout")
+    _check_against_shipped(layout, out)
     n = layout.n
     levels = [s.level for s in layout.feature_sets]
     if (levels.count(0), levels.count(1), levels.count(2)) != (1, 4, 16):
