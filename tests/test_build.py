@@ -457,3 +457,30 @@ def test_prior_inference_without_a_shape_prior_names_the_subject(built, raw, tmp
     assert not (tmp_path / "f.json").exists()
     args[1] = str(built)
     assert main(args) == 0 and (tmp_path / "f.json").exists()
+
+
+def test_the_standard_is_fitted_into_the_frame_by_whole_pixels():
+    """A standard whose chin falls below the photo (an open jaw's) moves up by whole pixels, so its upper face
+    is still the neutral's to the pixel; one too tall for the frame is shrunk; one that fits is unchanged."""
+    from usdexpr import tolerances
+    from usdexpr.io.subject import fit_standard
+
+    layout = load_layout("ict134")
+    size = (600, 800)
+    ref = np.asarray(layout.reference, dtype=np.float64)
+    np.testing.assert_array_equal(fit_standard(layout, ref, size), ref)
+    low = ref.copy()
+    low[:, 1] += 122.3                                                  # chin 10 px below the frame
+    fitted = fit_standard(layout, low, size)
+    shift = fitted - low
+    np.testing.assert_allclose(shift, np.broadcast_to(shift[0], shift.shape), atol=1e-9)   # one translation
+    assert abs(shift[0, 0]) < 1e-9 and abs(shift[0, 1] - round(shift[0, 1])) < 1e-9 and shift[0, 1] < 0
+    border = tolerances.STANDARD_BORDER_FRACTION * size[1]
+    ring = fitted[layout.outline]
+    assert ring[:, 1].max() <= size[1] - border and ring[:, 1].max() > size[1] - border - 1
+    tall = (ref - ref.mean(0)) * 1.6 + ref.mean(0)
+    ring = fit_standard(layout, tall, size)[layout.outline]
+    lo, hi = ring.min(0), ring.max(0)
+    b = tolerances.STANDARD_BORDER_FRACTION * np.array(size)
+    assert (lo >= b - 1e-9).all() and (hi <= np.array(size) - b + 1e-9).all()
+    assert np.isclose(hi[1] - lo[1], size[1] - 2 * b[1])                # as large as the frame allows

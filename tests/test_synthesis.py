@@ -193,3 +193,28 @@ def test_weights_from_another_geometry(teeth_subject):
     assert np.array_equal(mixed.covered, same.covered)
     with pytest.raises(InputError, match="synthesis needs"):
         syn.synthesize(a, weights_from=b[:3])
+
+
+def test_pixels_beyond_the_standard_image_take_the_warped_neutral(teeth_subject):
+    """Where a target's margin triangles reach beyond the standard image (a standard whose chin falls below
+    the frame, as builds before fit_standard made), the pixels are the neutral photo warped to the target,
+    as warp_only draws them, not the neutral photo left where it lies."""
+    import copy
+
+    from usdexpr.core.warp import Warp
+
+    low = copy.copy(teeth_subject)
+    low.standard = np.asarray(teeth_subject.standard, dtype=np.float64) + [0.0, 12.0]   # margin below the frame
+    syn = Synthesizer(low)
+    lay = low.layout
+    pts = np.asarray(low.example(low.neutral).points, dtype=np.float64) + [3.0, 2.0]   # the head moved
+    warp = Warp(lay.with_margin(pts), syn.triangles, (SIZE, SIZE))
+    pos = warp.positions(syn.std_m)
+    out = (pos[:, 1] > SIZE) | (pos[:, 1] < 0) | (pos[:, 0] < 0) | (pos[:, 0] > SIZE)
+    assert out.sum() > 20
+    img = syn.synthesize(pts).image.reshape(-1, 3)
+    ref = syn.synthesize(pts, method="warp_only").image.reshape(-1, 3)
+    rows = warp.flat[out]
+    np.testing.assert_allclose(img[rows], ref[rows], atol=1e-6)
+    photo = np.asarray(low.neutral_image, dtype=np.float32).reshape(-1, 3)
+    assert np.abs(img[rows] - photo[rows]).max() > 0.01                 # not the photo as it lies

@@ -128,6 +128,14 @@ QP_DUAL_SLACK = 1e-12
 #: pixels there); points further out than this are wrong coordinates, not
 #: cropping (normalised [0, 1] values, swapped axes, another image's points).
 POINTS_OFF_IMAGE_FRACTION = 0.05
+#: Border (fraction of the image width and height) the standard shape's face
+#: outline keeps inside the frame. The standard takes its mouth from the widest
+#: open teeth example, whose chin can fall below the photo (on the 600x800
+#: sample 10 px below it): the standard image would then cut every example's
+#: chin off, and synthesis filled that strip from the neutral photo, a patch of
+#: the neutral's chin below the target's jaw. ``usdexpr build`` moves (and if
+#: need be shrinks) the standard so that the outline keeps this border.
+STANDARD_BORDER_FRACTION = 0.01
 
 #: Growth of a layered region's domain (its polygon's bounding box on the
 #: standard shape) on each side, as fractions of the box's (width, height):

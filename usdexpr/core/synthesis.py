@@ -404,16 +404,18 @@ class Synthesizer:
                                        for p in {q for q, _ in pieces}})
         for piece, idx in pieces:
             vals[idx] = sample_bilinear(layer_image[piece].reshape(h, w, 3), pos[idx])
-        # Margin triangles can reach beyond the standard image (a low, open-mouth
-        # chin pushes its margin points below the frame); clamped samples there
-        # smear the border row, so those pixels keep the neutral photo.
-        inside = (pos[:, 0] >= 0) & (pos[:, 0] <= w) & (pos[:, 1] >= 0) & (pos[:, 1] <= h)
-        flat = warp.flat
-        if not inside.all():
-            flat, vals = flat[inside], vals[inside]
-        scatter_rows(out, flat, vals)
+        # Margin triangles can reach beyond the standard image (the neck below a
+        # low chin); clamped samples there would smear its border row, and the
+        # neutral photo as it lies would show the neutral's own jaw line below the
+        # target's. Those pixels take the neutral photo warped to the target, as
+        # the standard image holds it inside the frame.
+        outside = np.flatnonzero((pos[:, 0] < 0) | (pos[:, 0] > w) | (pos[:, 1] < 0) | (pos[:, 1] > h))
+        if len(outside):
+            back = warp.positions(self.layout.with_margin(self.neutral_points), rows=outside)
+            vals[outside] = sample_bilinear(self.neutral_photo, back)
+        scatter_rows(out, warp.flat, vals)
         covered = np.zeros(h * w, dtype=bool)
-        covered[flat] = True
+        covered[warp.flat] = True
         return out.reshape(h, w, 3), covered.reshape(h, w), lab
 
     def _carry_mask(self, warp, pos):

@@ -419,11 +419,12 @@ class Warp:
         """Barycentrics of each covered pixel, ``(P, 3) float64``."""
         return _bary_at(self._coef[self.tri], self._x, self._y)
 
-    def positions(self, src_points):
+    def positions(self, src_points, rows=None):
         """Source position of each covered destination pixel, ``(P, 2) float64``.
 
         Composes, per triangle, the destination-pixel -> barycentric map with
         the barycentric -> source map into one affine map, then evaluates it.
+        ``rows`` (indices into ``flat``) restricts it to those pixels.
         """
         sv = np.asarray(src_points, dtype=np.float64)[self.triangles]          # (t, 3, 2)
         k = self._coef
@@ -433,11 +434,12 @@ class Warp:
         bmat[:, 0] = -k[:, 0] - k[:, 1]
         bmat[:, 0, 2] += 1.0
         aff = np.einsum("tkd,tkj->tdj", sv, bmat)                              # (t, 2, 3)
-        out = np.empty((len(self.flat), 2))
+        tri, x, y = (self.tri, self._x, self._y) if rows is None else (self.tri[rows], self._x[rows], self._y[rows])
+        out = np.empty((len(tri), 2))
         for d in range(2):
-            out[:, d] = (np.take(aff[:, d, 0], self.tri) * self._x
-                         + np.take(aff[:, d, 1], self.tri) * self._y
-                         + np.take(aff[:, d, 2], self.tri))
+            out[:, d] = (np.take(aff[:, d, 0], tri) * x
+                         + np.take(aff[:, d, 1], tri) * y
+                         + np.take(aff[:, d, 2], tri))
         return out
 
     def apply(self, image, src_points, fill=0.0, cubic=False):

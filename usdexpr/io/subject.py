@@ -14,7 +14,9 @@ expressions for PCA, ``meshes/`` optional 3D examples and ``camera.json``.
    mouth opening, mapped onto the neutral by the 2D similarity of the stable
    points). Per point the weight of the teeth standard ramps linearly from 0
    at the eyes' height to 1 at the mouth's, so the upper face is exactly the
-   neutral and the mouth exactly the teeth standard;
+   neutral and the mouth exactly the teeth standard; where the face outline
+   would leave the frame (an open jaw's chin below the photo), the whole
+   shape is moved, and if need be shrunk, into it (:func:`fit_standard`);
 3. aligns every example photo to the standard shape with the layout's
    piecewise-affine warp (pixels beyond the margin keep the photo's own
    pixels) and rejects examples whose triangles fold; for a layout with
@@ -47,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import tolerances
 from ..core import regions as _regions
 from ..core.layers import layer_texture
 from ..core.model import Example, FeatureBasis, Layout, Subject
@@ -57,7 +60,7 @@ from .layouts import complete_points, load_layout
 from .points import POINTS_EXTENSIONS, check_points, read_points
 from .stages import export_layer, open_stage, set_stage_units
 
-__all__ = ["build_subject", "write_subject", "read_subject", "find_examples", "standard_shape",
+__all__ = ["build_subject", "write_subject", "read_subject", "find_examples", "standard_shape", "fit_standard",
            "align_examples", "stage_kind"]
 
 #: Mesh file extensions looked for in ``--meshes``.
@@ -236,6 +239,48 @@ def standard_shape(layout, neutral, teeth_points=()):
     return neutral + w[:, None] * (ts - neutral), k
 
 
+def fit_standard(layout, standard, size, border=tolerances.STANDARD_BORDER_FRACTION):
+    """The standard shape moved (and shrunk only if it must) so its face outline lies inside the frame.
+
+    The outline's bounding box is to keep ``border`` (a fraction of the width
+    and the height) from every edge. A shape that already does is returned
+    unchanged; otherwise it is scaled about the box centre by the largest
+    factor <= 1 that lets the box fit, then translated by the least amount
+    that brings the box inside (whole pixels when it is not scaled: the
+    upper face, the neutral's own, then aligns without resampling, as it
+    does unmoved). Synthesis does not depend on where the
+    standard lies (its weights are computed after removing the similarity to
+    it), only on what of it the standard image holds.
+
+    Parameters
+    ----------
+    layout : Layout
+    standard : (n, 2) float64
+    size : (int, int)
+        (width, height) of the subject's photos.
+
+    Returns
+    -------
+    (n, 2) float64
+    """
+    std = np.asarray(standard, dtype=np.float64)
+    frame = np.asarray(size, dtype=np.float64)
+    b = border * frame
+    ring = std[np.asarray(layout.outline)]
+    lo, hi = ring.min(axis=0), ring.max(axis=0)
+    if (lo >= b).all() and (hi <= frame - b).all():
+        return std.copy()
+    centre = (lo + hi) / 2.0
+    s = float(min(1.0, *((frame - 2.0 * b) / np.maximum(hi - lo, 1e-9))))
+    out = centre + s * (std - centre)
+    lo, hi = centre + s * (lo - centre), centre + s * (hi - centre)
+    shift = np.maximum(b - lo, 0.0) - np.maximum(hi - (frame - b), 0.0)
+    if s == 1.0:
+        # whole pixels: the neutral then aligns onto the standard's upper face without resampling
+        shift = np.where(shift > 0, np.ceil(shift), np.floor(shift))
+    return out + shift
+
+
 def _folds(layout, pts, ref):
     from ..core.warp import folded_triangles
 
@@ -369,6 +414,7 @@ def build_subject(examples_dir, layout, teeth_dir=None, training_dir=None, neutr
     size = tuple(size) if size is not None else tuple(size_ref[0][0])
     neutral_item = face[names.index(neutral)]
     std, _ = standard_shape(layout, neutral_item["points"], [t["points"] for t in teeth])
+    std = fit_standard(layout, std, size)
     bad = _folds(layout, std, layout.reference) if layout.reference is not None else []
     if len(bad):
         raise GeometryError(f"{neutral_item['points_path']}: the standard shape (neutral with the teeth standard's "
