@@ -91,14 +91,18 @@ def dense_frame(subject, points, syn):
                 pos[sel[side == p]] = apply_affine(layer_map(lay.regions[k], dst, syn.std_m, p, syn.std_m),
                                                    xy[side == p])
                 piece_of[sel[side == p]] = p
-    ok = (pos[:, 0] >= 0) & (pos[:, 0] <= w) & (pos[:, 1] >= 0) & (pos[:, 1] <= h)  # beyond: neutral photo
+    ok = (pos[:, 0] >= 0) & (pos[:, 0] <= w) & (pos[:, 1] >= 0) & (pos[:, 1] <= h)
+    # beyond the standard image: the neutral photo warped to the target
+    npos = np.einsum("pk,pkd->pd", bary[cov].astype(np.float64),
+                     lay.with_margin(syn.neutral_points)[syn.triangles[tri[cov]]])
     out = subject.neutral_image.copy()
-    sources = [std] + [layer_img[p].reshape(h, w, 3) for p in range(PIECES)]
-    for j, img in enumerate(sources):
-        use = ok & (piece_of == j - 1)
+    sources = [(std, pos, ok & (piece_of == -1))]
+    sources += [(layer_img[p].reshape(h, w, 3), pos, ok & (piece_of == p)) for p in range(PIECES)]
+    sources += [(subject.neutral_image, npos, ~ok)]
+    for img, at, use in sources:
         cj = cov.copy()
         cj[cov] = use
-        coords = np.stack([pos[use, 1] - 0.5, pos[use, 0] - 0.5])
+        coords = np.stack([at[use, 1] - 0.5, at[use, 0] - 0.5])
         for c in range(3):
             out[..., c][cj] = map_coordinates(img[..., c], coords, order=1, mode="nearest")
     tm["warp"] = time.perf_counter() - t4
