@@ -517,7 +517,7 @@ def eye_layers(pose):
     as a layer mapped by the pose points (the points the head pose is solved
     from, which move with the skull: the hairline and the inner eye corners),
     every example's eyeball lands on the same pixels of the standard image,
-    round, behind the target's opening. On the sample's 30 held-out
+    round, behind the target's opening. With eq. 2's weights, on the sample's 30 held-out
     expressions the eye regions went from 19.5 to 25.0 dB (usdexpr) and from
     16.7 to 23.1 dB (global); with the stable points as anchors (which add the
     outer eye corners, which move with a squint, and the temples) 23.2 and

@@ -25,7 +25,7 @@ Transforms: rigid parts, each a least-squares affine map of its anchors
   hairline and the inner eye corners, which move with the skull). Gaze is not
   in these layouts' points; an eyeball keeps the gaze of the examples it is
   composited from (the sample's eyeballs never turn: its gaze blendshapes move
-  only the lids). On the sample's held-out set the eye regions went from 19.5
+  only the lids). On the sample's held-out set (eq. 2's weights) the eye regions went from 19.5
   to 25.0 dB;
 - two pieces split by a curve (``Region.lower_anchors``, ``Region.split``):
   the upper teeth move with the skull, the lower teeth and the tongue with the
