@@ -94,7 +94,7 @@ def dense_frame(subject, points, syn):
     ok = (pos[:, 0] >= 0) & (pos[:, 0] <= w) & (pos[:, 1] >= 0) & (pos[:, 1] <= h)
     # beyond the standard image: the neutral photo warped to the target
     npos = np.einsum("pk,pkd->pd", bary[cov].astype(np.float64),
-                     lay.with_margin(syn.neutral_points)[syn.triangles[tri[cov]]])
+                     syn.neutral_m[syn.triangles[tri[cov]]])
     out = subject.neutral_image.copy()
     sources = [(std, pos, ok & (piece_of == -1))]
     sources += [(layer_img[p].reshape(h, w, 3), pos, ok & (piece_of == p)) for p in range(PIECES)]

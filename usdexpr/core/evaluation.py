@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from .. import tolerances
 from .imagediff import ssim as ssim_map
 from .layers import PIECES, layer_texture
 from .synthesis import METHODS, Synthesizer
@@ -89,7 +90,7 @@ def face_mask(layout, points, size):
 
 # ------------------------------------------------------------------ evaluation
 
-def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all", locality=None):
+def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all", locality=tolerances.QP_LOCALITY):
     """Run the three methods on every frame and measure them.
 
     Parameters
@@ -99,8 +100,7 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all", l
     sheet_frames : int
         How many frames to keep images of for a contact sheet.
     teeth_from, locality
-        As :class:`~usdexpr.core.synthesis.Synthesizer`'s (``locality`` None:
-        its default).
+        As :class:`~usdexpr.core.synthesis.Synthesizer`'s.
 
     Returns
     -------
@@ -108,8 +108,7 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all", l
         The ``--json`` object.
     sheet : list of (name, [gt, usdexpr, warp_only, global, error])
     """
-    syn = (Synthesizer(subject, teeth_from=teeth_from) if locality is None
-           else Synthesizer(subject, teeth_from=teeth_from, locality=locality))
+    syn = Synthesizer(subject, teeth_from=teeth_from, locality=locality)
     lay = subject.layout
     names = [r.name for r in lay.regions]
     per = {m: [] for m in METHODS}

@@ -112,19 +112,20 @@ def select_examples(displacements, regions, k, start=0, queries=None, candidates
         raise ValueError(f"cannot select {k} examples from {len(sel)} chosen and {int(allowed.sum())} candidates")
     q = np.arange(N) if queries is None else np.asarray(queries, dtype=np.int64)
     feats = [D[:, np.asarray(p, dtype=np.int64)].reshape(N, -1) for p in regions]
-    scales = [max(float(((f[q] - f[sel[0]]) ** 2).sum()), 1e-300) for f in feats]
-    proj = [hull_points(f[sel], f[q]) for f in feats]                # nearest hull point of each query
+    queried = [f[q] for f in feats]                                  # (Q, d) per region, gathered once
+    scales = [max(float(((x - f[sel[0]]) ** 2).sum()), 1e-300) for f, x in zip(feats, queried)]
+    proj = [hull_points(f[sel], x) for f, x in zip(feats, queried)]  # nearest hull point of each query
 
     def uncovered():
-        return sum(float(((f[q] - p) ** 2).sum()) / s for f, s, p in zip(feats, scales, proj)) / len(feats)
+        return sum(float(((x - p) ** 2).sum()) / s for x, s, p in zip(queried, scales, proj)) / len(feats)
 
     left = [uncovered()] if with_uncovered else None
     while len(sel) < k:
         cand = np.flatnonzero(allowed)
         gain = np.zeros(len(cand))
-        for f, s, p in zip(feats, scales, proj):
+        for f, x, s, p in zip(feats, queried, scales, proj):
             fc = f[cand]
-            v = f[q] - p                                   # (Q, d) query minus its hull point
+            v = x - p                                      # (Q, d) query minus its hull point
             # with u = candidate - hull point: v.u and |u|^2 for every (candidate, query), as products
             vu = fc @ v.T - (v * p).sum(axis=1)
             uu = (fc ** 2).sum(axis=1)[:, None] - 2.0 * (fc @ p.T) + (p ** 2).sum(axis=1)
@@ -137,10 +138,10 @@ def select_examples(displacements, regions, k, start=0, queries=None, candidates
         # A query whose hull point p does not move towards the new vertex c ((x - p).(c - p) <= 0) keeps p:
         # every point of the grown hull is on a segment [h, c] with h in the old hull, where the
         # optimality condition (x - p).(y - p) <= 0 holds at both ends. Only the others are projected again.
-        for f, p in zip(feats, proj):
-            move = np.flatnonzero(((f[q] - p) * (f[c] - p)).sum(axis=1) > 0)
+        for f, x, p in zip(feats, queried, proj):
+            move = np.flatnonzero(((x - p) * (f[c] - p)).sum(axis=1) > 0)
             if len(move):
-                p[move] = hull_points(f[sel], f[q][move])
+                p[move] = hull_points(f[sel], x[move])
         if with_uncovered:
             left.append(uncovered())
     return (sel, left) if with_uncovered else sel

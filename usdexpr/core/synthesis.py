@@ -146,6 +146,7 @@ class Synthesizer:
         self.triangles = paint_order(lay)
         neutral = subject.example(subject.neutral)
         self.neutral_points = np.asarray(neutral.points, dtype=np.float64)
+        self.neutral_m = lay.with_margin(self.neutral_points)
         self.neutral_index = self.example_names.index(subject.neutral)
 
         # examples' points in the standard frame (sec. 12: similarity on the stable points)
@@ -411,7 +412,7 @@ class Synthesizer:
         # the standard image holds it inside the frame.
         outside = np.flatnonzero((pos[:, 0] < 0) | (pos[:, 0] > w) | (pos[:, 1] < 0) | (pos[:, 1] > h))
         if len(outside):
-            back = warp.positions(self.layout.with_margin(self.neutral_points), rows=outside)
+            back = warp.positions(self.neutral_m, rows=outside)
             vals[outside] = sample_bilinear(self.neutral_photo, back)
         scatter_rows(out, warp.flat, vals)
         covered = np.zeros(h * w, dtype=bool)
@@ -484,7 +485,7 @@ class Synthesizer:
             tm["weights"] = tm["composite"] = tm["blend"] = 0.0
             t1 = time.perf_counter()
             photo = self.neutral_photo.reshape(-1, 3)
-            img, covered, lab = self.warp_to(photo, pts, src_points=self.layout.with_margin(self.neutral_points),
+            img, covered, lab = self.warp_to(photo, pts, src_points=self.neutral_m,
                                              layer_image=[photo] * PIECES if self.layers else None)
             if labels:
                 lab = self.labels(pts)
