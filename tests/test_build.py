@@ -110,10 +110,10 @@ def test_inspect_json_counts(built, capsys):
     info = json.loads(capsys.readouterr().out)
     assert info["kind"] == "subject" and info["layout"] == "ict134" and info["points"] == 134
     assert (info["examples"], info["face_examples"], info["teeth_examples"]) == (7, 5, 2)
-    assert info["regions"] == 14 and info["feature_sets"] == 21
+    assert info["regions"] == 15 and info["feature_sets"] == 21
     assert info["size"] == list(SIZE) and info["neutral"] == "neutral"
     assert all(1 <= c <= 15 for c in info["components"].values())
-    assert info["mask_pixels"]["teeth"] > 0 and info["mask_pixels"]["forehead"] > 0
+    assert info["mask_pixels"]["teeth"] > 0 and info["mask_pixels"]["forehead_r"] > 0
     assert list(info["layers"]) == ["eye_r", "eye_l", "teeth"] and len(info["layers"]["teeth"]["split"]) == 5
     assert info["layers"]["eye_r"]["anchors"] == info["layers"]["eye_l"]["anchors"] and not info["layers"]["eye_r"]["split"]
 
@@ -202,7 +202,7 @@ def test_mask_and_weight_map_consistent_with_layout(built):
     assert not ((s.blend_a == er) & (s.blend_b == ur)).any() and not ((s.blend_a == ur) & (s.blend_b == er)).any()
     # blended edges are continuous: the weight of region A changes little between neighbouring pixels
     w_a = {}
-    fa, cb = names.index("forehead") + 1, names.index("brow_r") + 1
+    fa, cb = names.index("forehead_r") + 1, names.index("brow_r") + 1
     for rid in (fa, cb):
         w_a[rid] = np.where(s.blend_a == rid, s.blend_weight, np.where(s.blend_b == rid, 1 - s.blend_weight, 0.0))
     band = regions.blend_band_width(s.size)
@@ -429,7 +429,7 @@ def test_mediapipe478_subject(tmp_path):
     out = tmp_path / "mps" / "subject.usda"
     assert main(["build", str(ex), "--layout", "mediapipe478", "--out", str(out)]) == 0
     s = read_subject(out)
-    assert s.layout.n == 478 and len(s.layout.regions) == 14
+    assert s.layout.n == 478 and len(s.layout.regions) == 15
     assert regions.region_masks_consistent(s.mask, s.blend_weight, s.blend_a, s.blend_b, s.layout) == []
     assert main(["validate", str(out)]) == 0
 

@@ -153,7 +153,7 @@ def test_subregions_win_on_recombined_expressions(small_sample, small_subject, c
     assert m["usdexpr"]["psnr"] > m["global"]["psnr"] + 1.0
     assert m["global"]["psnr"] > m["warp_only"]["psnr"] + 1.0
     gain = {r: m["usdexpr"]["regions"][r]["psnr"] - m["global"]["regions"][r]["psnr"] for r in m["usdexpr"]["regions"]}
-    assert gain["brow_r"] > 1.0 and gain["brow_l"] > 1.0 and gain["forehead"] > 0.5, gain
+    assert gain["brow_r"] > 1.0 and gain["brow_l"] > 1.0 and min(gain["forehead_r"], gain["forehead_l"]) > 0.5, gain
 
 
 def test_points_of_another_layout_are_mapped_or_refused(tmp_path):

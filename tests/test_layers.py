@@ -169,7 +169,7 @@ def test_the_eyeball_does_not_stretch_with_the_lids(subject):
     (the layer's map is the identity when its anchors do not move), where the lids' triangulation
     would stretch it."""
     lay = subject.layout
-    syn = Synthesizer(subject)
+    syn = Synthesizer(subject, antialias=False)         # the contour pixels' mix is not the point here
     pts = np.asarray(subject.example(subject.neutral).points, dtype=np.float64).copy()
     upper = [37, 38, 43, 44]                                   # the upper lids, right and left
     assert not set(upper) & set(np.concatenate([lay.region("eye_r").anchors, lay.region("eye_l").anchors]))
@@ -183,7 +183,7 @@ def test_the_eyeball_does_not_stretch_with_the_lids(subject):
         seen = np.flatnonzero((before == k) & (after == k))
         assert len(seen) > 10
         np.testing.assert_allclose(img[seen], photo[seen], atol=1e-5)
-        plain = Synthesizer(_without_layers(subject, ("eye_r", "eye_l")))
+        plain = Synthesizer(_without_layers(subject, ("eye_r", "eye_l")), antialias=False)
         stretched = plain.synthesize(pts, method="warp_only").image.reshape(-1, 3)
         assert np.abs(stretched[seen] - photo[seen]).max() > 0.02        # the triangulation moves it
 
@@ -241,3 +241,51 @@ def test_collapsed_anchor_points_are_refused_by_name(subject, heldout):
     with pytest.raises(GeometryError, match=r"region 'teeth': its anchor points \[124, .*collapse"):
         syn.synthesize(bad)
     syn.synthesize(pts)                                  # the real ones are fine
+
+
+def test_layer_pixels_no_example_sees_take_the_nearest_seen_pixel(subject):
+    """A layer pixel no example's opening shows (beyond every example's mouth corners) takes the
+    visibility-weighted texture of the nearest pixel some example shows; the seen pixels keep theirs."""
+    syn = Synthesizer(subject)
+    w = subject.size[0]
+    unseen_total = 0
+    for k, piece, flat, tex, vis, seen, known in syn.layers:
+        den = vis.sum(axis=0)
+        raw = np.einsum("md,mdc->dc", vis, tex) / np.maximum(den, 1e-12)[:, None]
+        ok = den > 0
+        assert known.all() and ok.any()
+        np.testing.assert_allclose(seen[ok], raw[ok], atol=1e-6)
+        xy = np.stack([flat % w, flat // w], axis=1).astype(float)
+        lost = np.flatnonzero(~ok)
+        unseen_total += len(lost)
+        for i in lost[:: max(1, len(lost) // 50)]:
+            d = np.hypot(*(xy[ok] - xy[i]).T)
+            nearest = np.flatnonzero(d <= d.min() + 1e-9)
+            assert any(np.allclose(seen[i], raw[ok][j], atol=1e-6) for j in nearest), (k, piece, i)
+    assert unseen_total > 0
+
+
+def test_opening_contours_are_antialiased(subject, heldout):
+    """Where a lid line or the inner lip crosses a pixel, the pixel mixes layer and skin by the opening's
+    share of its 4 x 4 samples: only the pixels whose samples the contour splits change (the whole
+    triangulation rastered at 4 x here), and there the error against held-out ground truth (rendered
+    with multisampling) falls."""
+    from usdexpr import tolerances
+
+    aa, plain = Synthesizer(subject), Synthesizer(subject, antialias=False)
+    w, h = subject.size
+    ss = tolerances.EDGE_SUPERSAMPLE
+    sse = {"aa": 0.0, "plain": 0.0}
+    changed_total = 0
+    for _, gt, pts in heldout:
+        a, p = aa.synthesize(pts).image, plain.synthesize(pts).image
+        fine = visible_layer(subject.layout, pts * ss, (w * ss, h * ss), aa.triangles) > 0
+        share = fine.reshape(h, ss, w, ss).mean(axis=(1, 3))
+        band = (share > 0) & (share < 1)
+        changed = np.abs(a - p).max(axis=2) > 1e-6
+        assert not (changed & ~band).any()
+        changed_total += int(changed.sum())
+        sse["aa"] += float(((a - gt)[band] ** 2).sum())
+        sse["plain"] += float(((p - gt)[band] ** 2).sum())
+    assert changed_total > 0
+    assert sse["aa"] < sse["plain"], sse

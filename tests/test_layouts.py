@@ -75,7 +75,7 @@ def test_triangulation_is_a_proper_tiling(name):
     p = L.with_margin(L.reference)
     a = _areas(p, L.triangles)
     assert (a > 0).all() or (a < 0).all()
-    ring = p[L.n:]
+    ring = p[L.n:L.n + len(L.margin_outline)]
     assert abs(np.abs(a).sum() - _poly_area(ring)) < 1e-6 * _poly_area(ring)
     # every interior edge is shared by exactly two triangles, boundary edges by one
     edges = {}
@@ -96,23 +96,78 @@ def test_triangulation_is_a_proper_tiling(name):
 def test_ict134_regions_and_natural_edges():
     L = load_layout("ict134")
     names = [r.name for r in L.regions]
-    assert len(names) == 14
-    assert {"forehead", "eye_r", "eye_l", "nose", "mouth", "chin", "teeth"} <= set(names)
+    assert len(names) == 15
+    assert {"forehead_r", "forehead_l", "eye_r", "eye_l", "nose", "mouth", "chin", "teeth"} <= set(names)
     assert L.teeth_region().name == "teeth"
     teeth_pts = set(L.subsets["teeth"].tolist())
     for r in L.regions:
-        # polygon vertices are region points; teeth points drive only the teeth region
-        assert set(r.polygon.tolist()) <= set(r.points.tolist())
+        # polygon vertices are region points (or contour points); teeth points drive only the teeth region
+        assert set(r.polygon[r.polygon < L.n].tolist()) <= set(r.points.tolist())
         assert r.teeth == bool(set(r.points.tolist()) & teeth_pts)
     # natural edges: the eye contours and lip lines
     nat = {frozenset(p) for p in L.natural_edges}
     assert frozenset(("eye_r", "undereye_r")) in nat and frozenset(("mouth", "teeth")) in nat
-    assert frozenset(("forehead", "brow_r")) not in nat
+    assert frozenset(("forehead_r", "brow_r")) not in nat and frozenset(("forehead_r", "forehead_l")) not in nat
     # regions tile the face: polygon areas add up to the outline's area (within 1%)
-    ref = L.reference
+    ref = L.with_margin(L.reference)
     total = sum(_poly_area(ref[r.polygon]) for r in L.regions if r.name not in ("mouth",))
     total += _poly_area(ref[L.region("mouth").polygon]) - _poly_area(ref[L.region("teeth").polygon])
     assert abs(total - _poly_area(ref[L.outline])) < 0.01 * _poly_area(ref[L.outline])
+
+
+@pytest.mark.parametrize("name", ["ict134", "ibug68"])
+def test_contour_points_are_cubic_midpoints_that_move_with_the_points(name):
+    """Contour points: fixed combinations (weights summing to 1) of a contour's points, so a similarity
+    moves them with the points and a straight contour keeps them on its line; each splits the triangles
+    on both sides of its segment."""
+    L = load_layout(name)
+    q, c = len(L.margin_outline), len(L.contour_indices)
+    assert c == 12                                            # 3 segments per lid line, 2 lid lines per eye
+    np.testing.assert_allclose(L.contour_weights.sum(axis=1), 1.0, atol=1e-12)
+    rng = np.random.default_rng(5)
+    P = L.reference + rng.normal(0, 2.0, L.reference.shape)
+    a, th, t = 1.3, 0.2, np.array([12.0, -7.0])
+    R = a * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    np.testing.assert_allclose(L.contour_points(P @ R.T + t), L.contour_points(P) @ R.T + t, atol=1e-9)
+    line = np.stack([np.arange(L.n, dtype=float) ** 1.5, 3.0 * np.arange(L.n) ** 1.5 + 2.0], axis=1)
+    cp = L.contour_points(line)
+    np.testing.assert_allclose(cp[:, 1], 3.0 * cp[:, 0] + 2.0, atol=1e-9)
+    # each contour point splits its segment: a-v and v-b are edges of two triangles each, a-b of none
+    edges = {}
+    for t in L.triangles:
+        for k in range(3):
+            e = frozenset((int(t[k]), int(t[(k + 1) % 3])))
+            edges[e] = edges.get(e, 0) + 1
+    for j, v in enumerate(range(L.n + q, L.n + q + c)):
+        ends = [int(i) for i, w in zip(L.contour_indices[j], L.contour_weights[j]) if w > 0.4]
+        assert len(ends) == 2, ends
+        assert edges.get(frozenset((ends[0], v))) == 2 and edges.get(frozenset((v, ends[1]))) == 2, v
+        assert frozenset(ends) not in edges
+
+
+def test_eye_openings_follow_their_curves():
+    """On the reference shape the lid lines bulge out of their chords: each eye opening with its contour
+    points is larger than the polygon of its six points."""
+    L = load_layout("ict134")
+    p = L.with_margin(L.reference)
+    for name in ("eye_r", "eye_l"):
+        poly = L.region(name).polygon
+        assert len(poly) == 12
+        assert _poly_area(p[poly]) > 1.05 * _poly_area(p[poly[poly < L.n]])
+
+
+def test_bad_contour_points_are_refused():
+    data = json.loads((LAYOUT_DIR / "ict134.json").read_text())
+    from usdexpr.io.layouts import layout_from_dict
+
+    bad = json.loads(json.dumps(data))
+    bad["contour_points"]["weights"][3][0] += 0.5
+    with pytest.raises(LayoutError, match="sum to 1"):
+        layout_from_dict(bad, "bad.json")
+    bad = json.loads(json.dumps(data))
+    bad["contour_points"]["indices"][0][1] = 500
+    with pytest.raises(LayoutError, match=r"contour point indices must be in \[0, 134\)"):
+        layout_from_dict(bad, "bad.json")
 
 
 def test_ict134_feature_hierarchy_bridges():
@@ -212,7 +267,8 @@ def test_other_layouts_tile_and_bridge(name):
     p = L.with_margin(L.reference)
     a = _areas(p, L.triangles)
     assert (a > 0).all()
-    assert abs(a.sum() - _poly_area(p[L.n:])) < 1e-6 * _poly_area(p[L.n:])
+    ring = p[L.n:L.n + len(L.margin_outline)]
+    assert abs(a.sum() - _poly_area(ring)) < 1e-6 * _poly_area(ring)
     by_level = {lv: [s for s in L.feature_sets if s.level == lv] for lv in (0, 1, 2)}
     assert [len(by_level[lv]) for lv in (0, 1, 2)] == [1, 4, 16]
     for lv in (1, 2):
@@ -223,7 +279,7 @@ def test_other_layouts_tile_and_bridge(name):
 
 def test_mediapipe478_contours_and_notice():
     L = load_layout("mediapipe478")
-    assert L.n == 478 and len(L.regions) == 14
+    assert L.n == 478 and len(L.regions) == 15                      # the forehead split as in ict134
     # the eye and lip regions are exactly MediaPipe's contour loops
     eye_r = [33, 7, 163, 144, 145, 153, 154, 155, 133, 173, 157, 158, 159, 160, 161, 246]
     assert sorted(L.region("eye_r").polygon.tolist()) == sorted(eye_r)

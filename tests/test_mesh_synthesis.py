@@ -61,7 +61,7 @@ def test_vertex_region_weights_blend_except_natural_edges(setup):
     names = [r.name for r in lay.regions]
     label = np.argmax(w, axis=1)
     eye, brow = names.index("eye_r"), names.index("brow_r")
-    forehead, glabella = names.index("forehead"), names.index("glabella")
+    forehead, glabella = names.index("forehead_r"), names.index("glabella")
     assert (w[label == eye, brow] == 0).all() and (w[label == brow, eye] == 0).all()  # sharp
     fore = w[label == forehead, glabella]
     assert ((fore > 0.05) & (fore < 0.95)).any()                                       # blended

@@ -166,14 +166,18 @@ def test_deterministic(small_samples):
 
 
 def test_training_and_novel_counts_leave_the_other_sets_alone(tmp_path):
-    """--training and --novel add data without changing any example or held-out expression."""
+    """--training and --novel add data without changing any held-out expression; the examples follow the
+    expressions their hulls must cover (the training ones too) and never repeat a held-out or novel one."""
     base = ["--size", "64x96", "--examples", "3", "--teeth", "1", "--heldout", "2", "--performer-frames", "0"]
     runs = {}
     for key, extra in (("few", ["--training", "2", "--novel", "0"]), ("many", ["--training", "9", "--novel", "3"])):
         assert cli_main(["sample", "--out", str(tmp_path / key), *base, *extra]) == 0
         runs[key] = json.loads((tmp_path / key / "manifest.json").read_text())["sets"]
-    for s in ("examples", "teeth", "heldout"):
-        assert runs["few"][s] == runs["many"][s], s
+    assert runs["few"]["heldout"] == runs["many"]["heldout"]
+    for run in runs.values():
+        shown = [json.dumps(v, sort_keys=True) for k in ("heldout", "heldout_novel") for v in run.get(k, {}).values()]
+        picked = [json.dumps(v, sort_keys=True) for k in ("examples", "teeth") for v in run[k].values()]
+        assert len(run["examples"]) == 3 and len(run["teeth"]) == 1 and not set(shown) & set(picked)
     few, many = runs["few"]["training"], runs["many"]["training"]
     assert list(many)[:2] == list(few) and [many[k] for k in few] == list(few.values())   # a prefix
     assert len(runs["many"]["heldout_novel"]) == 3 and not runs["few"].get("heldout_novel")

@@ -168,6 +168,28 @@ def test_a_subject_from_an_older_layout_is_told_to_rebuild(good, tmp_path, capsy
     assert "older" not in capsys.readouterr().out
 
 
+def test_a_subject_from_a_layout_without_contour_points_is_told_what_it_misses(good, tmp_path, capsys):
+    """A subject built before the warp followed the lid lines (no recorded contour points, so its warp
+    takes the chords) validates and synthesizes as built, with a warning that says what a rebuild adds."""
+    stage = _copy(good, tmp_path)
+
+    def drop(s):
+        lay = s.GetPrimAtPath("/Subject/Layout")
+        n = len(lay.GetAttribute("expr:pointNames").Get())
+        q = len(lay.GetAttribute("expr:marginOutline").Get())
+        tris = [t for t in lay.GetAttribute("expr:triangles").Get() if max(t) < n + q]
+        lay.GetAttribute("expr:triangles").Set(tris)
+        lay.RemoveProperty("expr:contourIndices")
+        lay.RemoveProperty("expr:contourWeights")
+        for r in lay.GetChild("Regions").GetChildren():
+            r.GetAttribute("expr:polygon").Set([i for i in r.GetAttribute("expr:polygon").Get() if i < n])
+
+    _edit(stage, drop)
+    assert main(["validate", str(stage)]) == 0
+    out = capsys.readouterr().out
+    assert "built with an older ict134 layout: its warp follows the eye openings' curves (12 contour points)" in out
+
+
 def test_not_a_usdexpr_stage(tmp_path, capsys):
     from pxr import Usd
 

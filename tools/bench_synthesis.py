@@ -5,7 +5,8 @@ region, every example composited at every pixel of the image (no pixel lists,
 no skipping of negligible weights), the blend of eq. 7 evaluated at every
 pixel from the stack of region images, the layered regions (teeth, eyeballs)
 composited from every example over their whole domains, the QP set up from
-scratch per region, and the warp by scipy.ndimage.map_coordinates. Both run in the same process on
+scratch per region, the warp by scipy.ndimage.map_coordinates and the openings'
+contour pixels from a 4 x 4 supersampled raster of the whole image. Both run in the same process on
 the same frame; the script prints the per-stage medians, the ratio and the
 largest pixel difference between the two outputs.
 
@@ -105,6 +106,38 @@ def dense_frame(subject, points, syn):
         coords = np.stack([at[use, 1] - 0.5, at[use, 0] - 0.5])
         for c in range(3):
             out[..., c][cj] = map_coordinates(img[..., c], coords, order=1, mode="nearest")
+    if syn.antialias:
+        # contour pixels: the opening's share of 4 x 4 samples of the whole image mixes layer and skin
+        ss = tolerances.EDGE_SUPERSAMPLE
+        fine = visible_layer(lay, points * ss, (w * ss, h * ss), syn.triangles).reshape(h, ss, w, ss)
+        opening = visible_layer(lay, points, subject.size, syn.triangles).reshape(h, w)
+        before = out.copy()
+        for k in lay.layered_regions():
+            share = (fine == k + 1).mean(axis=(1, 3))
+            ys_, xs_ = np.nonzero((share > 0) & (share < 1))
+            xy = np.stack([xs_ + 0.5, ys_ + 0.5], axis=1)
+            side = layer_pieces(lay.regions[k], dst, xy)
+            layer_val = np.empty((len(xy), 3), np.float32)
+            for p in range(PIECES):
+                at = side == p
+                if at.any():
+                    q = apply_affine(layer_map(lay.regions[k], dst, syn.std_m, p, syn.std_m), xy[at])
+                    coords = np.stack([q[:, 1] - 0.5, q[:, 0] - 0.5])
+                    for c in range(3):
+                        layer_val[at, c] = map_coordinates(layer_img[p].reshape(h, w, 3)[..., c], coords, order=1,
+                                                           mode="nearest")
+            inside = opening[ys_, xs_] == k + 1
+            layer_val[inside] = before[ys_[inside], xs_[inside]]
+            skin = before[ys_, xs_].copy()
+            for j in np.flatnonzero(inside):
+                y, x = ys_[j], xs_[j]
+                nb = [(y + dy, x + dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx]
+                nb = [(min(max(a, 0), h - 1), min(max(c, 0), w - 1)) for a, c in nb]
+                vals = [before[a, c] for a, c in nb if opening[a, c] == 0]
+                if vals:
+                    skin[j] = np.mean(vals, axis=0)
+            sh = share[ys_, xs_][:, None]
+            out[ys_, xs_] = sh * layer_val + (1 - sh) * skin
     tm["warp"] = time.perf_counter() - t4
     tm["total"] = time.perf_counter() - t0
     return out, tm

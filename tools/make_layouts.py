@@ -265,14 +265,103 @@ def mirror_list(lst, mirror):
     return [int(mirror[i]) for i in lst][::-1]
 
 
+def contour_stencils(curves):
+    """The contour points of open polylines: the midpoint of each segment on a cubic through the curve.
+
+    The midpoint of segment ``p1 p2`` of a uniform Catmull-Rom spline is
+    ``(-p0 + 9 p1 + 9 p2 - p3) / 16``; at a curve's end (an eye corner, a
+    mouth corner, where two contours meet at an angle) the missing neighbour
+    is the reflection of the next point (``p0 = 2 p1 - p2``), which leaves the
+    end's tangent along its segment. The weights sum to 1, so a similarity
+    of the points moves the contour points with them, and a straight contour
+    keeps its chords' midpoints.
+
+    Returns
+    -------
+    segments : list of (a, b)
+        The segment of each contour point, as layout point indices.
+    stencils : list of (indices (4,), weights (4,))
+        Padded with the first index at weight 0.
+    """
+    segments, stencils = [], []
+    for c in curves:
+        c = [int(i) for i in c]
+        for i in range(len(c) - 1):
+            terms = {}
+
+            def add(j, w):
+                terms[j] = terms.get(j, 0.0) + w
+
+            add(c[i], 9 / 16)
+            add(c[i + 1], 9 / 16)
+            if i > 0:
+                add(c[i - 1], -1 / 16)
+            else:                                   # p0 = 2 c[i] - c[i+1]
+                add(c[i], -2 / 16)
+                add(c[i + 1], 1 / 16)
+            if i + 2 < len(c):
+                add(c[i + 2], -1 / 16)
+            else:                                   # p3 = 2 c[i+1] - c[i]
+                add(c[i + 1], -2 / 16)
+                add(c[i], 1 / 16)
+            items = [(j, w) for j, w in terms.items() if w != 0.0]
+            items += [(items[0][0], 0.0)] * (4 - len(items))
+            segments.append((c[i], c[i + 1]))
+            stencils.append(([j for j, _ in items], [w for _, w in items]))
+    return segments, stencils
+
+
+def split_edges(tris, segments):
+    """Split every triangle on edge ``(a, b)`` at vertex ``v`` for each ``(a, b, v)``, keeping orientation."""
+    tris = [list(map(int, t)) for t in tris]
+    for a, b, v in segments:
+        out, hits = [], 0
+        for t in tris:
+            for j in range(3):
+                if {t[j], t[(j + 1) % 3]} == {a, b}:
+                    out += [[t[j], v, t[(j + 2) % 3]], [v, t[(j + 1) % 3], t[(j + 2) % 3]]]
+                    hits += 1
+                    break
+            else:
+                out.append(t)
+        assert hits in (1, 2), f"contour segment {a}-{b} is an edge of {hits} triangles"
+        tris = out
+    return np.array(tris, dtype=np.int64)
+
+
+def insert_contour_points(poly, segments, closed=True, all_pairs=False):
+    """``poly`` with each segment's contour point inserted between its two points where they are consecutive.
+
+    With ``all_pairs`` (a set of points rather than a polygon) every contour
+    point whose two points are both in ``poly`` is appended.
+    """
+    poly = [int(i) for i in poly]
+    if all_pairs:
+        members = set(poly)
+        return poly + [v for a, b, v in segments if a in members and b in members]
+    out = []
+    for k, a in enumerate(poly):
+        out.append(a)
+        if k + 1 < len(poly) or closed:
+            b = poly[(k + 1) % len(poly)]
+            out += [v for x, y, v in segments if {x, y} == {a, b}]
+    return out
+
+
 def finish_layout(name, point_names, ref, *, skin, outline, region_polys, teeth_points, natural, sets,
                   subsets, stable, pose, mirror, pose_fallback=(), vertex_ids=None, correspondences=None, notice=None,
-                  extra_constraints=(), derived=None, collapsible_pairs=(), collapsible_sets=(), layers=None):
+                  extra_constraints=(), derived=None, collapsible_pairs=(), collapsible_sets=(), layers=None,
+                  contours=()):
     """Triangulate, compute region points and checks; return the JSON dict.
 
     ``layers`` maps a region name to ``{"anchors": [...]}`` (plus
     ``"lower_anchors"`` and ``"split"`` for two pieces): the region is drawn as
     a layer moved rigidly by those points (see ``usdexpr.core.layers``).
+
+    ``contours`` are open polylines of layout points along natural contours
+    whose every segment is a constraint edge (see :func:`contour_stencils`):
+    each segment gets a contour point, which splits the triangles on both
+    sides of it and joins every region polygon that runs along it.
     """
     n = len(point_names)
     marg = margin_points(ref, outline, MARGIN_SCALE)
@@ -298,18 +387,30 @@ def finish_layout(name, point_names, ref, *, skin, outline, region_polys, teeth_
     tris[flip] = tris[flip][:, [0, 2, 1]]
     areas = signed_areas(allp, tris)
     assert (areas > 0).all()
+    segments, idx_w = contour_stencils(contours)
+    if segments:
+        cpts = np.stack([(np.asarray(w)[:, None] * ref[i]).sum(axis=0) for i, w in idx_w])
+        first = len(allp)
+        allp = np.concatenate([allp, cpts])
+        segments = [(a, b, first + j) for j, (a, b) in enumerate(segments)]
+        tris = split_edges(tris, segments)
+        region_polys = {k: insert_contour_points(v, segments) for k, v in region_polys.items()}
+        collapsible_sets = [insert_contour_points(list(c), segments, closed=False, all_pairs=True)
+                            for c in collapsible_sets]
+        areas = signed_areas(allp, tris)
+        assert (areas > 0).all(), "a contour point folds a triangle on the reference shape"
     regions = []
     teeth_name = next(k for k, v in region_polys.items() if k == "teeth")
-    poly_area = {k: abs(polygon_area(ref[v])) for k, v in region_polys.items()}
+    poly_area = {k: abs(polygon_area(allp[v])) for k, v in region_polys.items()}
     for rname, poly in region_polys.items():
-        inside = points_in_polygon(ref, ref[poly])
-        inside[poly] = True
+        inside = points_in_polygon(ref, allp[poly])
+        inside[[i for i in poly if i < n]] = True
         # a point strictly inside a smaller nested polygon belongs to that one, not to this one
         for other, opoly in region_polys.items():
             if other == rname or poly_area[other] >= poly_area[rname]:
                 continue
-            inner = points_in_polygon(ref, ref[opoly])
-            inner[opoly] = False
+            inner = points_in_polygon(ref, allp[opoly])
+            inner[[i for i in opoly if i < n]] = False
             inside &= ~inner
         teeth_mask = np.zeros(n, bool)
         teeth_mask[teeth_points] = True
@@ -355,6 +456,9 @@ def finish_layout(name, point_names, ref, *, skin, outline, region_polys, teeth_
     }
     if derived is not None:
         out["derived"] = derived
+    if idx_w:
+        out["contour_points"] = {"indices": [list(map(int, i)) for i, _ in idx_w],
+                                 "weights": [[float(x) for x in w] for _, w in idx_w]}
     check_layout(out, ref)
     return out
 
@@ -377,10 +481,16 @@ def check_layout(d, ref):
     for a, b in d["natural_edges"]:
         assert a in names and b in names, (a, b)
     for r in d["regions"]:
-        assert set(r["polygon"]) <= set(r["points"]) or r["teeth"], r["name"]
+        assert {i for i in r["polygon"] if i < n} <= set(r["points"]) or r["teeth"], r["name"]
 
 
 # ---------------------------------------------------------------- ict134
+
+#: The natural contours of the iBUG points that the warp follows as curves (contour points):
+#: each eye's upper and lower lid line, corner to corner, and the inner lip's upper and lower line.
+#: Their chords cut off the corners of a wide-open mouth and of the eye openings.
+IBUG_CONTOURS = ([36, 37, 38, 39], [39, 40, 41, 36], [42, 43, 44, 45], [45, 46, 47, 42])
+
 
 def ict134(model_path):
     d = np.load(model_path)
@@ -420,9 +530,13 @@ def ict134(model_path):
     # the cheek/chin boundary leaves the mouth corner medially (via the mentolabial point): the lower
     # end of the nasolabial fold and the marionette lines run down and out from the corner
     cheek_r = I(1, "cheek_1_r", "nose_side_r", 31, "philtrum_r", 50, 49, 48, "mentolabial_r", "chin_r", 6, 5, 4, 3, 2)
+    # The forehead is split at the midline: the frontalis has a left and a right belly, and one brow can
+    # rise alone (skeptical). Leave-one-out over the sample's face examples (tools/measure_locality.py):
+    # 30.52 -> 30.69 dB; splitting the chin, the nose, the mouth or the cheeks likewise gained nothing.
+    forehead_r = I("temple_r", 17, 18, 19, 20, 21, "glabella", "forehead_c", "hairline_c", "hairline_1_r",
+                   "hairline_2_r")
     regions = {
-        "forehead": I("temple_r", 17, 18, 19, 20, 21, "glabella", 22, 23, 24, 25, 26, "temple_l",
-                      "hairline_2_l", "hairline_1_l", "hairline_c", "hairline_1_r", "hairline_2_r"),
+        "forehead_r": forehead_r, "forehead_l": mirror_list(forehead_r, mirror),
         "brow_r": brow_r, "brow_l": mirror_list(brow_r, mirror),
         "glabella": I(21, "glabella", 22, "procerus_l", "nose_bridge_side_l", 27, "nose_bridge_side_r", "procerus_r"),
         "eye_r": eye_r, "eye_l": mirror_list(eye_r, mirror),
@@ -495,6 +609,7 @@ def ict134(model_path):
         mirror=mirror,
         vertex_ids=vid, correspondences={"ibug68": {"indices": list(range(68))}}, notice=ICT_NOTICE,
         collapsible_pairs=[(48, 60), (54, 64)], collapsible_sets=[range(48, 68)],
+        contours=IBUG_CONTOURS,
         # the upper teeth move with the skull, the lower teeth and the tongue with the jaw, split at the
         # upper incisal edge; the eyeballs move with the skull (eye_layers).
         layers={"teeth": {"anchors": I("teeth_upper_c", "teeth_upper_1_r", "teeth_upper_1_l", "teeth_upper_2_r",
@@ -632,6 +747,7 @@ def ibug68(model_path):
         teeth_points=[], natural=natural, sets=sets, subsets=subsets, stable=stable, pose=pose, mirror=mirror,
         vertex_ids=vid, correspondences={"ibug68": {"indices": list(range(68))}}, notice=ICT_NOTICE,
         derived=derived, collapsible_pairs=[(48, 60), (54, 64)], collapsible_sets=[range(48, 68)],
+        contours=IBUG_CONTOURS,
         layers=eye_layers(pose))
 
 
@@ -735,11 +851,13 @@ def mediapipe478(model_path, obj_path):
     A = np.linalg.lstsq(np.c_[src, np.ones(len(src))], dst, rcond=None)[0]
     mapped = np.c_[ict_ref, np.ones(len(ict_ref))] @ A
     ict_regions = [r["name"] for r in ict["regions"]]
-    order = sorted(ict["regions"], key=lambda r: -abs(polygon_area(mapped[r["polygon"]])))
+    # the design's polygons over its own points (without its contour points: the exact contours follow)
+    ict_poly = {r["name"]: [i for i in r["polygon"] if i < len(ict_ref)] for r in ict["regions"]}
+    order = sorted(ict["regions"], key=lambda r: -abs(polygon_area(mapped[ict_poly[r["name"]]])))
     cent = ref[face_tris].mean(axis=1)
     label = np.full(len(face_tris), -1)
     for r in order:
-        label[points_in_polygon(cent, mapped[r["polygon"]])] = ict_regions.index(r["name"])
+        label[points_in_polygon(cent, mapped[ict_poly[r["name"]]])] = ict_regions.index(r["name"])
     # exact natural contours: eyes, lips, mouth opening
     for loop, rname in ((MP_LOOPS["eye_r"], "eye_r"), (MP_LOOPS["eye_l"], "eye_l"),
                         (MP_LOOPS["lips_outer"], "mouth")):
@@ -830,7 +948,7 @@ def mediapipe478(model_path, obj_path):
         "eye_region_l": (1, pts("brow_l", "eye_l", "undereye_l")),
         "nose_region": (1, pts("nose", "glabella")),
         "mouth_region": (1, pts("mouth", "teeth", "chin")),
-        "forehead": (2, pts("forehead")),
+        "forehead": (2, pts("forehead_r", "forehead_l")),
         "brow_r": (2, pts("brow_r")), "brow_l": (2, pts("brow_l")),
         "glabella": (2, pts("glabella")),
         "eye_r": (2, pts("eye_r")), "eye_l": (2, pts("eye_l")),
@@ -868,14 +986,17 @@ def render_debug(layout, path):
     n = len(ref)
     outline = layout["margin_outline"]
     allp = np.concatenate([ref, margin_points(ref, outline, layout["margin_scale"])])
+    if "contour_points" in layout:
+        cp = layout["contour_points"]
+        allp = np.concatenate([allp, np.einsum("cj,cjd->cd", np.array(cp["weights"]), ref[np.array(cp["indices"])])])
     buf = ImageBuf(oiio.ImageSpec(w, h, 3, oiio.FLOAT))
     yy, xx = np.mgrid[0:h, 0:w] + 0.5
     pix = np.stack([xx.ravel(), yy.ravel()], 1)
     img = np.full((h * w, 3), 0.12, np.float32)
     rng = np.random.default_rng(3)
-    order = sorted(layout["regions"], key=lambda r: -abs(polygon_area(ref[r["polygon"]])))
+    order = sorted(layout["regions"], key=lambda r: -abs(polygon_area(allp[r["polygon"]])))
     for r in order:
-        inside = points_in_polygon(pix, ref[r["polygon"]])
+        inside = points_in_polygon(pix, allp[r["polygon"]])
         img[inside] = rng.uniform(0.3, 0.9, 3)
     buf.set_pixels(oiio.ROI(0, w, 0, h), img.reshape(h, w, 3))
     for t in layout["triangles"]:

@@ -149,6 +149,11 @@ LAYER_GROW = (0.25, 0.6)
 #: visibility (1), so a pixel one weighted example sees keeps that example.
 LAYER_VISIBILITY_FLOOR = 0.05
 
+#: Samples per pixel side where an opening's contour (eye lids, inner lip)
+#: crosses a pixel: the opening's share of the pixel's 4 x 4 samples mixes the
+#: layer with the skin (``Synthesizer(antialias=)``).
+EDGE_SUPERSAMPLE = 4
+
 #: Smallest area scale (determinant of the linear part) a layer piece's anchor
 #: map may have from the standard to a target geometry. Real teeth keep
 #: theirs near 1 (0.98 to 1.02 over the sample's 530 geometries; a face

@@ -118,8 +118,8 @@ def _teeth_picks(layout, points, disp, picks, count, capture):
         raise InputError(f"--teeth {count}: layout {layout.name!r} has no teeth region")
     if count < 0:
         raise InputError(f"--teeth {count}: must be >= 0")
-    opening = np.array([polygon_area(p[teeth[0].polygon]) / max(polygon_area(p[layout.outline]), 1e-12)
-                        for p in points])
+    opening = np.array([polygon_area(layout.with_margin(p)[teeth[0].polygon])
+                        / max(polygon_area(p[layout.outline]), 1e-12) for p in points])
     chosen = set(picks)
     cand = [i for i in np.flatnonzero(opening > tolerances.OPEN_MOUTH_AREA_FRACTION) if i not in chosen]
     if len(cand) < count:

@@ -317,8 +317,12 @@ def unfold(points, neutral, layout, reference, max_relax=30):
             if v < n:
                 neighbours[v].update(int(u) for u in t if u < n)
     disp = np.asarray(points, dtype=np.float64) - neutral
+    # the layout points a warp vertex moves with: itself, or a contour point's four (margin points: none)
+    first = n + len(layout.margin_outline)
+    deps = {first + j: [int(i) for i, w in zip(ix, wt) if w != 0]
+            for j, (ix, wt) in enumerate(zip(layout.contour_indices, layout.contour_weights))}
     for _ in range(max_relax):
-        verts = sorted({int(v) for v in tris[bad].ravel() if v < n})
+        verts = sorted({u for v in tris[bad].ravel() for u in ([int(v)] if v < n else deps.get(int(v), []))})
         new = disp.copy()
         for v in verts:
             new[v] = disp[sorted(neighbours[v])].mean(axis=0)

@@ -10,7 +10,8 @@ Conventions
 - 2D points are pixels, x right, y down, origin at the top-left pixel's
   corner; pixel (row r, column c) has its centre at (c + 0.5, r + 0.5).
 - ``n`` is the layout's point count; warp triangulations index the ``n``
-  layout points followed by the layout's margin points (:func:`Layout.with_margin`).
+  layout points followed by the layout's margin points and its contour points
+  (:func:`Layout.with_margin`).
 - Region ids in masks are 1-based (0 = outside every region).
 """
 
@@ -80,8 +81,8 @@ class Layout:
     name : str
     point_names : list of str, length n
     triangles : (t, 3) int64
-        Triangulation of the standard shape over the n points plus the margin
-        points; covers the face out to the margin.
+        Triangulation of the standard shape over the n points, the margin
+        points and the contour points; covers the face out to the margin.
     margin_outline : (q,) int64
         Outline point indices; margin point j is the outline point pushed away
         from the outline centroid by ``margin_scale`` (see :meth:`with_margin`).
@@ -101,6 +102,12 @@ class Layout:
         similarity of motion compensation (sec. 12).
     pose : (r,) int64
         Points used for 3D head pose (sec. 12.1): hairline and inner eye corners.
+    contour_indices, contour_weights : (c, 4) int64, (c, 4) float64
+        The contour points: vertices of the warp on the natural contours (eye
+        openings, inner lip line) between two layout points, each a fixed
+        combination of four layout points (a cubic through the contour's
+        points, see :meth:`contour_points`), so that the warp follows the
+        curved contour instead of its chords. Empty for none.
     pose_fallback : (f,) int64
         Points that top up the pose points when a tracker gives fewer than six
         of them (and of the stable points): out of the plane of the eye
@@ -146,6 +153,8 @@ class Layout:
     collapsible: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     derived: dict = None
     pose_fallback: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    contour_indices: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.int64))
+    contour_weights: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float64))
 
     @property
     def n(self):
@@ -167,9 +176,27 @@ class Layout:
         centre = ring.mean(axis=0)
         return centre + self.margin_scale * (ring - centre)
 
+    def contour_points(self, points):
+        """Contour points of a geometry: ``sum_j contour_weights[:, j] * points[contour_indices[:, j]]``.
+
+        Each is the midpoint of a cubic (Catmull-Rom) arc through a contour's
+        consecutive points, so linear in the geometry: a warp between two
+        geometries maps the one's contour points onto the other's.
+
+        Parameters
+        ----------
+        points : (n, d) float64
+
+        Returns
+        -------
+        (c, d) float64
+        """
+        points = np.asarray(points, dtype=np.float64)
+        return np.einsum("cj,cjd->cd", self.contour_weights, points[self.contour_indices])
+
     def with_margin(self, points):
-        """``points`` followed by their margin points: the vertices ``triangles`` index. (n + q, 2)."""
-        return np.concatenate([points, self.margin_points(points)], axis=0)
+        """``points``, their margin points and their contour points: the vertices ``triangles`` index (n + q + c)."""
+        return np.concatenate([points, self.margin_points(points), self.contour_points(points)], axis=0)
 
     def region(self, name):
         for r in self.regions:

@@ -29,7 +29,9 @@ Per frame (:meth:`Synthesizer.synthesize`):
    region's opening (the teeth: :mod:`usdexpr.core.layers`)
    come instead from that layer's composite (``sum w_i v_i T_i / sum w_i v_i``
    over the examples whose own opening shows the pixel), through the layer's
-   rigid anchor maps, computed only where the warp samples it.
+   rigid anchor maps, computed only where the warp samples it; where an
+   opening's contour crosses a pixel, the pixel mixes layer and skin by the
+   opening's share of its 4 x 4 samples (``antialias``).
 
 Baselines: ``method="global"`` (one convex combination over all points, the
 same weights at every face pixel: Pighin-style, no subregions, no teeth
@@ -41,6 +43,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import ndimage
 
 from .. import tolerances
 from ..errors import GeometryError, InputError
@@ -112,6 +115,13 @@ class Synthesizer:
         lambda of the convex weights' locality term (:mod:`usdexpr.core.qp`),
         for every region and the ``global`` baseline alike; 0 is the paper's
         eq. 2. Default ``tolerances.QP_LOCALITY``.
+    antialias : bool
+        Mix layer and skin where an opening's contour (lid line, inner lip)
+        crosses a pixel, by the opening's share of the pixel's
+        ``tolerances.EDGE_SUPERSAMPLE`` squared samples, as a camera or a
+        multisampling renderer does (default). False draws every pixel from
+        the one triangle its centre falls in, the contours stepping pixel by
+        pixel. Every method alike.
 
     Examples
     --------
@@ -120,7 +130,7 @@ class Synthesizer:
     >>> res.image.shape, sorted(res.weights)[:2]            # doctest: +SKIP
     """
 
-    def __init__(self, subject, teeth_from="all", locality=tolerances.QP_LOCALITY):
+    def __init__(self, subject, teeth_from="all", locality=tolerances.QP_LOCALITY, antialias=True):
         self.subject = subject
         lay = subject.layout
         self.layout = lay
@@ -168,6 +178,7 @@ class Synthesizer:
                                           locality) if self.teeth_regions else None)
         self.global_solver = RegionSolver(norm[self.face_idx], [np.arange(lay.n)], locality)
         self.locality = self.face_solver.locality
+        self.antialias = antialias
 
         self._prepare_pixels()
         self._prepare_layers()
@@ -190,7 +201,8 @@ class Synthesizer:
 
         ``self.layers`` holds ``(k, piece, flat (D,), tex (m, D, 3), vis (m, D), seen (D, 3), seen_any (D,))``:
         ``seen`` is the visibility-weighted mean over all examples, the fallback
-        where no example with weight sees a pixel.
+        where no example with weight sees a pixel (where no example at all
+        sees it, that of the nearest pixel one sees: :meth:`_fill_unseen`).
         """
         s, lay = self.subject, self.layout
         self.layers = []
@@ -210,7 +222,28 @@ class Synthesizer:
                 vis = np.ascontiguousarray(lt[..., 3])
                 den = vis.sum(axis=0)
                 seen = np.einsum("md,mdc->dc", vis, tex) / np.maximum(den, 1e-12)[:, None]
-                self.layers.append((k, piece, flat, tex, vis, seen.astype(np.float32), den > 0))
+                self.layers.append((k, piece, flat, tex, vis, *self._fill_unseen(flat, seen, den > 0)))
+
+    def _fill_unseen(self, flat, seen, seen_any):
+        """``seen`` (D, 3) with the pixels no example's opening shows taken from the nearest pixel one does.
+
+        A target opening wider than every example's (a scream's mouth corners)
+        shows layer pixels no example has seen; the examples' texture there
+        is what covered them (the lips), so they take the nearest seen pixel
+        instead. Returns ``(seen float32, known (D,) bool)``: ``known`` is
+        all True unless no example sees any pixel of the layer.
+        """
+        seen = seen.astype(np.float32)
+        if seen_any.all() or not seen_any.any():
+            return seen, seen_any
+        w, h = self.width, self.height
+        img = np.ones(h * w, dtype=bool)                 # True where not seen
+        img[flat[seen_any]] = False
+        _, (ri, ci) = ndimage.distance_transform_edt(img.reshape(h, w), return_indices=True)
+        at = np.full(h * w, -1, dtype=np.int64)
+        at[flat] = np.arange(len(flat))
+        near = at[(ri * w + ci).reshape(-1)[flat]]
+        return seen[near], np.ones(len(flat), dtype=bool)
 
     def _prepare_pixels(self):
         """Sort the face pixels into per-region and per-blend-pair contiguous slices."""
@@ -387,6 +420,7 @@ class Synthesizer:
         out = self.neutral_photo.reshape(-1, 3).copy()
         lab = self._carry_mask(warp, pos) if labels else None
         pieces = []                                   # (piece, indices into warp.flat)
+        edge = None
         if layer_image is not None:
             for k, tri_in in self._layer_tris:
                 sel = np.flatnonzero(tri_in[warp.tri])
@@ -399,10 +433,18 @@ class Synthesizer:
                     at = side == piece
                     pos[sel[at]] = apply_affine(layer_map(r, dst, src, piece, self.std_m), xy[at])
                     pieces.append((int(piece), sel[at]))
+            if self.antialias:
+                edge = self._opening_edges(dst, src, warp)
+        extra = [] if edge is None else [(p, q) for p, q in zip(edge["piece"], edge["pos"])]
         vals = sample_bilinear(std_image.reshape(h, w, 3), pos)
-        if pieces and callable(layer_image):
-            layer_image = layer_image({p: bilinear_footprint(np.concatenate([pos[i] for q, i in pieces if q == p]), w, h)
-                                       for p in {q for q, _ in pieces}})
+        if (pieces or extra) and callable(layer_image):
+            want = {}
+            for q, i in pieces:
+                want.setdefault(q, []).append(pos[i])
+            if edge is not None:
+                for q in np.unique(edge["piece"]):
+                    want.setdefault(int(q), []).append(edge["pos"][edge["piece"] == q])
+            layer_image = layer_image({p: bilinear_footprint(np.concatenate(v), w, h) for p, v in want.items()})
         for piece, idx in pieces:
             vals[idx] = sample_bilinear(layer_image[piece].reshape(h, w, 3), pos[idx])
         # Margin triangles can reach beyond the standard image (the neck below a
@@ -415,9 +457,101 @@ class Synthesizer:
             back = warp.positions(self.neutral_m, rows=outside)
             vals[outside] = sample_bilinear(self.neutral_photo, back)
         scatter_rows(out, warp.flat, vals)
+        if edge is not None and len(edge["flat"]):
+            self._blend_opening_edges(out, edge, layer_image)
         covered = np.zeros(h * w, dtype=bool)
         covered[warp.flat] = True
         return out.reshape(h, w, 3), covered.reshape(h, w), lab
+
+    def _opening_edges(self, dst, src, warp):
+        """The pixels an opening's contour crosses, with the opening's share of each (supersampled).
+
+        Every pixel of the output is drawn from the one triangle its centre
+        falls in, so the contour of an opening (the eye lids, the inner lip)
+        would step from layer to skin pixel by pixel where a camera (and the
+        sample's renderer, which multisamples) averages across it. Around
+        each layered region the triangles are rasterised again at
+        ``tolerances.EDGE_SUPERSAMPLE`` samples a side; a pixel whose samples
+        are split between the opening and the skin gets the opening's share.
+
+        Returns a dict: ``flat`` (E,) pixel indices, ``cover`` (E,) float32
+        (the opening's share, in (0, 1)), ``inside`` (E,) bool (the centre is
+        in the opening), ``piece`` and ``pos`` (E,), (E, 2): the layer piece
+        and layer-image position at the pixel centre.
+        """
+        w, h = self.width, self.height
+        ss = tolerances.EDGE_SUPERSAMPLE
+        tris = self.triangles
+        tp = dst[tris]                                           # (t, 3, 2)
+        lo_t, hi_t = tp.min(axis=1), tp.max(axis=1)
+        centre_layer = np.zeros(h * w, dtype=np.int16)
+        for k, tri_in in self._layer_tris:
+            centre_layer[warp.flat[tri_in[warp.tri]]] = k + 1
+        out = {"flat": [], "cover": [], "inside": [], "piece": [], "pos": []}
+        for k, tri_in in self._layer_tris:
+            if not tri_in.any():
+                continue
+            lo = np.floor(lo_t[tri_in].min(axis=0)) - 1
+            hi = np.ceil(hi_t[tri_in].max(axis=0)) + 1
+            x0, y0 = int(max(lo[0], 0)), int(max(lo[1], 0))
+            x1, y1 = int(min(hi[0], w)), int(min(hi[1], h))
+            if x1 <= x0 or y1 <= y0:
+                continue
+            near = np.flatnonzero((hi_t[:, 0] >= x0) & (lo_t[:, 0] <= x1) & (hi_t[:, 1] >= y0) & (lo_t[:, 1] <= y1))
+            bw, bh = x1 - x0, y1 - y0
+            ids, _ = _raster_ids((dst - (x0, y0)) * ss, tris[near], bw * ss, bh * ss)
+            mine = np.zeros(len(near) + 1, dtype=bool)           # id -1 (uncovered) maps to the last slot
+            mine[:-1] = tri_in[near]
+            cover = mine[ids].reshape(bh, ss, bw, ss).mean(axis=(1, 3), dtype=np.float32)
+            rows, cols = np.nonzero((cover > 0) & (cover < 1))
+            if not len(rows):
+                continue
+            flat = (rows + y0) * w + (cols + x0)
+            inside = centre_layer[flat] == k + 1
+            r = self.regions[k]
+            xy = pixel_centres(flat, w)
+            side = layer_pieces(r, dst, xy)
+            pos = np.empty((len(flat), 2))
+            for piece in np.unique(side):
+                at = side == piece
+                pos[at] = apply_affine(layer_map(r, dst, src, piece, self.std_m), xy[at])
+            for key, v in (("flat", flat), ("cover", cover[rows, cols]), ("inside", inside), ("piece", side),
+                           ("pos", pos)):
+                out[key].append(v)
+        if not out["flat"]:
+            return None
+        res = {key: np.concatenate(v) for key, v in out.items()}
+        res["opening"] = centre_layer > 0
+        return res
+
+    def _blend_opening_edges(self, out, edge, layer_image):
+        """Mix layer and skin at the contour pixels by the opening's share (in place on flat ``out``)."""
+        w, h = self.width, self.height
+        flat, cover, inside = edge["flat"], edge["cover"][:, None], edge["inside"]
+        layer = np.empty((len(flat), 3), dtype=np.float32)
+        for piece in np.unique(edge["piece"]):
+            at = edge["piece"] == piece
+            layer[at] = sample_bilinear(layer_image[piece].reshape(h, w, 3), edge["pos"][at])
+        layer[inside] = out[flat[inside]]
+        # skin at a centre inside the opening: the mean of its neighbours whose centre is skin
+        skin = out[flat].copy()
+        img = out.reshape(h, w, 3)
+        acc = np.zeros((int(inside.sum()), 3), dtype=np.float32)
+        cnt = np.zeros(int(inside.sum()), dtype=np.float32)
+        r, c = np.divmod(flat[inside], w)
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                if dr == dc == 0:
+                    continue
+                rr, cc = np.clip(r + dr, 0, h - 1), np.clip(c + dc, 0, w - 1)
+                ok = ~edge["opening"][rr * w + cc]
+                acc[ok] += img[rr[ok], cc[ok]]
+                cnt[ok] += 1
+        have = cnt > 0
+        sk = skin[inside]
+        sk[have] = acc[have] / cnt[have, None]
+        skin[inside] = sk
+        out[flat] = cover * layer + (1 - cover) * skin
 
     def _carry_mask(self, warp, pos):
         """The region mask at the (clamped) source positions ``pos`` of ``warp``'s pixels: ``(H, W) int16``."""

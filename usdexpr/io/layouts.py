@@ -100,6 +100,8 @@ def layout_from_dict(data, source="<dict>"):
             reference=None if data.get("reference") is None else np.asarray(data["reference"], np.float64),
             collapsible=i64(data.get("collapsible", [])),
             derived=data.get("derived"),
+            contour_indices=np.asarray(data.get("contour_points", {}).get("indices", []), np.int64).reshape(-1, 4),
+            contour_weights=np.asarray(data.get("contour_points", {}).get("weights", []), np.float64).reshape(-1, 4),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise LayoutError(f"{source}: not a valid layout file ({type(exc).__name__}: {exc})") from None
@@ -125,6 +127,15 @@ def check_layout(layout, source, n=None):
     """Raise :class:`LayoutError` when indices are out of range or the hierarchy is wrong."""
     n = layout.n if n is None else n
     q = len(layout.margin_outline)
+    ci, cw = layout.contour_indices, layout.contour_weights
+    if ci.shape != cw.shape or ci.ndim != 2 or ci.shape[1] != 4:
+        raise LayoutError(f"{source}: contour points need (c, 4) indices and weights, got {ci.shape} and {cw.shape}")
+    if ci.size and (ci.min() < 0 or ci.max() >= n):
+        raise LayoutError(f"{source}: contour point indices must be in [0, {n})")
+    if ci.size and not np.allclose(cw.sum(axis=1), 1.0, atol=1e-9):
+        raise LayoutError(f"{source}: each contour point's weights must sum to 1, got sums "
+                          f"{np.round(cw.sum(axis=1), 6).tolist()}")
+    q += len(ci)   # triangles and polygons index the points, the margin points and the contour points
     if layout.triangles.size and (layout.triangles.min() < 0 or layout.triangles.max() >= n + q):
         raise LayoutError(f"{source}: triangle indices must be in [0, {n + q})")
     for what, arr in (("outline", layout.outline), ("stable", layout.stable), ("pose", layout.pose),

@@ -224,14 +224,14 @@ def standard_shape(layout, neutral, teeth_points=()):
     teeth = layout.teeth_region()
     if teeth is None or len(teeth_points) == 0:
         return neutral.copy(), None
-    areas = [_regions.polygon_area(np.asarray(t)[teeth.polygon]) for t in teeth_points]
+    areas = [_regions.polygon_area(layout.with_margin(np.asarray(t, float))[teeth.polygon]) for t in teeth_points]
     k = int(np.argmax(areas))
     ts = _apply_sim(_stable_similarity(layout, np.asarray(teeth_points[k], float), neutral),
                     np.asarray(teeth_points[k], float))
     eyes = [r for r in layout.regions if r.name.startswith("eye")]
-    y_eye = np.mean([neutral[r.polygon, 1].mean() for r in eyes]) if eyes else neutral[:, 1].min()
+    y_eye = np.mean([neutral[_own(layout, r.polygon), 1].mean() for r in eyes]) if eyes else neutral[:, 1].min()
     lips = next((r for r in layout.regions if r.name == "mouth"), teeth)
-    y_mouth = neutral[lips.polygon, 1].min()
+    y_mouth = neutral[_own(layout, lips.polygon), 1].min()
     span = max(y_mouth - y_eye, 1e-6)
     w = np.clip((neutral[:, 1] - y_eye) / span, 0.0, 1.0)
     w[lips.points] = 1.0
@@ -508,6 +508,12 @@ def _set(prim, name, value):
     attr.Set(value)
 
 
+def _own(layout, polygon):
+    """The layout points of a region polygon (without its margin and contour points)."""
+    polygon = np.asarray(polygon, dtype=np.int64)
+    return polygon[polygon < layout.n]
+
+
 def _write_layout(stage, path, layout):
     from pxr import Sdf
 
@@ -519,6 +525,9 @@ def _write_layout(stage, path, layout):
     _set(prim, "expr:collapsible", _vt("int", layout.collapsible))
     _set(prim, "expr:marginOutline", _vt("int", layout.margin_outline))
     _set(prim, "expr:marginScale", float(layout.margin_scale))
+    if len(layout.contour_indices):
+        _set(prim, "expr:contourIndices", _vt("int", layout.contour_indices))
+        _set(prim, "expr:contourWeights", _vt("double", layout.contour_weights))
     _set(prim, "expr:outline", _vt("int", layout.outline))
     _set(prim, "expr:stable", _vt("int", layout.stable))
     _set(prim, "expr:pose", _vt("int", layout.pose))
@@ -793,7 +802,9 @@ def read_layout_prim(prim, source):
             "expr:correspondenceNames", "expr:correspondenceCounts", "expr:correspondenceIndices").items()},
         reference=None if ref is None else np.asarray(ref, np.float64),
         collapsible=_ints(prim, "expr:collapsible"),
-        derived=json.loads(derived) if derived else None)
+        derived=json.loads(derived) if derived else None,
+        contour_indices=_ints(prim, "expr:contourIndices").reshape(-1, 4),
+        contour_weights=np.asarray(_get(prim, "expr:contourWeights", []), np.float64).reshape(-1, 4))
     return layout
 
 

@@ -111,18 +111,27 @@ def check_structure(stage, out):
 
 
 def _check_against_shipped(layout, out):
-    """Warn when a subject recorded an older version of a shipped layout, whose newer regions are layers."""
+    """Warn when a subject recorded an older version of a shipped layout (what the current one adds)."""
     from .layouts import available_layouts, load_layout
 
     if layout.name not in available_layouts():
         return
     shipped = load_layout(layout.name)
-    if shipped.n != layout.n or [r.name for r in shipped.regions] != [r.name for r in layout.regions]:
+    if shipped.n != layout.n:
         return
-    newer = [r.name for r, s in zip(layout.regions, shipped.regions) if len(s.anchors) and not len(r.anchors)]
-    if newer:
-        out.warn(f"built with an older {layout.name} layout: {', '.join(newer)} are layers in the current one "
-                 "(drawn behind their opening, moved rigidly by their anchors); rebuild the subject with "
+    news = []
+    had, has = [r.name for r in layout.regions], [r.name for r in shipped.regions]
+    if had != has:
+        news.append(f"its regions are {', '.join(has)} (the subject has {', '.join(had)})")
+    else:
+        newer = [r.name for r, s in zip(layout.regions, shipped.regions) if len(s.anchors) and not len(r.anchors)]
+        if newer:
+            news.append(f"{', '.join(newer)} are layers in the current one (drawn behind their opening, moved "
+                        "rigidly by their anchors)")
+    if len(shipped.contour_indices) and not len(layout.contour_indices):
+        news.append(f"its warp follows the eye openings' curves ({len(shipped.contour_indices)} contour points)")
+    if news:
+        out.warn(f"built with an older {layout.name} layout: {'; '.join(news)}; rebuild the subject with "
                  "usdexpr build to use them", "/Subject/Layout")
 
 
