@@ -136,7 +136,7 @@ def test_eval_ordering_on_small_sample(small_sample, small_subject, capsys):
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     assert out["frames"] >= 6
-    # measured at 150x200, 6 frames: usdexpr 33.15 dB, global 31.25, warp_only 29.01
+    # measured at 150x200, 6 frames: usdexpr 33.69 dB, global 31.90, warp_only 29.04
     assert out["methods"]["usdexpr"]["psnr"] > out["methods"]["global"]["psnr"] + 1.0
     assert out["methods"]["global"]["psnr"] > out["methods"]["warp_only"]["psnr"]
     assert out["locality"] == tolerances.QP_LOCALITY
@@ -146,8 +146,8 @@ def test_eval_ordering_on_small_sample(small_sample, small_subject, capsys):
 def test_subregions_win_on_recombined_expressions(small_sample, small_subject, capsys):
     """Upper face of one expression, lower of another (heldout_novel): outside the hull of whole-face
     examples, so the global combination loses where the subregions don't (measured at 150x200, 4 frames:
-    face +1.50 dB over global and +3.48 over warp_only, brows +2.8 / +3.4, forehead +6.1; with eq. 2
-    alone (no locality term) +0.97 over global)."""
+    face +1.73 dB over global and +3.73 over warp_only, brows +3.7 / +3.7, forehead +6.4 / +7.8; with
+    eq. 2 alone (no locality term) +1.49 over global)."""
     assert main(["eval", str(small_subject), str(small_sample / "heldout_novel"), "--json"]) == 0
     m = json.loads(capsys.readouterr().out)["methods"]
     assert m["usdexpr"]["psnr"] > m["global"]["psnr"] + 1.0

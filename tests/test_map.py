@@ -266,10 +266,10 @@ def test_self_mapping_all_points_matches_direct_synthesis(small_sample, small_su
         nothing = psnr(subj.neutral_image[m], img[m])
         # motion compensation of an expression without head motion removes a little of the
         # expression's own motion of the stable points (< 1% scale): a small loss, never a large one.
-        # Measured at 150x200: gaps 0.0-0.39 dB but for fear (3.01: its wide eyes move the outer eye
-        # corners, which are stable points) and sneer (2.38). The bound follows direct synthesis: fear's
+        # Measured at 150x200: gaps -0.04-0.29 dB but for fear (3.36: its wide eyes move the outer eye
+        # corners, which are stable points) and sneer (2.20). The bound follows direct synthesis: fear's
         # gap was 2.44 dB before the locality term and the fitted standard raised its direct frame by
-        # 0.6 dB (its mapped frame gained 0.05)
+        # 0.6 dB (its mapped frame gained 0.05); 3.01 before the contour points and the forehead split
         assert mapped > direct - 3.5, n
         # better than the neutral photo on every frame (a near-neutral lip suck: by 1.8 dB), by 3 dB on average
         assert mapped > nothing + 1.0, n

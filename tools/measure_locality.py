@@ -4,7 +4,7 @@
     usdexpr build /tmp/s600/examples --layout ict134 --teeth /tmp/s600/teeth --training /tmp/s600/training \
         --out /tmp/s600/subject/subject.usda
     python tools/measure_locality.py /tmp/s600/subject/subject.usda /tmp/s600/examples \
-        [--locality 0,0.1,0.2,0.3,0.5,1,3] [--heldout /tmp/s600/heldout]
+        [--locality 0,0.1,0.2,0.3,0.5,0.7,1,1.5,2,3] [--heldout /tmp/s600/heldout]
 
 Every face example but the neutral is synthesized at its own points from the
 other examples (the subject without it; its aligned texture and layers
@@ -41,7 +41,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("subject")
     ap.add_argument("examples", help="the folder the subject's face examples were built from (photos + points)")
-    ap.add_argument("--locality", default="0,0.1,0.2,0.3,0.5,1,3", help="comma-separated values to try")
+    ap.add_argument("--locality", default="0,0.1,0.2,0.3,0.5,0.7,1,1.5,2,3", help="comma-separated values to try")
     ap.add_argument("--heldout", default=None, help="also report the held-out face PSNR at each value")
     args = ap.parse_args(argv)
     lams = [float(v) for v in args.locality.split(",")]

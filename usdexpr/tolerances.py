@@ -11,11 +11,12 @@ KKT_TOL = 1e-8
 #: the paper's eq. 2): lambda * sum_i ||G - G_i||^2 c_i^2 added to ||G - sum_i c_i G_i||^2.
 #: Chosen by leave-one-out over the sample's 14 face examples (each synthesized at its own
 #: points from the others; python tools/measure_locality.py SUBJECT EXAMPLES), face PSNR at
-#: 0 / 0.1 / 0.2 / 0.3 / 0.5 / 1 / 3: usdexpr 30.12 / 30.29 / 30.32 / 30.33 / 30.34 / 30.32 /
-#: 30.19 dB (best 0.5); global 29.08 / 29.11 / 29.14 / 29.18 / 29.25 / 29.32 / 29.33. The same
-#: value serves both methods. On the held-out set, not used to choose it: usdexpr 33.15 ->
-#: 33.72 dB, global 31.73 -> 31.84 (at its own best, 3, global is 31.66).
-QP_LOCALITY = 0.5
+#: 0 / 0.1 / 0.2 / 0.3 / 0.5 / 0.7 / 1 / 1.5 / 2 / 3: usdexpr 29.75 / 30.01 / 30.09 / 30.15 /
+#: 30.21 / 30.230 / 30.230 / 30.21 / 30.18 / 30.12 dB (best 0.7, by 2e-5 over 1); global 29.01 /
+#: 29.08 / 29.11 / 29.12 / 29.13 / 29.15 / 29.15 / 29.15 / 29.15 / 29.13. The same value serves
+#: both methods. On the held-out set, not used to choose it: usdexpr 33.76 -> 34.39 dB, global
+#: 32.33 -> 32.47 (at 0.5, the value chosen on the sample's earlier example set: 34.39 and 32.49).
+QP_LOCALITY = 0.7
 
 #: A triangle whose signed area is below this fraction of its area in the
 #: reference shape counts as folded (inverted) after alignment.
