@@ -60,15 +60,17 @@ def test_image_writes_are_byte_identical(tmp_path):
                                      "--out", "f.png"], ["map", "--subject", "s.usda", "--driver", "d.usda", "--out",
                                      "o.usda"], ["eval-propagation", "s.usda", "heldout"]])
 def test_prior_noise_must_be_positive_everywhere(command, capsys):
-    """One --prior-noise argument for every command that has it: 0 or a non-number is a usage error."""
-    for bad in ("0", "-1", "x"):
+    """One --prior-noise argument for every command that has it: 0, an infinite or a non-number is a usage error."""
+    for bad in ("0", "-1", "inf", "nan", "x"):
         with pytest.raises(SystemExit) as exc:
             cli_main.main(command + ["--prior-noise", bad])
         assert exc.value.code == 2
         assert "--prior-noise" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("command", [["synth", "s.usda", "p.json", "--out", "f.png"], ["eval", "s.usda", "heldout"]])
+@pytest.mark.parametrize("command", [["synth", "s.usda", "p.json", "--out", "f.png"], ["eval", "s.usda", "heldout"],
+                                     ["map", "--subject", "s.usda", "--driver", "d.usda", "--out", "o.usda"],
+                                     ["edit", "s.usda"]])
 def test_locality_must_be_a_nonnegative_number(command, capsys):
     """--locality 0 is the paper's eq. 2; a negative, infinite or non-number value is a usage error."""
     for bad in ("-0.1", "inf", "nan", "x"):

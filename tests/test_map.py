@@ -237,6 +237,27 @@ def test_cli_chunks_and_stitch_equal_the_full_shot(cross, small_subject, tmp_pat
 
 
 @pytest.mark.slow
+def test_map_locality_zero_gives_the_papers_weights(cross, small_subject, tmp_path):
+    """``map --locality 0`` writes eq. 2's weights: the same points, other weights than the default's,
+    and weights equal to the synthesizer's at locality 0."""
+    from usdexpr.cli.main import main
+    from usdexpr.core.synthesis import Synthesizer
+    from usdexpr.io.subject import read_subject
+
+    out = tmp_path / "shot.usda"
+    assert main(["map", "--subject", str(small_subject), "--driver", str(cross / "driver.usda"),
+                 "--out", str(out), "--frames", "4-6", "--locality", "0"]) == 0
+    from usdexpr.io.shot import chunk_path
+
+    a, b = read_shot(chunk_path(out, 4, 6)), read_shot(cross / "raw" / "shot.usda")
+    np.testing.assert_array_equal(a["points"], b["points"][3:6])
+    assert any(not np.allclose(a["weights"][r], b["weights"][r][3:6], atol=1e-6) for r in a["weights"])
+    eq2 = Synthesizer(read_subject(small_subject), locality=0).synthesize(a["points"][1]).weights
+    for r, w in a["weights"].items():
+        np.testing.assert_allclose(w[1], eq2[r], atol=1e-5)          # stored as float32
+
+
+@pytest.mark.slow
 def test_self_mapping_all_points_matches_direct_synthesis(small_sample, small_subject, tmp_path):
     from usdexpr.cli.main import main
     from usdexpr.core.imagediff import psnr

@@ -32,41 +32,39 @@ def size_type(minimum=1, maximum=None):
     return parse
 
 
-def nonnegative_float(text):
-    """An argparse ``type`` for a finite number >= 0; anything else is a usage error naming the value."""
+def _finite_float(text, positive):
+    """``text`` as a finite float, > 0 (``positive``) or >= 0; anything else an argparse error naming it."""
     import argparse
     import math
 
+    valid = "a finite number > 0" if positive else "a finite number >= 0"
     try:
         v = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid number {text!r}; valid: a number >= 0") from None
-    if not (math.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+        raise argparse.ArgumentTypeError(f"invalid number {text!r}; valid: {valid}") from None
+    if not (math.isfinite(v) and (v > 0 if positive else v >= 0)):
+        raise argparse.ArgumentTypeError(f"must be {valid}, got {text}")
     return v
 
 
+def nonnegative_float(text):
+    """An argparse ``type`` for a finite number >= 0; anything else is a usage error naming the value."""
+    return _finite_float(text, positive=False)
+
+
+def positive_float(text):
+    """An argparse ``type`` for a finite number > 0; anything else is a usage error (exit status 2) naming it."""
+    return _finite_float(text, positive=True)
+
+
 def add_locality_argument(parser):
-    """``--locality L``: the convex weights' locality term (usdexpr.core.qp), for synth and eval."""
+    """``--locality L``: the convex weights' locality term (usdexpr.core.qp), for synth, eval, map and edit."""
     from .. import tolerances
 
     parser.add_argument("--locality", type=nonnegative_float, default=tolerances.QP_LOCALITY, metavar="L",
                         help="weight of the convex weights' locality term, which prefers examples near the "
                              "target over far ones that average to it; 0 is the paper's eq. 2 "
                              "(default %(default)s)")
-
-
-def positive_float(text):
-    """An argparse ``type`` for a number > 0; anything else is a usage error (exit status 2) naming the value."""
-    import argparse
-
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid number {text!r}; valid: a number > 0") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return v
 
 
 def layout_from_files(folder):

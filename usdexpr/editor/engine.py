@@ -125,9 +125,11 @@ class SubjectEngine(EditorEngine):
     ----------
     subject : usdexpr.core.model.Subject
     max_iter, tol : propagation stop criteria (defaults from ``usdexpr.tolerances``).
+    locality : float or None
+        The convex weights' locality term (default ``tolerances.QP_LOCALITY``; 0 is eq. 2).
     """
 
-    def __init__(self, subject, max_iter=None, tol=None):
+    def __init__(self, subject, max_iter=None, tol=None, locality=None):
         from .. import tolerances
         from ..core.propagation import MotionPropagation
         from ..core.synthesis import Synthesizer
@@ -143,7 +145,7 @@ class SubjectEngine(EditorEngine):
         self.region_names = [r.name for r in subject.layout.regions]
         self.max_iter = tolerances.PROPAGATION_MAX_ITER if max_iter is None else max_iter
         self.tol = tolerances.PROPAGATION_TOL if tol is None else tol
-        self._synth = Synthesizer(subject)
+        self._synth = Synthesizer(subject, locality=tolerances.QP_LOCALITY if locality is None else locality)
         self._propagation = AffinePropagation(MotionPropagation(subject.layout, subject.bases),
                                               self.max_iter, self.tol)
         self._lock = threading.Lock()
