@@ -110,7 +110,7 @@ def test_inspect_json_counts(built, capsys):
     info = json.loads(capsys.readouterr().out)
     assert info["kind"] == "subject" and info["layout"] == "ict134" and info["points"] == 134
     assert (info["examples"], info["face_examples"], info["teeth_examples"]) == (7, 5, 2)
-    assert info["regions"] == 15 and info["feature_sets"] == 21
+    assert info["regions"] == 15 and info["feature_sets"] == 21 and info["contour_points"] == 12
     assert info["size"] == list(SIZE) and info["neutral"] == "neutral"
     assert all(1 <= c <= 15 for c in info["components"].values())
     assert info["mask_pixels"]["teeth"] > 0 and info["mask_pixels"]["forehead_r"] > 0

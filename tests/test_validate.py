@@ -200,3 +200,17 @@ def test_not_a_usdexpr_stage(tmp_path, capsys):
     assert main(["validate", str(p)]) == 1
     assert "neither a subject, a driver nor a shot stage" in capsys.readouterr().out
     assert main(["inspect", str(p)]) == 1
+
+
+def test_a_contour_attribute_of_the_wrong_length_is_named(good, tmp_path, capsys):
+    """expr:contourIndices must hold four indices per contour point; a stage that does not is refused,
+    naming the attribute."""
+    stage = _copy(good, tmp_path)
+
+    def cut(s):
+        a = s.GetPrimAtPath("/Subject/Layout").GetAttribute("expr:contourIndices")
+        a.Set(list(a.Get())[:-1])
+
+    _edit(stage, cut)
+    assert main(["validate", str(stage)]) == 1
+    assert "expr:contourIndices holds 47 values; it needs four per contour point" in capsys.readouterr().out

@@ -45,6 +45,7 @@ def subject_summary(path):
         "layers": {r.name: {"anchors": r.anchors.tolist(), "lower_anchors": r.lower_anchors.tolist(),
                             "split": r.split.tolist()} for r in s.layout.regions if len(r.anchors)},
         "triangles": int(len(s.layout.triangles)),
+        "contour_points": int(len(s.layout.contour_indices)),
         "feature_sets": len(s.layout.feature_sets),
         "components": {k: int(b.basis.shape[1]) for k, b in s.bases.items()},
         "shape_prior_components": None if s.prior is None else int(s.prior.basis.shape[1]),
@@ -66,7 +67,8 @@ def main(args):
             print(json.dumps(info, indent=1))
             return 0
         print(f"subject stage {args.stage}")
-        print(f"  layout: {info['layout']} ({info['points']} points, {info['triangles']} triangles)")
+        print(f"  layout: {info['layout']} ({info['points']} points, {info['triangles']} triangles, "
+              f"{info['contour_points']} contour points)")
         print(f"  size: {info['size'][0]}x{info['size'][1]}  neutral: {info['neutral']}")
         print(f"  examples: {info['face_examples']} face, {info['teeth_examples']} teeth "
               f"({', '.join(info['example_names'])})")

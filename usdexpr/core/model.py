@@ -103,8 +103,8 @@ class Layout:
     pose : (r,) int64
         Points used for 3D head pose (sec. 12.1): hairline and inner eye corners.
     contour_indices, contour_weights : (c, 4) int64, (c, 4) float64
-        The contour points: vertices of the warp on the natural contours (eye
-        openings, inner lip line) between two layout points, each a fixed
+        The contour points: vertices of the warp on natural contours (in the
+        shipped layouts the lid lines) between two layout points, each a fixed
         combination of four layout points (a cubic through the contour's
         points, see :meth:`contour_points`), so that the warp follows the
         curved contour instead of its chords. Empty for none.

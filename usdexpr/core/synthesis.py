@@ -435,9 +435,8 @@ class Synthesizer:
                     pieces.append((int(piece), sel[at]))
             if self.antialias:
                 edge = self._opening_edges(dst, src, warp)
-        extra = [] if edge is None else [(p, q) for p, q in zip(edge["piece"], edge["pos"])]
         vals = sample_bilinear(std_image.reshape(h, w, 3), pos)
-        if (pieces or extra) and callable(layer_image):
+        if (pieces or edge is not None) and callable(layer_image):
             want = {}
             for q, i in pieces:
                 want.setdefault(q, []).append(pos[i])

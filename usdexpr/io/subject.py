@@ -803,9 +803,17 @@ def read_layout_prim(prim, source):
         reference=None if ref is None else np.asarray(ref, np.float64),
         collapsible=_ints(prim, "expr:collapsible"),
         derived=json.loads(derived) if derived else None,
-        contour_indices=_ints(prim, "expr:contourIndices").reshape(-1, 4),
-        contour_weights=np.asarray(_get(prim, "expr:contourWeights", []), np.float64).reshape(-1, 4))
+        contour_indices=_fours(_ints(prim, "expr:contourIndices"), "expr:contourIndices", source),
+        contour_weights=_fours(np.asarray(_get(prim, "expr:contourWeights", []), np.float64), "expr:contourWeights",
+                               source))
     return layout
+
+
+def _fours(values, name, source):
+    """A flat attribute of four values per row as ``(c, 4)``, or a :class:`StageError` naming it."""
+    if len(values) % 4:
+        raise StageError(f"{source}: {name} holds {len(values)} values; it needs four per contour point")
+    return values.reshape(-1, 4)
 
 
 def read_subject(path, load_textures=True):
