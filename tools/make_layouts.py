@@ -12,8 +12,12 @@ sec. 5.2), scaled into a 600x800 design frame. On it this script builds
   again away from the constraints. The 15 teeth/gum/tongue points are left
   out of the warp: behind closed lips they lie outside the mouth opening,
   and any triangle over them would fold for every closed-mouth example;
-- the 14 subregions of paper Fig. 2b as polygons over point indices,
-  the natural-edge region pairs (eye contours, lip lines: not blended, sec. 7);
+- the 14 subregions of paper Fig. 2b as polygons over point indices (the
+  forehead split at the midline, so 15), the natural-edge region pairs (eye
+  contours, lip lines: not blended, sec. 7);
+- contour points on the lid lines (a Catmull-Rom midpoint per segment,
+  ``contour_stencils``) that split the triangles on both sides, so that the
+  warp follows the lids' curves instead of their chords;
 - the 21 hierarchical feature point sets of Fig. 4, the named subsets,
   outline, stable and pose points, the mirror map and the ibug68 correspondence.
 
