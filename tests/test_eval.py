@@ -63,7 +63,7 @@ def test_synth_writes_image_and_weights(tiny, tmp_path):
     w = json.loads((tmp_path / "w.json").read_text())
     assert w["examples"] == [x.name for x in s.examples]
     assert w["weights"]["left"] == pytest.approx(np.eye(len(s.examples))[1].tolist(), abs=1e-9)
-    assert not w["propagated"]
+    assert not w["propagated"] and w["locality"] == tolerances.QP_LOCALITY
 
 
 def test_synth_completes_partial_points(tiny, tmp_path):

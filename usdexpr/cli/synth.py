@@ -76,6 +76,7 @@ def main(args):
             "subject": str(args.subject),
             "points": str(args.points),
             "method": args.method,
+            "locality": float(syn.locality),
             "examples": out.example_names,
             "weights": {k: [round(float(v), 9) for v in w] for k, w in out.weights.items()},
             "similarity": [float(v) for v in out.similarity],
