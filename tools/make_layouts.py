@@ -315,6 +315,11 @@ def contour_stencils(curves):
     return segments, stencils
 
 
+def contour_positions(ref, indices, weights):
+    """Positions ``(c, 2)`` of the contour points with stencils ``indices``, ``weights`` (c, 4) on ``ref``."""
+    return np.einsum("cj,cjd->cd", np.asarray(weights, dtype=np.float64), ref[np.asarray(indices, dtype=np.int64)])
+
+
 def split_edges(tris, segments):
     """Split every triangle on edge ``(a, b)`` at vertex ``v`` for each ``(a, b, v)``, keeping orientation."""
     tris = [list(map(int, t)) for t in tris]
@@ -333,22 +338,13 @@ def split_edges(tris, segments):
     return np.array(tris, dtype=np.int64)
 
 
-def insert_contour_points(poly, segments, closed=True, all_pairs=False):
-    """``poly`` with each segment's contour point inserted between its two points where they are consecutive.
-
-    With ``all_pairs`` (a set of points rather than a polygon) every contour
-    point whose two points are both in ``poly`` is appended.
-    """
+def insert_contour_points(poly, segments):
+    """The closed polygon ``poly`` with each segment's contour point inserted between its two points."""
     poly = [int(i) for i in poly]
-    if all_pairs:
-        members = set(poly)
-        return poly + [v for a, b, v in segments if a in members and b in members]
     out = []
     for k, a in enumerate(poly):
-        out.append(a)
-        if k + 1 < len(poly) or closed:
-            b = poly[(k + 1) % len(poly)]
-            out += [v for x, y, v in segments if {x, y} == {a, b}]
+        b = poly[(k + 1) % len(poly)]
+        out += [a] + [v for x, y, v in segments if {x, y} == {a, b}]
     return out
 
 
@@ -393,13 +389,14 @@ def finish_layout(name, point_names, ref, *, skin, outline, region_polys, teeth_
     assert (areas > 0).all()
     segments, idx_w = contour_stencils(contours)
     if segments:
-        cpts = np.stack([(np.asarray(w)[:, None] * ref[i]).sum(axis=0) for i, w in idx_w])
+        cpts = contour_positions(ref, [i for i, _ in idx_w], [w for _, w in idx_w])
         first = len(allp)
         allp = np.concatenate([allp, cpts])
         segments = [(a, b, first + j) for j, (a, b) in enumerate(segments)]
         tris = split_edges(tris, segments)
         region_polys = {k: insert_contour_points(v, segments) for k, v in region_polys.items()}
-        collapsible_sets = [insert_contour_points(list(c), segments, closed=False, all_pairs=True)
+        # a set of points that may collapse together takes the contour points between two of its points
+        collapsible_sets = [list(c) + [v for a, b, v in segments if a in set(c) and b in set(c)]
                             for c in collapsible_sets]
         areas = signed_areas(allp, tris)
         assert (areas > 0).all(), "a contour point folds a triangle on the reference shape"
@@ -491,8 +488,9 @@ def check_layout(d, ref):
 # ---------------------------------------------------------------- ict134
 
 #: The natural contours of the iBUG points that the warp follows as curves (contour points):
-#: each eye's upper and lower lid line, corner to corner, and the inner lip's upper and lower line.
-#: Their chords cut off the corners of a wide-open mouth and of the eye openings.
+#: each eye's upper and lower lid line, corner to corner; their chords cut off the corners of the
+#: eye openings. The inner lip keeps its chords: with contour points there the sample's mouth and
+#: teeth were worse (ICT's inner-lip vertices are not on the visible lip edge).
 IBUG_CONTOURS = ([36, 37, 38, 39], [39, 40, 41, 36], [42, 43, 44, 45], [45, 46, 47, 42])
 
 
@@ -992,7 +990,7 @@ def render_debug(layout, path):
     allp = np.concatenate([ref, margin_points(ref, outline, layout["margin_scale"])])
     if "contour_points" in layout:
         cp = layout["contour_points"]
-        allp = np.concatenate([allp, np.einsum("cj,cjd->cd", np.array(cp["weights"]), ref[np.array(cp["indices"])])])
+        allp = np.concatenate([allp, contour_positions(ref, cp["indices"], cp["weights"])])
     buf = ImageBuf(oiio.ImageSpec(w, h, 3, oiio.FLOAT))
     yy, xx = np.mgrid[0:h, 0:w] + 0.5
     pix = np.stack([xx.ravel(), yy.ravel()], 1)

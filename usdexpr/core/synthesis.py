@@ -422,19 +422,27 @@ class Synthesizer:
         pieces = []                                   # (piece, indices into warp.flat)
         edge = None
         if layer_image is not None:
+            maps = {}                                 # (region, piece) -> anchor map, once per frame
+
+            def piece_map(k, piece):
+                if (k, piece) not in maps:
+                    maps[k, piece] = layer_map(self.regions[k], dst, src, piece, self.std_m)
+                return maps[k, piece]
+
+            centre = np.zeros(h * w, dtype=np.int16)  # layered region (k + 1) whose opening holds each centre
             for k, tri_in in self._layer_tris:
                 sel = np.flatnonzero(tri_in[warp.tri])
                 if not len(sel):
                     continue
-                r = self.regions[k]
+                centre[warp.flat[sel]] = k + 1
                 xy = pixel_centres(warp.flat[sel], w)
-                side = layer_pieces(r, dst, xy)
+                side = layer_pieces(self.regions[k], dst, xy)
                 for piece in np.unique(side):
                     at = side == piece
-                    pos[sel[at]] = apply_affine(layer_map(r, dst, src, piece, self.std_m), xy[at])
+                    pos[sel[at]] = apply_affine(piece_map(k, int(piece)), xy[at])
                     pieces.append((int(piece), sel[at]))
             if self.antialias:
-                edge = self._opening_edges(dst, src, warp)
+                edge = self._opening_edges(dst, centre, piece_map)
         vals = sample_bilinear(std_image.reshape(h, w, 3), pos)
         if (pieces or edge is not None) and callable(layer_image):
             want = {}
@@ -462,7 +470,7 @@ class Synthesizer:
         covered[warp.flat] = True
         return out.reshape(h, w, 3), covered.reshape(h, w), lab
 
-    def _opening_edges(self, dst, src, warp):
+    def _opening_edges(self, dst, centre, piece_map):
         """The pixels an opening's contour crosses, with the opening's share of each (supersampled).
 
         Every pixel of the output is drawn from the one triangle its centre
@@ -473,19 +481,21 @@ class Synthesizer:
         ``tolerances.EDGE_SUPERSAMPLE`` samples a side; a pixel whose samples
         are split between the opening and the skin gets the opening's share.
 
+        ``centre`` (H*W,) int16 is the layered region (``k + 1``) whose
+        opening holds each pixel centre, 0 for skin; ``piece_map(k, piece)``
+        gives a piece's anchor map for this frame.
+
         Returns a dict: ``flat`` (E,) pixel indices, ``cover`` (E,) float32
         (the opening's share, in (0, 1)), ``inside`` (E,) bool (the centre is
         in the opening), ``piece`` and ``pos`` (E,), (E, 2): the layer piece
-        and layer-image position at the pixel centre.
+        and layer-image position at the pixel centre; ``opening`` (H*W,) bool,
+        every centre in an opening.
         """
         w, h = self.width, self.height
         ss = tolerances.EDGE_SUPERSAMPLE
         tris = self.triangles
         tp = dst[tris]                                           # (t, 3, 2)
         lo_t, hi_t = tp.min(axis=1), tp.max(axis=1)
-        centre_layer = np.zeros(h * w, dtype=np.int16)
-        for k, tri_in in self._layer_tris:
-            centre_layer[warp.flat[tri_in[warp.tri]]] = k + 1
         out = {"flat": [], "cover": [], "inside": [], "piece": [], "pos": []}
         for k, tri_in in self._layer_tris:
             if not tri_in.any():
@@ -506,21 +516,20 @@ class Synthesizer:
             if not len(rows):
                 continue
             flat = (rows + y0) * w + (cols + x0)
-            inside = centre_layer[flat] == k + 1
-            r = self.regions[k]
+            inside = centre[flat] == k + 1
             xy = pixel_centres(flat, w)
-            side = layer_pieces(r, dst, xy)
+            side = layer_pieces(self.regions[k], dst, xy)
             pos = np.empty((len(flat), 2))
             for piece in np.unique(side):
                 at = side == piece
-                pos[at] = apply_affine(layer_map(r, dst, src, piece, self.std_m), xy[at])
+                pos[at] = apply_affine(piece_map(k, int(piece)), xy[at])
             for key, v in (("flat", flat), ("cover", cover[rows, cols]), ("inside", inside), ("piece", side),
                            ("pos", pos)):
                 out[key].append(v)
         if not out["flat"]:
             return None
         res = {key: np.concatenate(v) for key, v in out.items()}
-        res["opening"] = centre_layer > 0
+        res["opening"] = centre > 0
         return res
 
     def _blend_opening_edges(self, out, edge, layer_image):
