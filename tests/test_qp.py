@@ -5,7 +5,8 @@ import pytest
 
 from usdexpr import tolerances
 from usdexpr.core.qp import ConvexProjector, RegionSolver, convex_weights, kkt_residuals, region_weights
-from usdexpr.errors import SolverError
+from usdexpr.core.similarity import apply_similarity, similarity
+from usdexpr.errors import GeometryError, SolverError
 
 
 def _cases(seed, count):
@@ -85,6 +86,41 @@ def test_region_solver_batches_match_single_solves():
                                        atol=1e-12)
     single = RegionSolver(ex, regions).solve(frames[0])
     np.testing.assert_array_equal(single, batch[0])
+
+
+def test_aligned_regions_weigh_shape_alone():
+    # with a reference, a region's weights do not change when a similarity moves its points alone,
+    # each example's own geometry still gives that example, and the result is eq. 2 on the aligned points
+    rng = np.random.default_rng(7)
+    m, n = 6, 14
+    ref = rng.normal(100, 20, (n, 2))
+    ex = ref + rng.normal(0, 4, (m, n, 2))
+    regions = [np.arange(0, 7), np.arange(5, 14)]
+    solver = RegionSolver(ex, regions, locality=0.5, reference=ref)
+    query = rng.dirichlet(np.ones(m)) @ ex.reshape(m, -1)
+    query = query.reshape(n, 2) + rng.normal(0, 1, (n, 2))
+    base = solver.solve(query)
+    moved = query.copy()
+    moved[regions[0]] = apply_similarity((0.9 * np.cos(0.3), 0.9 * np.sin(0.3), 40.0, -25.0), query[regions[0]])
+    got = solver.solve(moved)
+    np.testing.assert_allclose(got[0], base[0], atol=1e-9)
+    assert np.abs(got[1] - base[1]).max() > 1e-3                 # region 1 shares points 5 and 6, which moved
+    for r, p in enumerate(regions):
+        Gi = np.stack([solver.region_geometry(e, r) for e in ex])
+        G = solver.region_geometry(query, r)
+        np.testing.assert_allclose(similarity(G.reshape(-1, 2), ref[p]), (1.0, 0.0, 0.0, 0.0), atol=1e-9)
+        np.testing.assert_allclose(base[r], convex_weights(G, Gi, locality=0.5), atol=1e-12)
+        assert max(kkt_residuals(G, Gi, base[r], locality=0.5).values()) <= tolerances.KKT_TOL
+    for i in range(m):
+        np.testing.assert_allclose(solver.solve(ex[i]), np.tile(np.eye(m)[i], (2, 1)), atol=1e-9)
+    with pytest.raises(SolverError, match=r"\(14, 2\)"):
+        RegionSolver(ex, regions, reference=ref[:5])
+    with pytest.raises(SolverError, match="2D"):
+        RegionSolver(np.zeros((m, n, 3)) + rng.normal(0, 1, (m, n, 3)), regions, reference=ref)
+    flat = query.copy()
+    flat[regions[0]] = flat[0]                                   # a region with all its points in one place
+    with pytest.raises(GeometryError, match="region 0"):
+        solver.solve(flat)
 
 
 def test_degenerate_and_bad_inputs():

@@ -5,7 +5,7 @@ import pytest
 
 from _synthetic_subject import GRID, SIZE, tiny_subject
 from usdexpr.core.qp import kkt_residuals
-from usdexpr.core.similarity import apply_similarity
+from usdexpr.core.similarity import IDENTITY, apply_similarity, similarity
 from usdexpr.core.synthesis import Synthesizer
 from usdexpr.core.warp import warp_image
 from usdexpr.errors import InputError
@@ -54,8 +54,14 @@ def test_weights_are_convex_and_kkt(teeth_subject, teeth_from):
             assert (w[other] == 0).all()              # teeth region from its own example set (sec. 8)
             if reg.teeth and teeth_from == "teeth":
                 assert len(other) == len(syn.face_idx)
-            Gi = syn.normalised_examples[role][:, reg.points].reshape(len(role), -1)
-            r = kkt_residuals(norm[reg.points].ravel(), Gi, w[role], locality=syn.locality)
+            # eq. 2 on the region's points aligned onto the standard's by their own similarity
+            solver, j = ((syn.teeth_solver, syn.teeth_regions.index(k)) if reg.teeth
+                         else (syn.face_solver, syn.face_regions.index(k)))
+            G = solver.region_geometry(norm, j)
+            np.testing.assert_allclose(similarity(G.reshape(-1, 2), syn.standard[reg.points]), IDENTITY,
+                                       atol=1e-9)
+            Gi = np.stack([solver.region_geometry(e, j) for e in syn.normalised_examples[role]])
+            r = kkt_residuals(G, Gi, w[role], locality=syn.locality)
             assert max(r.values()) <= 1e-8
 
 

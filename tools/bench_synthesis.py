@@ -40,10 +40,15 @@ def dense_frame(subject, points, syn):
     teeth = list(syn._teeth_from)                      # the synthesizer's teeth example set
     m = len(subject.examples)
     W = np.zeros((len(lay.regions), m))
+    std = subject.standard
+
+    def region(P, p):                                  # the region's points aligned onto the standard's (core.qp)
+        return apply_similarity(similarity(P[p], std[p]), P[p]).ravel()
+
     for k, r in enumerate(lay.regions):
         role = teeth if r.teeth else face
-        Gi = np.stack([exn[i][r.points].ravel() for i in role])
-        W[k, role] = ConvexProjector(Gi, syn.locality).weights(norm[r.points].ravel())
+        Gi = np.stack([region(exn[i], r.points) for i in role])
+        W[k, role] = ConvexProjector(Gi, syn.locality).weights(region(norm, r.points))
     t1 = time.perf_counter()
     tm["weights"] = t1 - t0
     tex = [e.texture for e in subject.examples]

@@ -31,6 +31,20 @@ an example, and an example's own geometry still gives exactly that example
 (both terms vanish there). Synthesis uses ``tolerances.QP_LOCALITY``;
 lambda = 0 is eq. 2.
 
+Region alignment (beyond the paper). Eq. 2 compares a region's points where
+the global similarity of eq. 8-9 (fitted on the layout's stable points) puts
+them, so a region that the rest of the face carries along (a cheek lifted by
+a smile, a brow that a frown turns) or that the stable points' own small
+motion shifts does not match any example's position, and the fit spends the
+weights on position rather than shape. With a ``reference`` geometry,
+:class:`RegionSolver` first maps each region's points, in every example and
+in the query, onto the reference's points of that region by their own
+least-squares similarity (eq. 9 on the region's points): the weights then
+depend on the region's shape alone. Synthesis aligns onto the standard shape.
+On the default sample's leave-one-out over its 14 face examples (issue 4;
+``tools/measure_alignment.py``) face PSNR 30.23 dB unaligned, 30.29 translated, 30.32
+rigid, 30.32 similarity, 30.11 affine, 30.14 with the similarity fitted on the region and its neighbours.
+
 Examples
 --------
 >>> import numpy as np
@@ -45,7 +59,8 @@ import numpy as np
 import quadprog
 
 from .. import tolerances
-from ..errors import SolverError
+from ..errors import GeometryError, SolverError
+from .similarity import apply_similarity, similarity
 
 _ACTIVE = tolerances.QP_ACTIVE_WEIGHT
 _DUAL_SLACK = tolerances.QP_DUAL_SLACK
@@ -306,9 +321,13 @@ class RegionSolver:
         Layout point indices of each region (``Region.points``).
     locality : float
         lambda of the locality term (module docstring); 0 is eq. 2.
+    reference : (n, 2) float64 or None
+        With a reference geometry, each region's points (examples' and
+        queries') are first aligned onto the reference's points of that region
+        by their own similarity (module docstring, region alignment); 2D only.
     """
 
-    def __init__(self, example_points, region_points, locality=0.0):
+    def __init__(self, example_points, region_points, locality=0.0, reference=None):
         ex = np.asarray(example_points, dtype=np.float64)
         if ex.ndim != 3 or ex.shape[2] not in (2, 3):
             raise SolverError(f"example points must be (m, n, 2|3), got shape {ex.shape}")
@@ -317,8 +336,27 @@ class RegionSolver:
         for r, p in enumerate(self.region_points):
             if len(p) == 0 or p.min() < 0 or p.max() >= self.n:
                 raise SolverError(f"region {r} has point indices outside 0..{self.n - 1} or none at all")
+        self.reference = None
+        if reference is not None:
+            ref = np.asarray(reference, dtype=np.float64)
+            if ref.shape != (self.n, 2) or ex.shape[2] != 2 or not np.isfinite(ref).all():
+                raise SolverError(f"a region alignment reference must be finite (n, 2) = ({self.n}, 2) for 2D "
+                                  f"examples, got shape {ref.shape} for examples of shape {ex.shape}")
+            self.reference = ref
         self.locality = check_locality(locality)
-        self.projectors = [ConvexProjector(ex[:, p].reshape(self.m, -1), self.locality) for p in self.region_points]
+        self.projectors = [ConvexProjector(np.stack([self.region_geometry(e, r) for e in ex]), self.locality)
+                           for r in range(len(self.region_points))]
+
+    def region_geometry(self, points, r):
+        """Region ``r``'s points of one geometry as eq. 2's ``(d,)`` vector, aligned onto the reference's if any."""
+        p = self.region_points[r]
+        P = points[p]
+        if self.reference is not None:
+            try:
+                P = apply_similarity(similarity(P, self.reference[p]), P)
+            except GeometryError as exc:
+                raise GeometryError(f"region {r}: cannot align its points to the reference: {exc}") from None
+        return P.reshape(-1)
 
     def solve(self, points):
         """Weights of each region for one frame.
@@ -332,14 +370,14 @@ class RegionSolver:
         (R, m) float64
         """
         pts = np.asarray(points, dtype=np.float64)
-        return np.stack([pr.weights(pts[p].reshape(-1)) for pr, p in zip(self.projectors, self.region_points)])
+        return np.stack([pr.weights(self.region_geometry(pts, r)) for r, pr in enumerate(self.projectors)])
 
     def solve_many(self, frames):
         """Weights for a batch of frames, ``(F, n, 2|3) -> (F, R, m)``."""
         return np.stack([self.solve(f) for f in np.asarray(frames, dtype=np.float64)])
 
 
-def region_weights(points, example_points, region_points, locality=0.0):
+def region_weights(points, example_points, region_points, locality=0.0, reference=None):
     """Eq. 2 for every region; ``points`` (n, 2) gives (R, m), (F, n, 2) gives (F, R, m).
 
     Parameters
@@ -348,11 +386,13 @@ def region_weights(points, example_points, region_points, locality=0.0):
     example_points : (m, n, 2) float64
     region_points : list of (k_r,) int
     locality : float
+    reference : (n, 2) float64 or None
+        As :class:`RegionSolver`'s.
 
     Returns
     -------
     (R, m) or (F, R, m) float64
     """
-    solver = RegionSolver(example_points, region_points, locality)
+    solver = RegionSolver(example_points, region_points, locality, reference)
     pts = np.asarray(points, dtype=np.float64)
     return solver.solve(pts) if pts.ndim == 2 else solver.solve_many(pts)

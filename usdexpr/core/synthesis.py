@@ -20,7 +20,9 @@ Per frame (:meth:`Synthesizer.synthesize`):
 1. remove the 2D similarity between the input and the standard shape (eq. 8-9);
 2. per region, the exact convex weights of eq. 2 with a locality term (the
    teeth region over the teeth examples, and by default the face examples
-   too: see ``teeth_from``; ``locality``);
+   too: see ``teeth_from``; ``locality``), on the region's points aligned
+   onto the standard's by their own similarity (:mod:`usdexpr.core.qp`,
+   region alignment; the global baseline aligns all its points likewise);
 3. composite each region's slice with its weights (eq. 6), skipping weights
    below ``tolerances.NEGLIGIBLE_WEIGHT`` (the kept ones renormalised);
 4. blended slices: ``r I^a + (1 - r) I^b`` (eq. 7);
@@ -172,11 +174,13 @@ class Synthesizer:
             self._teeth_from = np.concatenate([self.face_idx, self.teeth_idx])
         else:
             self._teeth_from = self.teeth_idx
+        # every convex projection aligns the points it solves over onto the standard's (core.qp, region alignment)
+        std = self.standard
         self.face_solver = RegionSolver(norm[self.face_idx], [self.regions[k].points for k in self.face_regions],
-                                        locality)
+                                        locality, std)
         self.teeth_solver = (RegionSolver(norm[self._teeth_from], [self.regions[k].points for k in self.teeth_regions],
-                                          locality) if self.teeth_regions else None)
-        self.global_solver = RegionSolver(norm[self.face_idx], [np.arange(lay.n)], locality)
+                                          locality, std) if self.teeth_regions else None)
+        self.global_solver = RegionSolver(norm[self.face_idx], [np.arange(lay.n)], locality, std)
         self.locality = self.face_solver.locality
         self.antialias = antialias
 
