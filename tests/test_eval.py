@@ -11,6 +11,7 @@ from _synthetic_subject import tiny_subject
 from usdexpr import tolerances
 from usdexpr.cli.main import main
 from usdexpr.core.synthesis import Synthesizer
+from usdexpr.errors import InputError
 from usdexpr.io.images import read_image, write_image
 from usdexpr.io.points import read_points, write_points
 
@@ -136,18 +137,36 @@ def test_eval_ordering_on_small_sample(small_sample, small_subject, capsys):
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     assert out["frames"] >= 6
-    # measured at 150x200, 6 frames: usdexpr 33.69 dB, global 31.90, warp_only 29.04
+    # measured at 150x200, 6 frames: usdexpr 34.13 dB, global 32.26, warp_only 29.02
     assert out["methods"]["usdexpr"]["psnr"] > out["methods"]["global"]["psnr"] + 1.0
     assert out["methods"]["global"]["psnr"] > out["methods"]["warp_only"]["psnr"]
-    assert out["locality"] == tolerances.QP_LOCALITY
+    assert out["locality"] == tolerances.QP_LOCALITY and out["interpolation"] == "cubic"
+
+
+def test_cubic_warp_beats_bilinear_on_small_sample(small_sample, small_subject):
+    """The warp to the target is each output pixel's second resampling: Keys' cubic blurs less than
+    bilinear (measured at 150x200, 6 frames: usdexpr 34.13 against 33.91 dB; the ground truth aligned
+    and warped back, the resampling alone, 42.03 against 39.90 dB)."""
+    from usdexpr.core.evaluation import evaluate
+    from usdexpr.io.subject import read_heldout, read_subject
+
+    subject = read_subject(small_subject)
+    frames = read_heldout(small_sample / "heldout", subject.layout, subject.size)
+    cubic, _ = evaluate(subject, frames)
+    linear, _ = evaluate(subject, frames, interpolation="linear")
+    assert (cubic["interpolation"], linear["interpolation"]) == ("cubic", "linear")
+    assert cubic["methods"]["usdexpr"]["psnr"] > linear["methods"]["usdexpr"]["psnr"] + 0.1
+    assert cubic["misalignment"]["roundtrip_psnr"] > linear["misalignment"]["roundtrip_psnr"] + 1.0
+    with pytest.raises(InputError, match="interpolation"):
+        Synthesizer(subject, interpolation="nearest")
 
 
 @pytest.mark.slow
 def test_subregions_win_on_recombined_expressions(small_sample, small_subject, capsys):
     """Upper face of one expression, lower of another (heldout_novel): outside the hull of whole-face
     examples, so the global combination loses where the subregions don't (measured at 150x200, 4 frames:
-    face +1.73 dB over global and +3.73 over warp_only, brows +3.7 / +3.7, forehead +6.4 / +7.8; with
-    eq. 2 alone (no locality term) +1.49 over global)."""
+    face +2.03 dB over global and +4.34 over warp_only, brows +4.3 / +4.1, forehead +8.1 / +10.3; with
+    eq. 2 alone (``--locality 0``) +1.66 over global)."""
     assert main(["eval", str(small_subject), str(small_sample / "heldout_novel"), "--json"]) == 0
     m = json.loads(capsys.readouterr().out)["methods"]
     assert m["usdexpr"]["psnr"] > m["global"]["psnr"] + 1.0
@@ -200,3 +219,30 @@ def test_shape_prior_inference_on_small_sample(small_sample, small_subject, tmp_
     got = read_points(tmp_path / "full.json")[0][:, :2]
     np.testing.assert_allclose(got[T], full[T], atol=1e-6)
     assert np.isfinite(got).all() and np.abs(got - full).mean() < 3.0
+
+
+def test_leave_one_out_reproduces_an_example_another_one_repeats():
+    """An example with an identical twin is rebuilt exactly from the others; one without is not."""
+    import copy
+    import dataclasses
+
+    from usdexpr.core.evaluation import PSNR_CAP, leave_one_out
+
+    s = tiny_subject(teeth=False)
+    up = s.example("up")
+    s.examples.append(dataclasses.replace(up, name="up_again", points=up.points.copy(), texture=up.texture.copy()))
+    syn = Synthesizer(s)
+    photos = {e.name: syn.synthesize(e.points).image for e in s.examples}
+    seen = []
+    got = leave_one_out(s, photos, {"default": Synthesizer, "eq2": lambda x: Synthesizer(x, locality=0)},
+                        progress=lambda k, n, name: seen.append((k, n, name)))
+    assert seen == [(1, 3, "up"), (2, 3, "down"), (3, 3, "up_again")]
+    for m in ("usdexpr", "global"):
+        for key in ("default", "eq2"):
+            up_psnr, down_psnr, again_psnr = got[m][key]
+            assert up_psnr == again_psnr == PSNR_CAP
+            assert down_psnr < 40.0
+    assert [e.name for e in s.examples] == ["neutral", "up", "down", "up_again"]   # the subject is untouched
+    del photos["down"]
+    with pytest.raises(InputError, match="'down'"):
+        leave_one_out(copy.copy(s), photos, {"default": Synthesizer})

@@ -16,7 +16,7 @@ def teeth_subject():
     return tiny_subject(teeth=True)
 
 
-def _dense_reference(subject, W, points):
+def _dense_reference(subject, W, points, cubic=False):
     """Straightforward eq. 6-7: every example composited at every pixel for every region, then the warp."""
     tex = np.stack([e.texture for e in subject.examples])                    # (m, H, W, 3)
     per_region = np.einsum("rm,mhwc->rhwc", W, tex)                          # (R, H, W, 3)
@@ -34,7 +34,7 @@ def _dense_reference(subject, W, points):
     outside = np.where(std_cov[..., None], neutral_std, subject.neutral_image)
     std = np.where((a > 0)[..., None], std, outside)
     out, cov = warp_image(std.astype(np.float32), lay.with_margin(subject.standard), lay.with_margin(points),
-                          lay.triangles)
+                          lay.triangles, cubic=cubic)
     return np.where(cov[..., None], out, subject.neutral_image), cov
 
 
@@ -65,9 +65,10 @@ def test_weights_are_convex_and_kkt(teeth_subject, teeth_from):
             assert max(r.values()) <= 1e-8
 
 
-def test_example_geometry_gives_its_weights_and_image():
+@pytest.mark.parametrize("interpolation", ["cubic", "linear"])
+def test_example_geometry_gives_its_weights_and_image(interpolation):
     s = tiny_subject(teeth=False)
-    syn = Synthesizer(s)
+    syn = Synthesizer(s, interpolation=interpolation)
     for i, e in enumerate(s.examples):
         res = syn.synthesize(e.points, keep_standard=True)
         for w in res.weights.values():
@@ -75,20 +76,20 @@ def test_example_geometry_gives_its_weights_and_image():
         face = s.mask > 0
         np.testing.assert_array_equal(res.standard_image[face], e.texture[face])
         expect, cov = warp_image(np.where(face[..., None], e.texture, res.standard_image), s.layout.with_margin(
-            s.standard), s.layout.with_margin(e.points), s.layout.triangles)
+            s.standard), s.layout.with_margin(e.points), s.layout.triangles, cubic=interpolation == "cubic")
         np.testing.assert_allclose(res.image[cov], expect[cov], atol=1e-6)
 
 
-@pytest.mark.parametrize("teeth_from", ["teeth", "all"])
-def test_matches_dense_reference(teeth_subject, teeth_from):
-    syn = Synthesizer(teeth_subject, teeth_from=teeth_from)
+@pytest.mark.parametrize("teeth_from,interpolation", [("teeth", "cubic"), ("all", "cubic"), ("all", "linear")])
+def test_matches_dense_reference(teeth_subject, teeth_from, interpolation):
+    syn = Synthesizer(teeth_subject, teeth_from=teeth_from, interpolation=interpolation)
     rng = np.random.default_rng(1)
     pts = GRID + rng.normal(0, 1.5, GRID.shape)
     res = syn.synthesize(pts)
     W = np.stack([res.weights[r.name] for r in teeth_subject.layout.regions])
     W = np.where(W >= 1e-4, W, 0)
     W /= W.sum(axis=1, keepdims=True)
-    ref, cov = _dense_reference(teeth_subject, W, pts)
+    ref, cov = _dense_reference(teeth_subject, W, pts, cubic=interpolation == "cubic")
     assert np.array_equal(cov, res.covered)
     np.testing.assert_allclose(res.image, ref, atol=2e-6)
 
@@ -146,8 +147,9 @@ def test_negligible_weights_are_skipped_exactly():
     np.testing.assert_array_equal(std[left], s.examples[0].texture[left])
 
 
-def test_baselines(teeth_subject):
-    syn = Synthesizer(teeth_subject)
+@pytest.mark.parametrize("interpolation", ["cubic", "linear"])
+def test_baselines(teeth_subject, interpolation):
+    syn = Synthesizer(teeth_subject, interpolation=interpolation)
     rng = np.random.default_rng(3)
     pts = GRID + rng.normal(0, 2.0, GRID.shape)
     g = syn.synthesize(pts, method="global")
@@ -158,7 +160,7 @@ def test_baselines(teeth_subject):
     n = teeth_subject.example("neutral")
     lay = teeth_subject.layout
     expect, cov = warp_image(teeth_subject.neutral_image, lay.with_margin(n.points), lay.with_margin(pts),
-                             lay.triangles)
+                             lay.triangles, cubic=interpolation == "cubic")
     np.testing.assert_allclose(wo.image[cov], expect[cov], atol=1e-6)
     assert (wo.image[~cov] == teeth_subject.neutral_image[~cov]).all()
     with pytest.raises(InputError):

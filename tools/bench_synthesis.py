@@ -5,12 +5,15 @@ region, every example composited at every pixel of the image (no pixel lists,
 no skipping of negligible weights), the blend of eq. 7 evaluated at every
 pixel from the stack of region images, the layered regions (teeth, eyeballs)
 composited from every example over their whole domains, the QP set up from
-scratch per region, the warp by scipy.ndimage.map_coordinates and the openings'
+scratch per region, the warp by scipy.ndimage.map_coordinates (bilinear) or
+OpenImageIO's st_warp with its Catmull-Rom filter (Keys' cubic, synthesis'
+default) over the whole image, and the openings'
 contour pixels from a 4 x 4 supersampled raster of the whole image. Both run in the same process on
 the same frame; the script prints the per-stage medians, the ratio and the
 largest pixel difference between the two outputs.
 
-    python tools/bench_synthesis.py /tmp/s600/subject/subject.usda [--points P.json] [--repeat 7]
+    python tools/bench_synthesis.py /tmp/s600/subject/subject.usda [--points P.json] [--repeat 7] \
+        [--interpolation cubic|linear]
 """
 
 import argparse
@@ -22,6 +25,7 @@ import numpy as np
 
 def dense_frame(subject, points, syn):
     """The straightforward implementation; returns (image, timings)."""
+    import OpenImageIO as oiio
     from scipy.ndimage import map_coordinates
 
     from usdexpr import tolerances
@@ -30,9 +34,25 @@ def dense_frame(subject, points, syn):
     from usdexpr.core.similarity import apply_similarity, similarity
     from usdexpr.core.warp import raster_triangles
 
+    def sample(img, xy, where):
+        """``img`` at positions ``xy`` of the pixels ``where`` (row-major), from a whole-image warp."""
+        if syn.interpolation == "cubic":
+            # OpenImageIO's st_warp with its Catmull-Rom filter: Keys' cubic (a = -0.5), the whole image;
+            # positions clamped to the edge pixels' centres and the image padded by its edge pixels, as
+            # usdexpr samples beyond the border
+            pad = np.pad(np.asarray(img, np.float32), ((2, 2), (2, 2), (0, 0)), mode="edge")
+            st = np.zeros((h, w, 2), np.float32)
+            st[where] = (np.clip(xy, 0.5, np.array([w, h]) - 0.5) + 2.0) / np.array([w + 4, h + 4])
+            res = oiio.ImageBufAlgo.st_warp(oiio.ImageBuf(pad), oiio.ImageBuf(st), "catmull-rom",
+                                            roi=oiio.ROI(0, w, 0, h, 0, 1, 0, 3))
+            return res.get_pixels(oiio.FLOAT)[where]
+        coords = np.stack([xy[:, 1] - 0.5, xy[:, 0] - 0.5])
+        return np.stack([map_coordinates(img[..., c], coords, order=1, mode="nearest") for c in range(3)], axis=1)
+
     tm = {}
     t0 = time.perf_counter()
     lay = subject.layout
+    w, h = subject.size
     st = lay.stable
     norm = apply_similarity(similarity(points[st], subject.standard[st]), points)
     exn = [apply_similarity(similarity(e.points[st], subject.standard[st]), e.points) for e in subject.examples]
@@ -69,7 +89,6 @@ def dense_frame(subject, points, syn):
     std[inside] = (r * ia + (1 - r) * ib)[inside]
     t3 = time.perf_counter()
     tm["blend"] = t3 - t2
-    w, h = subject.size
     # layers (the teeth): every example at every domain pixel, weighted by its visibility
     layer_img = np.zeros((PIECES, h * w, 3), np.float32)
     floor = tolerances.LAYER_VISIBILITY_FLOOR
@@ -108,9 +127,7 @@ def dense_frame(subject, points, syn):
     for img, at, use in sources:
         cj = cov.copy()
         cj[cov] = use
-        coords = np.stack([at[use, 1] - 0.5, at[use, 0] - 0.5])
-        for c in range(3):
-            out[..., c][cj] = map_coordinates(img[..., c], coords, order=1, mode="nearest")
+        out[cj] = sample(img, at[use], cj)
     if syn.antialias:
         # contour pixels: the opening's share of 4 x 4 samples of the whole image mixes layer and skin
         ss = tolerances.EDGE_SUPERSAMPLE
@@ -127,10 +144,10 @@ def dense_frame(subject, points, syn):
                 at = side == p
                 if at.any():
                     q = apply_affine(layer_map(lay.regions[k], dst, syn.std_m, p, syn.std_m), xy[at])
-                    coords = np.stack([q[:, 1] - 0.5, q[:, 0] - 0.5])
-                    for c in range(3):
-                        layer_val[at, c] = map_coordinates(layer_img[p].reshape(h, w, 3)[..., c], coords, order=1,
-                                                           mode="nearest")
+                    where = np.zeros((h, w), bool)
+                    where[ys_[at], xs_[at]] = True
+                    order = np.lexsort((xs_[at], ys_[at]))              # row-major, as where's pixels
+                    layer_val[np.flatnonzero(at)[order]] = sample(layer_img[p].reshape(h, w, 3), q[order], where)
             inside = opening[ys_, xs_] == k + 1
             layer_val[inside] = before[ys_[inside], xs_[inside]]
             skin = before[ys_, xs_].copy()
@@ -153,6 +170,8 @@ def main(argv=None):
     ap.add_argument("subject")
     ap.add_argument("--points", default=None, help="points file (default: the mean of two face examples)")
     ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--interpolation", choices=("cubic", "linear"), default="cubic",
+                    help="the warp's sampling, for both implementations (default cubic, synthesis' default)")
     args = ap.parse_args(argv)
 
     from usdexpr.core.synthesis import Synthesizer
@@ -161,7 +180,7 @@ def main(argv=None):
 
     subject = read_subject(args.subject)
     t = time.perf_counter()
-    syn = Synthesizer(subject)
+    syn = Synthesizer(subject, interpolation=args.interpolation)
     setup = time.perf_counter() - t
     if args.points:
         pts = read_points(args.points)[0][:, :2]
@@ -185,7 +204,8 @@ def main(argv=None):
     w, h = subject.size
     print(f"subject {args.subject}: {w}x{h}, {len(subject.examples)} examples "
           f"({len(subject.face_examples())} face, {len(subject.teeth_examples())} teeth), "
-          f"{len(subject.layout.regions)} regions, {len(syn.flat)} face pixels; setup {setup * 1000:.0f} ms")
+          f"{len(subject.layout.regions)} regions, {len(syn.flat)} face pixels; setup {setup * 1000:.0f} ms; "
+          f"{syn.interpolation} warp")
     print(f"{'stage':<10} {'usdexpr ms':>11} {'dense ms':>10} {'ratio':>7}")
     for k in keys:
         print(f"{k:<10} {med[k]:>11.1f} {medd[k]:>10.1f} {medd[k] / max(med[k], 1e-9):>7.1f}")

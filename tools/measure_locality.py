@@ -16,7 +16,6 @@ to report, not to choose. Prints one JSON object.
 """
 
 import argparse
-import copy
 import json
 import sys
 from pathlib import Path
@@ -25,9 +24,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from usdexpr.core.evaluation import face_mask, masked_psnr  # noqa: E402
+from usdexpr.core.evaluation import face_mask, leave_one_out, masked_psnr  # noqa: E402
 from usdexpr.core.synthesis import Synthesizer  # noqa: E402
-from usdexpr.errors import InputError  # noqa: E402
 from usdexpr.io.images import read_image  # noqa: E402
 from usdexpr.io.subject import find_examples, read_heldout, read_subject  # noqa: E402
 
@@ -47,26 +45,12 @@ def main(argv=None):
     lams = [float(v) for v in args.locality.split(",")]
     sub = read_subject(args.subject)
     lay = sub.layout
-    photos = {name: img for name, _, img in find_examples(args.examples)}
-    folds = [e for e in sub.examples if e.role == "face" and e.name != sub.neutral]
-    missing = [e.name for e in folds if e.name not in photos]
-    if missing:
-        raise InputError(f"{args.examples}: no photo of the subject's example {missing[0]!r}; give the folder the "
-                         "subject was built from")
-    loo = {m: {lam: [] for lam in lams} for m in ("usdexpr", "global")}
-    for k, e in enumerate(folds):
-        rest = copy.copy(sub)
-        rest.examples = [x for x in sub.examples if x.name != e.name]
-        frame = [(e.name, read_image(photos[e.name]), np.asarray(e.points, dtype=np.float64))]
-        for lam in lams:
-            syn = Synthesizer(rest, locality=lam)
-            for m in loo:
-                loo[m][lam].append(_mean_psnr(syn, frame, lay, sub.size, m))
-        print(f"[{k + 1}/{len(folds)}] {e.name}", file=sys.stderr)
-    out = {"folds": len(folds), "leave_one_out": {m: {str(lam): float(np.mean(v)) for lam, v in loo[m].items()}
-                                                  for m in loo}}
-    best = max(lams, key=lambda lam: np.mean(loo["usdexpr"][lam]))
-    out["best"] = best
+    photos = {name: read_image(path) for name, _, path in find_examples(args.examples)}
+    loo = leave_one_out(sub, photos, {lam: (lambda s, lam=lam: Synthesizer(s, locality=lam)) for lam in lams},
+                        progress=lambda k, n, name: print(f"[{k}/{n}] {name}", file=sys.stderr))
+    out = {"folds": len(loo["usdexpr"][lams[0]]),
+           "leave_one_out": {m: {str(lam): float(np.mean(v)) for lam, v in loo[m].items()} for m in loo}}
+    out["best"] = max(lams, key=lambda lam: np.mean(loo["usdexpr"][lam]))
     if args.heldout:
         frames = read_heldout(args.heldout, lay, sub.size)
         out["heldout"] = {}

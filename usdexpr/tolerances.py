@@ -10,13 +10,14 @@ KKT_TOL = 1e-8
 #: Weight lambda of the locality term of synthesis' convex weights (usdexpr.core.qp; 0 is
 #: the paper's eq. 2): lambda * sum_i ||G - G_i||^2 c_i^2 added to ||G - sum_i c_i G_i||^2.
 #: Chosen by leave-one-out over the sample's 14 face examples (each synthesized at its own
-#: points from the others; python tools/measure_locality.py SUBJECT EXAMPLES), face PSNR at
-#: 0 / 0.1 / 0.2 / 0.3 / 0.5 / 0.7 / 1 / 1.5 / 2 / 3: usdexpr 29.75 / 30.01 / 30.09 / 30.15 /
-#: 30.21 / 30.230 / 30.230 / 30.21 / 30.18 / 30.12 dB (best 0.7, by 2e-5 over 1); global 29.01 /
-#: 29.08 / 29.11 / 29.12 / 29.13 / 29.15 / 29.15 / 29.15 / 29.15 / 29.13. The same value serves
-#: both methods. On the held-out set, not used to choose it: usdexpr 33.76 -> 34.39 dB, global
-#: 32.33 -> 32.47 (at 0.5, the value chosen on the sample's earlier example set: 34.39 and 32.49).
-QP_LOCALITY = 0.7
+#: points from the others; python tools/measure_locality.py SUBJECT EXAMPLES), with the regions
+#: aligned (core.qp), face PSNR at 0 / 0.1 / 0.2 / 0.3 / 0.5 / 0.7 / 1 / 1.5 / 2 / 3: usdexpr
+#: 30.11 / 30.19 / 30.23 / 30.27 / 30.31 / 30.321 / 30.322 / 30.29 / 30.26 / 30.20 dB (best 1, by
+#: 0.001 dB over 0.7); global 29.04 / 29.10 / 29.14 / 29.16 / 29.20 / 29.21 / 29.22 / 29.22 /
+#: 29.21 / 29.19. The same value serves both methods. On the held-out set, not used to choose
+#: it: usdexpr 34.18 -> 34.48 dB, global 32.43 -> 32.53 (at 0.7, the value chosen before the
+#: regions were aligned: 34.50 and 32.55).
+QP_LOCALITY = 1.0
 
 #: A triangle whose signed area is below this fraction of its area in the
 #: reference shape counts as folded (inverted) after alignment.

@@ -57,14 +57,19 @@ def positive_float(text):
     return _finite_float(text, positive=True)
 
 
-def add_locality_argument(parser):
-    """``--locality L``: the convex weights' locality term (usdexpr.core.qp), for synth, eval, map and edit."""
+def add_synthesis_arguments(parser, interpolation="cubic"):
+    """``--locality L`` (the convex weights' locality term, usdexpr.core.qp) and ``--interpolation``
+    (the warp's sampling, ``Synthesizer(interpolation=)``), for synth, eval, map and edit."""
     from .. import tolerances
+    from ..core.synthesis import INTERPOLATIONS
 
     parser.add_argument("--locality", type=nonnegative_float, default=tolerances.QP_LOCALITY, metavar="L",
                         help="weight of the convex weights' locality term, which prefers examples near the "
                              "target over far ones that average to it; 0 is the paper's eq. 2 "
                              "(default %(default)s)")
+    parser.add_argument("--interpolation", choices=INTERPOLATIONS, default=interpolation,
+                        help="how the warp to the target geometry samples: cubic (sharper, about 60 ms more per "
+                             "600x800 frame on two cores) or linear (default %(default)s)")
 
 
 def layout_from_files(folder):

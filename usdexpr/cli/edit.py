@@ -37,9 +37,9 @@ def add_arguments(parser):
     parser.add_argument("--open", action="store_true", help="open the page in the default web browser")
     parser.add_argument("--out", default="edits", metavar="DIR",
                         help="folder for saved expressions and shot stages (default ./edits)")
-    from ._common import add_locality_argument
+    from ._common import add_synthesis_arguments
 
-    add_locality_argument(parser)
+    add_synthesis_arguments(parser, interpolation="linear")   # a drag's preview: latency first
     parser.add_argument("--max-sessions", type=int, default=8, metavar="N",
                         help="browser tabs kept at once; the least recently used is dropped (default 8)")
 
@@ -88,7 +88,7 @@ def main(args):
     try:
         print(f"usdexpr edit: loading {args.subject} ...", file=sys.stderr)
         subject = read_subject(args.subject)
-        engine = SubjectEngine(subject, locality=args.locality)
+        engine = SubjectEngine(subject, locality=args.locality, interpolation=args.interpolation)
         app = create_app(engine, Path(args.out), max_sessions=args.max_sessions, loopback_only=loopback,
                          subject_name=Path(args.subject).stem)
         server = make_server(args.host, sock.getsockname()[1], app, threaded=True, fd=sock.fileno())

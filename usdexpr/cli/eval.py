@@ -20,7 +20,7 @@ from ..core.evaluation import evaluate
 from ..core.synthesis import METHODS
 from ..io.atomic import write_text
 from ..io.subject import read_heldout
-from ._common import add_locality_argument
+from ._common import add_synthesis_arguments
 
 NAME = "eval"
 HELP = "compare synthesis with held-out ground truth (PSNR, SSIM; usdexpr vs warp_only vs global)"
@@ -41,7 +41,7 @@ def add_arguments(parser):
                              "(teeth and face examples; default %(default)s)")
     parser.add_argument("--sheet-frames", type=int, default=6, metavar="N",
                         help="frames in the contact sheet (default %(default)s)")
-    add_locality_argument(parser)
+    add_synthesis_arguments(parser)
 
 
 def _table(summary):
@@ -88,7 +88,8 @@ def main(args):
     frames = read_heldout(args.heldout, subject.layout, subject.size)
     with tqdm(total=len(frames), desc="eval", unit="frame", file=sys.stderr, disable=None) as bar:
         summary, sheet = evaluate(subject, frames, args.sheet_frames if args.report else 0, progress=bar,
-                                  teeth_from=args.teeth_from, locality=args.locality)
+                                  teeth_from=args.teeth_from, locality=args.locality,
+                                  interpolation=args.interpolation)
     if args.report:
         write_report(args.report, summary, sheet)
     if args.json:

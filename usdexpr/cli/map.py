@@ -54,11 +54,11 @@ def add_arguments(p):
                         "(default %(default)s)")
     p.add_argument("--camera", default=None, metavar="FILE.json",
                    help="performer camera intrinsics (camera.json); default: the subject's camera")
-    from ._common import add_locality_argument
+    from ._common import add_synthesis_arguments
     from .infer import add_inference_argument
 
     add_inference_argument(p)
-    add_locality_argument(p)
+    add_synthesis_arguments(p)
 
 
 def main(args):
@@ -86,7 +86,8 @@ def main(args):
     r = map_shot(subject, track, args.out, frames=frames, smooth=args.smooth, texture_dir=args.textures,
                  subject_path=args.subject, driver_path=args.driver, progress=progress, method=args.method,
                  repair=not args.no_unfold, frame_hook=hook, inference=args.inference,
-                 prior_noise=args.prior_noise, locality=args.locality)
+                 prior_noise=args.prior_noise, locality=args.locality,
+                 interpolation=args.interpolation)
     print(f"{r['path']}: {r['frames']} frames ({r['first']}-{r['last']}) in {r['seconds']:.1f} s; "
           f"face scale {r['scale']:.3f}, rotation {r['rotation_deg']:.1f} deg; "
           f"{'propagated from ' + str(len(track.indices)) + ' points' if r['propagated'] else 'all points tracked'}; "

@@ -24,7 +24,7 @@ from ..errors import InputError
 from ..io.atomic import write_text
 from ..io.images import write_image
 from ..io.points import check_points, read_points
-from ._common import add_locality_argument
+from ._common import add_synthesis_arguments
 
 MESH_EXTENSIONS = (".usda", ".usdc", ".usd")
 
@@ -53,7 +53,7 @@ def add_arguments(parser):
     from .infer import add_inference_argument
 
     add_inference_argument(parser)
-    add_locality_argument(parser)
+    add_synthesis_arguments(parser)
 
 
 def main(args):
@@ -68,7 +68,7 @@ def main(args):
     full, res = complete_subject_points(subject, idx, pts, source=args.points, subject_source=args.subject,
                                         inference=args.inference,
                                         prior_noise=args.prior_noise)
-    syn = Synthesizer(subject, teeth_from=args.teeth_from, locality=args.locality)
+    syn = Synthesizer(subject, teeth_from=args.teeth_from, locality=args.locality, interpolation=args.interpolation)
     out = syn.synthesize(full, method=args.method)
     write_image(args.out, out.image)
     if args.weights_out:
@@ -77,6 +77,7 @@ def main(args):
             "points": str(args.points),
             "method": args.method,
             "locality": float(syn.locality),
+            "interpolation": syn.interpolation,
             "examples": out.example_names,
             "weights": {k: [round(float(v), 9) for v in w] for k, w in out.weights.items()},
             "similarity": [float(v) for v in out.similarity],

@@ -14,17 +14,19 @@ aligning each ground-truth image to the standard shape and warping it back
 their layer's anchor maps). ``usdexpr eval`` is the command around it.
 """
 
+import copy
 import time
 
 import numpy as np
 
 from .. import tolerances
+from ..errors import InputError
 from .imagediff import ssim as ssim_map
 from .layers import PIECES, layer_texture
 from .synthesis import METHODS, Synthesizer
 from .warp import Warp, raster_triangles
 
-__all__ = ["PSNR_CAP", "evaluate", "masked_psnr", "face_mask", "crop_box"]
+__all__ = ["PSNR_CAP", "evaluate", "leave_one_out", "masked_psnr", "face_mask", "crop_box"]
 
 #: PSNR reported for identical images (dB).
 PSNR_CAP = 100.0
@@ -90,7 +92,8 @@ def face_mask(layout, points, size):
 
 # ------------------------------------------------------------------ evaluation
 
-def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all", locality=tolerances.QP_LOCALITY):
+def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all", locality=tolerances.QP_LOCALITY,
+             interpolation="cubic"):
     """Run the three methods on every frame and measure them.
 
     Parameters
@@ -99,7 +102,7 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all", l
     frames : list of (name, image, points)
     sheet_frames : int
         How many frames to keep images of for a contact sheet.
-    teeth_from, locality
+    teeth_from, locality, interpolation
         As :class:`~usdexpr.core.synthesis.Synthesizer`'s.
 
     Returns
@@ -108,7 +111,7 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all", l
         The ``--json`` object.
     sheet : list of (name, [gt, usdexpr, warp_only, global, error])
     """
-    syn = Synthesizer(subject, teeth_from=teeth_from, locality=locality)
+    syn = Synthesizer(subject, teeth_from=teeth_from, locality=locality, interpolation=interpolation)
     lay = subject.layout
     names = [r.name for r in lay.regions]
     per = {m: [] for m in METHODS}
@@ -181,13 +184,60 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all", l
         "seconds_per_frame": float(np.mean(times["usdexpr"])),
         "teeth_from": teeth_from,
         "locality": syn.locality,
+        "interpolation": syn.interpolation,
         "misalignment": {
             "roundtrip_psnr": mean(roundtrip),
             "usdexpr_psnr": methods["usdexpr"]["psnr"],
             "explained_fraction_of_usdexpr_mse": float(mse_rt / mse_u) if mse_u > 0 else float("nan"),
             "note": "ground truth aligned to the standard shape and warped back (a cubic resampling as the "
-                    "build aligns the examples, then the bilinear one of every synthesized image); the fraction "
-                    "is mean MSE(roundtrip) / mean MSE(usdexpr)",
+                    f"build aligns the examples, then the {syn.interpolation} one of every synthesized image); "
+                    "the fraction is mean MSE(roundtrip) / mean MSE(usdexpr)",
         },
     }
     return summary, sheet
+
+
+def leave_one_out(subject, photos, synthesizers, methods=("usdexpr", "global"), progress=None):
+    """Face PSNR of every face example but the neutral, synthesized at its own points from the others.
+
+    The examples are the only images a real subject has, so this is how a
+    synthesis setting (a locality, a region alignment) is chosen without
+    held-out ground truth (``tools/measure_locality.py``,
+    ``tools/measure_alignment.py``).
+
+    Parameters
+    ----------
+    subject : Subject
+    photos : dict of str to (H, W, 3) float32
+        Each face example's photo by name (the folder the subject was built from).
+    synthesizers : dict of key to callable
+        ``make(subject) -> Synthesizer`` per setting; called with the subject
+        less one example (its aligned texture and layers removed with it).
+    methods : sequence of str
+    progress : callable or None
+        Called with ``(fold, folds, name)`` after each example.
+
+    Returns
+    -------
+    dict of str to dict of key to list of float
+        ``[method][key]``: face PSNR per example, in the subject's order.
+    """
+    lay = subject.layout
+    folds = [e for e in subject.examples if e.role == "face" and e.name != subject.neutral]
+    missing = [e.name for e in folds if e.name not in photos]
+    if missing:
+        raise InputError(f"no photo of the subject's example {missing[0]!r}; give the folder the subject was built "
+                         "from")
+    out = {m: {key: [] for key in synthesizers} for m in methods}
+    for k, e in enumerate(folds):
+        rest = copy.copy(subject)
+        rest.examples = [x for x in subject.examples if x.name != e.name]
+        pts = np.asarray(e.points, dtype=np.float64)
+        face = face_mask(lay, pts, subject.size)
+        for key, make in synthesizers.items():
+            syn = make(rest)
+            for m in methods:
+                out[m][key].append(masked_psnr(syn.synthesize(pts, method=m).image, photos[e.name], face))
+        if progress is not None:
+            progress(k + 1, len(folds), e.name)
+    return out

@@ -53,12 +53,16 @@ from .layers import (PIECES, apply_affine, layer_domains, layer_map, layer_piece
                      piece_anchors, pixel_centres)
 from .qp import RegionSolver, kept_weights
 from .similarity import apply_similarity, similarity
-from .warp import Warp, _raster_ids, bilinear_footprint, sample_bilinear, scatter_rows
+from .warp import (Warp, _raster_ids, bilinear_footprint, cubic_footprint, sample_bilinear, sample_cubic,
+                   scatter_rows)
 
-__all__ = ["Synthesizer", "SynthesisResult", "METHODS"]
+__all__ = ["Synthesizer", "SynthesisResult", "METHODS", "INTERPOLATIONS"]
 
 #: The synthesis methods :meth:`Synthesizer.synthesize` knows.
 METHODS = ("usdexpr", "global", "warp_only")
+
+#: How :class:`Synthesizer` can sample in its warp to the target (``interpolation``).
+INTERPOLATIONS = ("cubic", "linear")
 
 
 @dataclass
@@ -124,6 +128,16 @@ class Synthesizer:
         multisampling renderer does (default). False draws every pixel from
         the one triangle its centre falls in, the contours stepping pixel by
         pixel. Every method alike.
+    interpolation : {'cubic', 'linear'}
+        How the warp to the target geometry samples the standard image and
+        the layers: Keys' cubic convolution (default; what the build aligns
+        the examples with) or bilinear. Every resampling blurs what falls
+        between pixel centres, and the warp is the second one each output
+        pixel goes through: on the 600x800 sample's held-out set cubic raises
+        usdexpr from 34.48 to 34.58 dB (global 32.53 -> 32.56, warp_only
+        28.35 -> 28.27) for about 60 ms more per frame on two cores
+        (``tools/bench_synthesis.py``: 139 against 80 ms).
+        ``'linear'`` is the interactive editor's choice. Every method alike.
 
     Examples
     --------
@@ -132,7 +146,8 @@ class Synthesizer:
     >>> res.image.shape, sorted(res.weights)[:2]            # doctest: +SKIP
     """
 
-    def __init__(self, subject, teeth_from="all", locality=tolerances.QP_LOCALITY, antialias=True):
+    def __init__(self, subject, teeth_from="all", locality=tolerances.QP_LOCALITY, antialias=True,
+                 interpolation="cubic"):
         self.subject = subject
         lay = subject.layout
         self.layout = lay
@@ -183,6 +198,11 @@ class Synthesizer:
         self.global_solver = RegionSolver(norm[self.face_idx], [np.arange(lay.n)], locality, std)
         self.locality = self.face_solver.locality
         self.antialias = antialias
+        if interpolation not in INTERPOLATIONS:
+            raise InputError(f"interpolation must be one of {', '.join(INTERPOLATIONS)}, got {interpolation!r}")
+        self.interpolation = interpolation
+        self._sample, self._footprint = ((sample_cubic, cubic_footprint) if interpolation == "cubic"
+                                         else (sample_bilinear, bilinear_footprint))
 
         self._prepare_pixels()
         self._prepare_layers()
@@ -447,7 +467,7 @@ class Synthesizer:
                     pieces.append((int(piece), sel[at]))
             if self.antialias:
                 edge = self._opening_edges(dst, centre, piece_map)
-        vals = sample_bilinear(std_image.reshape(h, w, 3), pos)
+        vals = self._sample(std_image.reshape(h, w, 3), pos)
         if (pieces or edge is not None) and callable(layer_image):
             want = {}
             for q, i in pieces:
@@ -455,9 +475,9 @@ class Synthesizer:
             if edge is not None:
                 for q in np.unique(edge["piece"]):
                     want.setdefault(int(q), []).append(edge["pos"][edge["piece"] == q])
-            layer_image = layer_image({p: bilinear_footprint(np.concatenate(v), w, h) for p, v in want.items()})
+            layer_image = layer_image({p: self._footprint(np.concatenate(v), w, h) for p, v in want.items()})
         for piece, idx in pieces:
-            vals[idx] = sample_bilinear(layer_image[piece].reshape(h, w, 3), pos[idx])
+            vals[idx] = self._sample(layer_image[piece].reshape(h, w, 3), pos[idx])
         # Margin triangles can reach beyond the standard image (the neck below a
         # low chin); clamped samples there would smear its border row, and the
         # neutral photo as it lies would show the neutral's own jaw line below the
@@ -466,7 +486,7 @@ class Synthesizer:
         outside = np.flatnonzero((pos[:, 0] < 0) | (pos[:, 0] > w) | (pos[:, 1] < 0) | (pos[:, 1] > h))
         if len(outside):
             back = warp.positions(self.neutral_m, rows=outside)
-            vals[outside] = sample_bilinear(self.neutral_photo, back)
+            vals[outside] = self._sample(self.neutral_photo, back)
         scatter_rows(out, warp.flat, vals)
         if edge is not None and len(edge["flat"]):
             self._blend_opening_edges(out, edge, layer_image)
@@ -543,7 +563,7 @@ class Synthesizer:
         layer = np.empty((len(flat), 3), dtype=np.float32)
         for piece in np.unique(edge["piece"]):
             at = edge["piece"] == piece
-            layer[at] = sample_bilinear(layer_image[piece].reshape(h, w, 3), edge["pos"][at])
+            layer[at] = self._sample(layer_image[piece].reshape(h, w, 3), edge["pos"][at])
         layer[inside] = out[flat[inside]]
         # skin at a centre inside the opening: the mean of its neighbours whose centre is skin
         skin = out[flat].copy()

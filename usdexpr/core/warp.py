@@ -23,12 +23,15 @@ Examples
 True
 """
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from .. import tolerances
 
 __all__ = ["raster_triangles", "warp_image", "Warp", "folded_triangles", "sample_bilinear", "sample_cubic",
-           "bilinear_footprint", "signed_areas", "source_positions", "barycentric_coordinates", "scatter_rows",
+           "bilinear_footprint", "cubic_footprint", "signed_areas", "source_positions", "barycentric_coordinates", "scatter_rows",
            "gather_rows"]
 
 #: Barycentric slack so that pixel centres exactly on a shared edge are not lost
@@ -297,8 +300,10 @@ def sample_cubic(image, xy):
 
     Sharper than :func:`sample_bilinear` (it reproduces quadratics exactly;
     bilinear blurs what falls between pixel centres) at four times the reads.
-    The build aligns the example photos with it, once per subject; the
-    per-frame warp stays bilinear.
+    The build aligns the example photos with it, and synthesis warps with it
+    by default (``Synthesizer(interpolation=)``). Many positions are split
+    into blocks sampled on a thread pool (:data:`SAMPLE_THREADS`); each block
+    is computed alike whatever the split, so the result does not depend on it.
 
     Parameters
     ----------
@@ -315,20 +320,67 @@ def sample_cubic(image, xy):
     h, w = img.shape[:2]
     flat_img = img.reshape(h * w, -1)
     xy = np.asarray(xy, dtype=np.float64)
+    if len(xy) < 2 * _THREAD_BLOCK or SAMPLE_THREADS < 2:
+        return _cubic_block(flat_img, w, h, xy)
+    out = np.empty((len(xy), flat_img.shape[1]), dtype=np.float32)
+    starts = range(0, len(xy), _THREAD_BLOCK)
+
+    def block(lo):
+        out[lo:lo + _THREAD_BLOCK] = _cubic_block(flat_img, w, h, xy[lo:lo + _THREAD_BLOCK])
+
+    list(_pool().map(block, starts))
+    return out
+
+
+#: Threads :func:`sample_cubic` uses for many positions (numpy releases the GIL in its gathers and
+#: arithmetic). On the 2-core test machine 300 000 positions take 87 ms on one thread, 37 on two.
+SAMPLE_THREADS = min(4, os.cpu_count() or 1)
+#: Positions per block of a threaded :func:`sample_cubic`.
+_THREAD_BLOCK = 32768
+_POOL = []
+
+
+def _pool():
+    if not _POOL:
+        _POOL.append(ThreadPoolExecutor(max_workers=SAMPLE_THREADS, thread_name_prefix="usdexpr-sample"))
+    return _POOL[0]
+
+
+def _cubic_block(flat_img, w, h, xy):
+    """:func:`sample_cubic` of positions ``xy`` in the flat ``(H*W, C)`` image."""
     u = np.clip(xy[:, 0] - 0.5, 0.0, w - 1.0)
     v = np.clip(xy[:, 1] - 0.5, 0.0, h - 1.0)
     i0 = np.floor(u).astype(np.int64)
     j0 = np.floor(v).astype(np.int64)
-    wu = _keys_weights(u - i0)
-    wv = _keys_weights(v - j0)
-    out = np.zeros((len(xy), flat_img.shape[1]), dtype=np.float32)
+    wu = [c[:, None] for c in _keys_weights(u - i0)]
+    wv = [c[:, None] for c in _keys_weights(v - j0)]
+    cols = [np.clip(i0 + (a - 1), 0, w - 1) for a in range(4)]
+    c = flat_img.shape[1]
+    texels = np.ascontiguousarray(flat_img).view(np.dtype((np.void, flat_img.dtype.itemsize * c))).reshape(-1)
+    idx = np.empty_like(i0)
+    out = None
     for b in range(4):
         row = np.clip(j0 + (b - 1), 0, h - 1) * w
-        acc = np.zeros_like(out)
+        acc = None
         for a in range(4):
-            acc += wu[a][:, None] * gather_rows(flat_img, row + np.clip(i0 + (a - 1), 0, w - 1))
-        out += wv[b][:, None] * acc
+            np.add(row, cols[a], out=idx)
+            tap = np.take(texels, idx).view(np.float32).reshape(-1, c)
+            tap *= wu[a]
+            acc = tap if acc is None else np.add(acc, tap, out=acc)
+        acc *= wv[b]
+        out = acc if out is None else np.add(out, acc, out=out)
     return out
+
+
+def cubic_footprint(xy, width, height):
+    """Ascending flat indices of every pixel that :func:`sample_cubic` reads for positions ``xy`` (P, 2)."""
+    xy = np.asarray(xy, dtype=np.float64)
+    i0 = np.floor(np.clip(xy[:, 0] - 0.5, 0.0, width - 1.0)).astype(np.int64)
+    j0 = np.floor(np.clip(xy[:, 1] - 0.5, 0.0, height - 1.0)).astype(np.int64)
+    cells = np.unique(j0 * width + i0)
+    i0, j0 = cells % width, cells // width
+    return np.unique(np.concatenate([np.clip(j0 + b, 0, height - 1) * width + np.clip(i0 + a, 0, width - 1)
+                                     for b in range(-1, 3) for a in range(-1, 3)]))
 
 
 def _keys_weights(f):
@@ -472,7 +524,7 @@ class Warp:
         return (out[:, :, 0] if squeeze else out), self.covered.copy()
 
 
-def warp_image(image, src_points, dst_points, triangles, out_size=None):
+def warp_image(image, src_points, dst_points, triangles, out_size=None, cubic=False):
     """Warp ``image`` from geometry ``src_points`` to geometry ``dst_points``.
 
     Parameters
@@ -483,15 +535,17 @@ def warp_image(image, src_points, dst_points, triangles, out_size=None):
     triangles : (t, 3) int
     out_size : (int, int) or None
         ``(width, height)`` of the output; the input's size when None.
+    cubic : bool
+        Sample with :func:`sample_cubic` instead of bilinearly.
 
     Returns
     -------
     out : (H', W', C) float32
-        Geometry ``dst_points``, sampled bilinearly from ``image``; 0 outside the triangulation.
+        Geometry ``dst_points``, sampled from ``image``; 0 outside the triangulation.
     covered : (H', W') bool
         Pixels inside the destination triangulation.
     """
     img = np.asarray(image)
     if out_size is None:
         out_size = (img.shape[1], img.shape[0])
-    return Warp(dst_points, triangles, out_size).apply(img, src_points)
+    return Warp(dst_points, triangles, out_size).apply(img, src_points, cubic=cubic)

@@ -127,9 +127,12 @@ class SubjectEngine(EditorEngine):
     max_iter, tol : propagation stop criteria (defaults from ``usdexpr.tolerances``).
     locality : float or None
         The convex weights' locality term (default ``tolerances.QP_LOCALITY``; 0 is eq. 2).
+    interpolation : {'linear', 'cubic'}
+        The warp's sampling (``Synthesizer(interpolation=)``). Bilinear by default: a drag wants
+        the next frame soon, and cubic costs about 60 ms more of it at 600x800 on two cores.
     """
 
-    def __init__(self, subject, max_iter=None, tol=None, locality=None):
+    def __init__(self, subject, max_iter=None, tol=None, locality=None, interpolation="linear"):
         from .. import tolerances
         from ..core.propagation import MotionPropagation
         from ..core.synthesis import Synthesizer
@@ -145,7 +148,8 @@ class SubjectEngine(EditorEngine):
         self.region_names = [r.name for r in subject.layout.regions]
         self.max_iter = tolerances.PROPAGATION_MAX_ITER if max_iter is None else max_iter
         self.tol = tolerances.PROPAGATION_TOL if tol is None else tol
-        self._synth = Synthesizer(subject, locality=tolerances.QP_LOCALITY if locality is None else locality)
+        self._synth = Synthesizer(subject, locality=tolerances.QP_LOCALITY if locality is None else locality,
+                                  interpolation=interpolation)
         self._propagation = AffinePropagation(MotionPropagation(subject.layout, subject.bases),
                                               self.max_iter, self.tol)
         self._lock = threading.Lock()

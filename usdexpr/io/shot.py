@@ -708,7 +708,7 @@ def check_compatible(subject, track):
 def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, subject_path=None,
              driver_path=None, progress=None, frame_hook=None, method="usdexpr", max_iter=None, tol=None,
              repair=True, inference="hierarchical", prior_noise=tolerances.PRIOR_NOISE_PX2,
-             locality=tolerances.QP_LOCALITY):
+             locality=tolerances.QP_LOCALITY, interpolation="cubic"):
     """Map a driver onto a subject and write the shot stage (or one chunk of it).
 
     Per frame: motion compensation and expression mapping
@@ -747,6 +747,8 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
         ``prior_noise`` px^2 of observation noise).
     locality : float
         The convex weights' locality term (:class:`usdexpr.core.synthesis.Synthesizer`); 0 is eq. 2.
+    interpolation : {'cubic', 'linear'}
+        The warp's sampling (:class:`usdexpr.core.synthesis.Synthesizer`).
 
     Returns
     -------
@@ -790,7 +792,7 @@ def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, sub
             kw["max_iter"] = max_iter
         if tol is not None:
             kw["tol"] = tol
-    syn = Synthesizer(subject, locality=locality)
+    syn = Synthesizer(subject, locality=locality, interpolation=interpolation)
     mesh, camera = subject_mesh(subject)
     ref = lay.with_margin(np.asarray(subject.standard, dtype=np.float64))
     collapsible = set(np.asarray(lay.collapsible, dtype=np.int64).tolist())
