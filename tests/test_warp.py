@@ -163,6 +163,30 @@ def test_sample_cubic_is_exact_on_centres_and_quadratics_and_sharper_than_biline
     assert err[True] < 0.8 * err[False]
 
 
+def test_sample_cubic_threads_and_footprint(monkeypatch):
+    """Many positions are sampled in blocks on a thread pool, byte for byte as on one thread; the
+    footprint is exactly the pixels the sampler reads."""
+    from usdexpr.core import warp
+
+    rng = np.random.default_rng(6)
+    h, w = 40, 30
+    img = rng.random((h, w, 3)).astype(np.float32)
+    xy = np.stack([rng.uniform(-3, w + 3, 5000), rng.uniform(-3, h + 3, 5000)], 1)
+    monkeypatch.setattr(warp, "_THREAD_BLOCK", 700)                 # 8 blocks
+    monkeypatch.setattr(warp, "SAMPLE_THREADS", 2)
+    many = sample_cubic(img, xy)
+    monkeypatch.setattr(warp, "SAMPLE_THREADS", 1)
+    np.testing.assert_array_equal(many, sample_cubic(img, xy))
+    few = xy[:40]
+    fp = warp.cubic_footprint(few, w, h)
+    assert np.all(np.diff(fp) > 0)
+    for keep in (fp, np.delete(fp, len(fp) // 2)):
+        masked = np.zeros_like(img).reshape(-1, 3)
+        masked[keep] = img.reshape(-1, 3)[keep]
+        same = np.array_equal(sample_cubic(masked.reshape(h, w, 3), few), sample_cubic(img, few))
+        assert same == (len(keep) == len(fp))                      # every footprint pixel is read
+
+
 def test_folded_triangles():
     ref = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
     tris = np.array([[0, 1, 2], [1, 3, 2]])

@@ -377,10 +377,15 @@ def cubic_footprint(xy, width, height):
     xy = np.asarray(xy, dtype=np.float64)
     i0 = np.floor(np.clip(xy[:, 0] - 0.5, 0.0, width - 1.0)).astype(np.int64)
     j0 = np.floor(np.clip(xy[:, 1] - 0.5, 0.0, height - 1.0)).astype(np.int64)
-    cells = np.unique(j0 * width + i0)
-    i0, j0 = cells % width, cells // width
-    return np.unique(np.concatenate([np.clip(j0 + b, 0, height - 1) * width + np.clip(i0 + a, 0, width - 1)
-                                     for b in range(-1, 3) for a in range(-1, 3)]))
+    cell = np.zeros((height, width), dtype=bool)
+    cell[j0, i0] = True
+    # the taps at offsets -1..2 of every cell; those beyond the border are clamped onto pixels already in it
+    read = np.zeros_like(cell)
+    for b in range(-1, 3):
+        for a in range(-1, 3):
+            read[max(b, 0):height + min(b, 0), max(a, 0):width + min(a, 0)] |= \
+                cell[max(-b, 0):height + min(-b, 0), max(-a, 0):width + min(-a, 0)]
+    return np.flatnonzero(read)
 
 
 def _keys_weights(f):
