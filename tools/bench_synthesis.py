@@ -43,8 +43,9 @@ def dense_frame(subject, points, syn):
             pad = np.pad(np.asarray(img, np.float32), ((2, 2), (2, 2), (0, 0)), mode="edge")
             st = np.zeros((h, w, 2), np.float32)
             st[where] = (np.clip(xy, 0.5, np.array([w, h]) - 0.5) + 2.0) / np.array([w + 4, h + 4])
+            # one thread, as map_coordinates: the straightforward reading, not a second parallel implementation
             res = oiio.ImageBufAlgo.st_warp(oiio.ImageBuf(pad), oiio.ImageBuf(st), "catmull-rom",
-                                            roi=oiio.ROI(0, w, 0, h, 0, 1, 0, 3))
+                                            roi=oiio.ROI(0, w, 0, h, 0, 1, 0, 3), nthreads=1)
             return res.get_pixels(oiio.FLOAT)[where]
         coords = np.stack([xy[:, 1] - 0.5, xy[:, 0] - 0.5])
         return np.stack([map_coordinates(img[..., c], coords, order=1, mode="nearest") for c in range(3)], axis=1)

@@ -320,7 +320,7 @@ def sample_cubic(image, xy):
     h, w = img.shape[:2]
     flat_img = img.reshape(h * w, -1)
     xy = np.asarray(xy, dtype=np.float64)
-    if len(xy) < 2 * _THREAD_BLOCK or SAMPLE_THREADS < 2:
+    if len(xy) <= _THREAD_BLOCK:
         return _cubic_block(flat_img, w, h, xy)
     out = np.empty((len(xy), flat_img.shape[1]), dtype=np.float32)
     starts = range(0, len(xy), _THREAD_BLOCK)
@@ -328,12 +328,17 @@ def sample_cubic(image, xy):
     def block(lo):
         out[lo:lo + _THREAD_BLOCK] = _cubic_block(flat_img, w, h, xy[lo:lo + _THREAD_BLOCK])
 
-    list(_pool().map(block, starts))
+    if SAMPLE_THREADS < 2:
+        for lo in starts:                 # blocks keep each pass's taps in cache, threads or not
+            block(lo)
+    else:
+        list(_pool().map(block, starts))
     return out
 
 
 #: Threads :func:`sample_cubic` uses for many positions (numpy releases the GIL in its gathers and
-#: arithmetic). On the 2-core test machine 300 000 positions take 87 ms on one thread, 37 on two.
+#: arithmetic). On the 2-core test machine a 600x800 frame's 412 000 positions take about 48 ms on
+#: one thread, 36 on two (blocks of _THREAD_BLOCK either way: one pass over all of them took 103).
 SAMPLE_THREADS = min(4, os.cpu_count() or 1)
 #: Positions per block of a threaded :func:`sample_cubic`.
 _THREAD_BLOCK = 32768
@@ -350,12 +355,13 @@ def _cubic_block(flat_img, w, h, xy):
     """:func:`sample_cubic` of positions ``xy`` in the flat ``(H*W, C)`` image."""
     u = np.clip(xy[:, 0] - 0.5, 0.0, w - 1.0)
     v = np.clip(xy[:, 1] - 0.5, 0.0, h - 1.0)
-    i0 = np.floor(u).astype(np.int64)
-    j0 = np.floor(v).astype(np.int64)
-    wu = [c[:, None] for c in _keys_weights(u - i0)]
-    wv = [c[:, None] for c in _keys_weights(v - j0)]
-    cols = [np.clip(i0 + (a - 1), 0, w - 1) for a in range(4)]
+    i0 = u.astype(np.int64)                               # floor: u, v >= 0
+    j0 = v.astype(np.int64)
     c = flat_img.shape[1]
+    # weights repeated over the channels: numpy multiplies (P, C) by (P, C) several times faster than by (P, 1)
+    wu = [np.repeat(k[:, None], c, axis=1) for k in _keys_weights(u - i0)]
+    wv = [np.repeat(k[:, None], c, axis=1) for k in _keys_weights(v - j0)]
+    cols = [np.clip(i0 + (a - 1), 0, w - 1) for a in range(4)]
     texels = np.ascontiguousarray(flat_img).view(np.dtype((np.void, flat_img.dtype.itemsize * c))).reshape(-1)
     idx = np.empty_like(i0)
     out = None
@@ -389,12 +395,14 @@ def cubic_footprint(xy, width, height):
 
 
 def _keys_weights(f):
-    """Keys' cubic weights (a = -0.5) of the samples at offsets -1, 0, 1, 2 for fractions ``f``: 4 x (P,) float32."""
-    f = np.asarray(f, dtype=np.float64)
+    """Keys' cubic weights (a = -0.5) of the samples at offsets -1, 0, 1, 2 for fractions ``f``: 4 x (P,) float32.
+
+    Evaluated in float32, in Horner form (they sum to 1 to float32 rounding).
+    """
+    f = np.asarray(f, dtype=np.float32)
     f2 = f * f
-    f3 = f2 * f
-    return [w.astype(np.float32) for w in (-0.5 * f3 + f2 - 0.5 * f, 1.5 * f3 - 2.5 * f2 + 1.0,
-                                           -1.5 * f3 + 2.0 * f2 + 0.5 * f, 0.5 * f3 - 0.5 * f2)]
+    return (f * (-0.5 + f * (1.0 - 0.5 * f)), 1.0 + f2 * (-2.5 + 1.5 * f), f * (0.5 + f * (2.0 - 1.5 * f)),
+            f2 * (0.5 * f - 0.5))
 
 
 def scatter_rows(dst, rows, values):
