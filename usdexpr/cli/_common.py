@@ -68,7 +68,7 @@ def add_synthesis_arguments(parser, interpolation="cubic"):
                              "target over far ones that average to it; 0 is the paper's eq. 2 "
                              "(default %(default)s)")
     parser.add_argument("--interpolation", choices=INTERPOLATIONS, default=interpolation,
-                        help="how the warp to the target geometry samples: cubic (sharper, about 60 ms more per "
+                        help="how the warp to the target geometry samples: cubic (sharper, about 35 ms more per "
                              "600x800 frame on two cores) or linear (default %(default)s)")
 
 

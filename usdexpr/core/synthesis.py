@@ -135,8 +135,8 @@ class Synthesizer:
         between pixel centres, and the warp is the second one each output
         pixel goes through: on the 600x800 sample's held-out set cubic raises
         usdexpr from 34.48 to 34.58 dB (global 32.53 -> 32.56, warp_only
-        28.35 -> 28.27) for about 60 ms more per frame on two cores
-        (``tools/bench_synthesis.py``: 139 against 80 ms).
+        28.35 -> 28.27) for about 35 ms more per frame on two cores
+        (``tools/bench_synthesis.py``: 103-112 against 72-74 ms).
         ``'linear'`` is the interactive editor's choice. Every method alike.
 
     Examples

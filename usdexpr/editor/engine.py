@@ -129,7 +129,7 @@ class SubjectEngine(EditorEngine):
         The convex weights' locality term (default ``tolerances.QP_LOCALITY``; 0 is eq. 2).
     interpolation : {'linear', 'cubic'}
         The warp's sampling (``Synthesizer(interpolation=)``). Bilinear by default: a drag wants
-        the next frame soon, and cubic costs about 60 ms more of it at 600x800 on two cores.
+        the next frame soon, and cubic costs about 35 ms more of it at 600x800 on two cores.
     """
 
     def __init__(self, subject, max_iter=None, tol=None, locality=None, interpolation="linear"):
