@@ -300,12 +300,11 @@ def test_save_then_reopen_is_identical(client, engine, tmp_path):
     assert layout == engine.layout.name and np.array_equal(pts, saved_pts)
     assert np.array_equal(np.rint(read_image(out / "smile_1.png") * 255), decode(saved_png))
     assert client.get("/api/saved").json["names"] == ["smile_1"]
-    # the editor's image is exactly what `usdexpr synth` makes of the saved points at the editor's
-    # (bilinear) interpolation
+    # the editor's image is exactly what `usdexpr synth` makes of the saved points
     from usdexpr.cli.main import main
 
     assert main(["synth", str(engine_subject_path(client)), str(out / "smile_1.json"),
-                 "--out", str(tmp_path / "synth.png"), "--interpolation", "linear"]) == 0
+                 "--out", str(tmp_path / "synth.png")]) == 0
     assert np.array_equal(np.rint(read_image(tmp_path / "synth.png") * 255), decode(saved_png))
 
     other = new_session(client)

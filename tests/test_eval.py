@@ -137,16 +137,16 @@ def test_eval_ordering_on_small_sample(small_sample, small_subject, capsys):
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     assert out["frames"] >= 6
-    # measured at 150x200, 6 frames: usdexpr 34.13 dB, global 32.26, warp_only 29.02
+    # measured at 150x200, 6 frames: usdexpr 34.17 dB, global 32.28, warp_only 28.99
     assert out["methods"]["usdexpr"]["psnr"] > out["methods"]["global"]["psnr"] + 1.0
     assert out["methods"]["global"]["psnr"] > out["methods"]["warp_only"]["psnr"]
     assert out["locality"] == tolerances.QP_LOCALITY and out["interpolation"] == "cubic"
 
 
 def test_cubic_warp_beats_bilinear_on_small_sample(small_sample, small_subject):
-    """The warp to the target is each output pixel's second resampling: Keys' cubic blurs less than
-    bilinear (measured at 150x200, 6 frames: usdexpr 34.13 against 33.91 dB; the ground truth aligned
-    and warped back, the resampling alone, 42.03 against 39.90 dB)."""
+    """The warp to the target is each output pixel's second resampling: bicubic blurs less than
+    bilinear (measured at 150x200, 6 frames: usdexpr 34.17 against 33.91 dB; the ground truth aligned
+    and warped back, the resampling alone, 42.44 against 39.90 dB)."""
     from usdexpr.core.evaluation import evaluate
     from usdexpr.io.subject import read_heldout, read_subject
 
@@ -165,8 +165,8 @@ def test_cubic_warp_beats_bilinear_on_small_sample(small_sample, small_subject):
 def test_subregions_win_on_recombined_expressions(small_sample, small_subject, capsys):
     """Upper face of one expression, lower of another (heldout_novel): outside the hull of whole-face
     examples, so the global combination loses where the subregions don't (measured at 150x200, 4 frames:
-    face +2.03 dB over global and +4.34 over warp_only, brows +4.3 / +4.1, forehead +8.1 / +10.3; with
-    eq. 2 alone (``--locality 0``) +1.66 over global)."""
+    face +2.09 dB over global and +4.49 over warp_only, brows +4.5 / +4.2, forehead +8.4 / +10.4; with
+    eq. 2 alone (``--locality 0``) +1.72 over global)."""
     assert main(["eval", str(small_subject), str(small_sample / "heldout_novel"), "--json"]) == 0
     m = json.loads(capsys.readouterr().out)["methods"]
     assert m["usdexpr"]["psnr"] > m["global"]["psnr"] + 1.0

@@ -7,13 +7,22 @@ from _synthetic_subject import GRID, SIZE, tiny_subject
 from usdexpr.core.qp import kkt_residuals
 from usdexpr.core.similarity import IDENTITY, apply_similarity, similarity
 from usdexpr.core.synthesis import Synthesizer
-from usdexpr.core.warp import warp_image
+from usdexpr.core.warp import Warp, sample_remap, warp_image
 from usdexpr.errors import InputError
 
 
 @pytest.fixture(scope="module")
 def teeth_subject():
     return tiny_subject(teeth=True)
+
+
+def _warp_as_synthesis(image, src, dst, triangles, cubic):
+    """``warp_image`` with synthesis' sampler (OpenCV's remap): ``(out, covered)``."""
+    h, w = image.shape[:2]
+    warp = Warp(dst, triangles, (w, h))
+    out = np.zeros((h * w, image.shape[2]), np.float32)
+    out[warp.flat] = sample_remap(image, warp.positions(src), cubic)
+    return out.reshape(h, w, -1), warp.covered
 
 
 def _dense_reference(subject, W, points, cubic=False):
@@ -33,8 +42,8 @@ def _dense_reference(subject, W, points, cubic=False):
                             lay.triangles)
     outside = np.where(std_cov[..., None], neutral_std, subject.neutral_image)
     std = np.where((a > 0)[..., None], std, outside)
-    out, cov = warp_image(std.astype(np.float32), lay.with_margin(subject.standard), lay.with_margin(points),
-                          lay.triangles, cubic=cubic)
+    out, cov = _warp_as_synthesis(std.astype(np.float32), lay.with_margin(subject.standard),
+                                  lay.with_margin(points), lay.triangles, cubic)
     return np.where(cov[..., None], out, subject.neutral_image), cov
 
 
@@ -75,8 +84,9 @@ def test_example_geometry_gives_its_weights_and_image(interpolation):
             np.testing.assert_allclose(w, np.eye(3)[i], atol=1e-9)
         face = s.mask > 0
         np.testing.assert_array_equal(res.standard_image[face], e.texture[face])
-        expect, cov = warp_image(np.where(face[..., None], e.texture, res.standard_image), s.layout.with_margin(
-            s.standard), s.layout.with_margin(e.points), s.layout.triangles, cubic=interpolation == "cubic")
+        expect, cov = _warp_as_synthesis(np.where(face[..., None], e.texture, res.standard_image),
+                                         s.layout.with_margin(s.standard), s.layout.with_margin(e.points),
+                                         s.layout.triangles, interpolation == "cubic")
         np.testing.assert_allclose(res.image[cov], expect[cov], atol=1e-6)
 
 
@@ -159,8 +169,8 @@ def test_baselines(teeth_subject, interpolation):
     wo = syn.synthesize(pts, method="warp_only")
     n = teeth_subject.example("neutral")
     lay = teeth_subject.layout
-    expect, cov = warp_image(teeth_subject.neutral_image, lay.with_margin(n.points), lay.with_margin(pts),
-                             lay.triangles, cubic=interpolation == "cubic")
+    expect, cov = _warp_as_synthesis(teeth_subject.neutral_image, lay.with_margin(n.points), lay.with_margin(pts),
+                                     lay.triangles, interpolation == "cubic")
     np.testing.assert_allclose(wo.image[cov], expect[cov], atol=1e-6)
     assert (wo.image[~cov] == teeth_subject.neutral_image[~cov]).all()
     with pytest.raises(InputError):

@@ -163,9 +163,9 @@ def test_sample_cubic_is_exact_on_centres_and_quadratics_and_sharper_than_biline
     assert err[True] < 0.8 * err[False]
 
 
-def test_sample_cubic_threads_and_footprint(monkeypatch):
-    """Many positions are sampled in blocks on a thread pool, byte for byte as on one thread; the
-    footprint is exactly the pixels the sampler reads."""
+def test_sample_cubic_threads_and_remap_footprint(monkeypatch):
+    """Many positions are sampled in blocks on a thread pool, byte for byte as on one thread; the remap
+    footprint holds every pixel synthesis' sampler reads, and the remap agrees with ours."""
     from usdexpr.core import warp
 
     rng = np.random.default_rng(6)
@@ -178,13 +178,26 @@ def test_sample_cubic_threads_and_footprint(monkeypatch):
     monkeypatch.setattr(warp, "SAMPLE_THREADS", 1)
     np.testing.assert_array_equal(many, sample_cubic(img, xy))
     few = xy[:40]
-    fp = warp.cubic_footprint(few, w, h)
-    assert np.all(np.diff(fp) > 0)
-    for keep in (fp, np.delete(fp, len(fp) // 2)):
+    for cubic in (True, False):
+        fp = warp.remap_footprint(few, w, h, cubic)
+        assert np.all(np.diff(fp) > 0)
         masked = np.zeros_like(img).reshape(-1, 3)
-        masked[keep] = img.reshape(-1, 3)[keep]
-        same = np.array_equal(sample_cubic(masked.reshape(h, w, 3), few), sample_cubic(img, few))
-        assert same == (len(keep) == len(fp))                      # every footprint pixel is read
+        masked[fp] = img.reshape(-1, 3)[fp]
+        np.testing.assert_array_equal(warp.sample_remap(masked.reshape(h, w, 3), few, cubic),
+                                      warp.sample_remap(img, few, cubic))
+    # a position OpenCV rounds onto the next pixel (1/32 px) still finds its taps
+    edge = np.array([[10.5 - 1e-3, 20.5 - 1e-3]])
+    fp = warp.remap_footprint(edge, w, h)
+    masked = np.zeros_like(img).reshape(-1, 3)
+    masked[fp] = img.reshape(-1, 3)[fp]
+    np.testing.assert_array_equal(warp.sample_remap(masked.reshape(h, w, 3), edge), warp.sample_remap(img, edge))
+    # exact at pixel centres; bilinear as ours to float rounding; bicubic a = -0.75 close to Keys on smooth content
+    yy, xx = np.mgrid[0:h, 0:w] + 0.5
+    centres = np.stack([xx.ravel(), yy.ravel()], 1)
+    np.testing.assert_array_equal(warp.sample_remap(img, centres), img.reshape(-1, 3))
+    np.testing.assert_allclose(warp.sample_remap(img, xy, cubic=False), sample_bilinear(img, xy), atol=1e-5)
+    smooth = gaussian_filter(img, (2.0, 2.0, 0))
+    assert np.abs(warp.sample_remap(smooth, xy) - sample_cubic(smooth, xy)).mean() < 2e-3
 
 
 def test_folded_triangles():

@@ -5,9 +5,8 @@ region, every example composited at every pixel of the image (no pixel lists,
 no skipping of negligible weights), the blend of eq. 7 evaluated at every
 pixel from the stack of region images, the layered regions (teeth, eyeballs)
 composited from every example over their whole domains, the QP set up from
-scratch per region, the warp by scipy.ndimage.map_coordinates (bilinear) or
-OpenImageIO's st_warp with its Catmull-Rom filter (Keys' cubic, synthesis'
-default) over the whole image, and the openings'
+scratch per region, the warp by OpenCV's remap over the whole image (the
+sampler synthesis uses, bicubic by default), and the openings'
 contour pixels from a 4 x 4 supersampled raster of the whole image. Both run in the same process on
 the same frame; the script prints the per-stage medians, the ratio and the
 largest pixel difference between the two outputs.
@@ -25,8 +24,7 @@ import numpy as np
 
 def dense_frame(subject, points, syn):
     """The straightforward implementation; returns (image, timings)."""
-    import OpenImageIO as oiio
-    from scipy.ndimage import map_coordinates
+    import cv2
 
     from usdexpr import tolerances
     from usdexpr.core.layers import PIECES, apply_affine, layer_map, layer_pieces, visible_layer
@@ -35,20 +33,13 @@ def dense_frame(subject, points, syn):
     from usdexpr.core.warp import raster_triangles
 
     def sample(img, xy, where):
-        """``img`` at positions ``xy`` of the pixels ``where`` (row-major), from a whole-image warp."""
-        if syn.interpolation == "cubic":
-            # OpenImageIO's st_warp with its Catmull-Rom filter: Keys' cubic (a = -0.5), the whole image;
-            # positions clamped to the edge pixels' centres and the image padded by its edge pixels, as
-            # usdexpr samples beyond the border
-            pad = np.pad(np.asarray(img, np.float32), ((2, 2), (2, 2), (0, 0)), mode="edge")
-            st = np.zeros((h, w, 2), np.float32)
-            st[where] = (np.clip(xy, 0.5, np.array([w, h]) - 0.5) + 2.0) / np.array([w + 4, h + 4])
-            # one thread, as map_coordinates: the straightforward reading, not a second parallel implementation
-            res = oiio.ImageBufAlgo.st_warp(oiio.ImageBuf(pad), oiio.ImageBuf(st), "catmull-rom",
-                                            roi=oiio.ROI(0, w, 0, h, 0, 1, 0, 3), nthreads=1)
-            return res.get_pixels(oiio.FLOAT)[where]
-        coords = np.stack([xy[:, 1] - 0.5, xy[:, 0] - 0.5])
-        return np.stack([map_coordinates(img[..., c], coords, order=1, mode="nearest") for c in range(3)], axis=1)
+        """``img`` at positions ``xy`` of the pixels ``where`` (row-major), from a whole-image remap."""
+        maps = np.zeros((2, h, w), np.float32)
+        maps[:, where] = (xy - 0.5).T
+        res = cv2.remap(np.ascontiguousarray(img, np.float32), maps[0], maps[1],
+                        cv2.INTER_CUBIC if syn.interpolation == "cubic" else cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)
+        return res[where]
 
     tm = {}
     t0 = time.perf_counter()

@@ -68,8 +68,8 @@ def add_synthesis_arguments(parser, interpolation="cubic"):
                              "target over far ones that average to it; 0 is the paper's eq. 2 "
                              "(default %(default)s)")
     parser.add_argument("--interpolation", choices=INTERPOLATIONS, default=interpolation,
-                        help="how the warp to the target geometry samples: cubic (sharper, about 35 ms more per "
-                             "600x800 frame on two cores) or linear (default %(default)s)")
+                        help="how the warp to the target geometry samples (OpenCV's remap): cubic (sharper, about 8 ms "
+                             "more per 600x800 frame on two cores) or linear (default %(default)s)")
 
 
 def layout_from_files(folder):

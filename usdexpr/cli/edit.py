@@ -39,7 +39,7 @@ def add_arguments(parser):
                         help="folder for saved expressions and shot stages (default ./edits)")
     from ._common import add_synthesis_arguments
 
-    add_synthesis_arguments(parser, interpolation="linear")   # a drag's preview: latency first
+    add_synthesis_arguments(parser)
     parser.add_argument("--max-sessions", type=int, default=8, metavar="N",
                         help="browser tabs kept at once; the least recently used is dropped (default 8)")
 

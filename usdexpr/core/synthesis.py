@@ -53,8 +53,7 @@ from .layers import (PIECES, apply_affine, layer_domains, layer_map, layer_piece
                      piece_anchors, pixel_centres)
 from .qp import RegionSolver, kept_weights
 from .similarity import apply_similarity, similarity
-from .warp import (Warp, _raster_ids, bilinear_footprint, cubic_footprint, sample_bilinear, sample_cubic,
-                   scatter_rows)
+from .warp import Warp, _raster_ids, remap_footprint, sample_remap, scatter_rows
 
 __all__ = ["Synthesizer", "SynthesisResult", "METHODS", "INTERPOLATIONS"]
 
@@ -130,14 +129,14 @@ class Synthesizer:
         pixel. Every method alike.
     interpolation : {'cubic', 'linear'}
         How the warp to the target geometry samples the standard image and
-        the layers: Keys' cubic convolution (default; what the build aligns
-        the examples with) or bilinear. Every resampling blurs what falls
+        the layers, with OpenCV's remap (:func:`~usdexpr.core.warp.sample_remap`):
+        bicubic (default) or bilinear. Every resampling blurs what falls
         between pixel centres, and the warp is the second one each output
-        pixel goes through: on the 600x800 sample's held-out set cubic raises
-        usdexpr from 34.48 to 34.58 dB (global 32.53 -> 32.56, warp_only
-        28.35 -> 28.27) for about 35 ms more per frame on two cores
-        (``tools/bench_synthesis.py``: 103-112 against 72-74 ms).
-        ``'linear'`` is the interactive editor's choice. Every method alike.
+        pixel goes through (the build aligns the examples with Keys' cubic):
+        on the 600x800 sample's held-out set bicubic raises usdexpr from 34.48
+        to 34.58 dB (global 32.53 -> 32.55, warp_only 28.35 -> 28.22) for
+        about 8 ms more per frame (``tools/bench_synthesis.py``: 66 against
+        58 ms on two cores). Every method alike.
 
     Examples
     --------
@@ -201,8 +200,9 @@ class Synthesizer:
         if interpolation not in INTERPOLATIONS:
             raise InputError(f"interpolation must be one of {', '.join(INTERPOLATIONS)}, got {interpolation!r}")
         self.interpolation = interpolation
-        self._sample, self._footprint = ((sample_cubic, cubic_footprint) if interpolation == "cubic"
-                                         else (sample_bilinear, bilinear_footprint))
+        cubic = interpolation == "cubic"
+        self._sample = lambda image, xy: sample_remap(image, xy, cubic)                   # noqa: E731
+        self._footprint = lambda xy, width, height: remap_footprint(xy, width, height, cubic)  # noqa: E731
 
         self._prepare_pixels()
         self._prepare_layers()

@@ -26,13 +26,14 @@ True
 import os
 from concurrent.futures import ThreadPoolExecutor
 
+import cv2
 import numpy as np
 
 from .. import tolerances
 
 __all__ = ["raster_triangles", "warp_image", "Warp", "folded_triangles", "sample_bilinear", "sample_cubic",
-           "bilinear_footprint", "cubic_footprint", "signed_areas", "source_positions", "barycentric_coordinates", "scatter_rows",
-           "gather_rows"]
+           "sample_remap", "bilinear_footprint", "remap_footprint", "signed_areas", "source_positions",
+           "barycentric_coordinates", "scatter_rows", "gather_rows"]
 
 #: Barycentric slack so that pixel centres exactly on a shared edge are not lost
 #: to rounding (they then belong to the later triangle, which is harmless:
@@ -300,8 +301,8 @@ def sample_cubic(image, xy):
 
     Sharper than :func:`sample_bilinear` (it reproduces quadratics exactly;
     bilinear blurs what falls between pixel centres) at four times the reads.
-    The build aligns the example photos with it, and synthesis warps with it
-    by default (``Synthesizer(interpolation=)``). Many positions are split
+    The build aligns the example photos with it (synthesis' per-frame warp
+    uses OpenCV's faster :func:`sample_remap`). Many positions are split
     into blocks sampled on a thread pool (:data:`SAMPLE_THREADS`); each block
     is computed alike whatever the split, so the result does not depend on it.
 
@@ -378,17 +379,64 @@ def _cubic_block(flat_img, w, h, xy):
     return out
 
 
-def cubic_footprint(xy, width, height):
-    """Ascending flat indices of every pixel that :func:`sample_cubic` reads for positions ``xy`` (P, 2)."""
+def sample_remap(image, xy, cubic=True):
+    """Sample an image at pixel positions with OpenCV's ``remap`` (edge pixels repeated).
+
+    Synthesis' per-frame warp (``Synthesizer(interpolation=)``). OpenCV's
+    remap is vectorised and threaded: a 600x800 frame's 412 000 bicubic
+    samples take about 7 ms on two cores, against 36-48 for
+    :func:`sample_cubic`. Two differences from :func:`sample_cubic` and
+    :func:`sample_bilinear`: OpenCV's bicubic has a = -0.75 (Keys' -0.5 is
+    a little softer; the two differ by 6e-4 on average on a face frame), and
+    it quantises every position to 1/32 pixel (``INTER_TAB_SIZE``).
+
+    Parameters
+    ----------
+    image : (H, W, C) float32, C <= 4
+    xy : (P, 2) float64
+        Positions in pixel coordinates (corner origin; centres at +0.5).
+    cubic : bool
+        Bicubic (``INTER_CUBIC``) or bilinear (``INTER_LINEAR``).
+
+    Returns
+    -------
+    (P, C) float32
+    """
+    img = np.ascontiguousarray(image, dtype=np.float32)
+    c = 1 if img.ndim == 2 else img.shape[2]
+    xy = np.asarray(xy, dtype=np.float64)
+    p = len(xy)
+    if p == 0:
+        return np.zeros((0, c), dtype=np.float32)
+    rows = -(-p // _REMAP_COLUMNS)                        # OpenCV's maps must stay under 32767 a side
+    maps = np.zeros((2, rows * _REMAP_COLUMNS), dtype=np.float32)
+    maps[:, :p] = (xy - 0.5).T
+    out = cv2.remap(img, maps[0].reshape(rows, -1), maps[1].reshape(rows, -1),
+                    cv2.INTER_CUBIC if cubic else cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(rows * _REMAP_COLUMNS, c)[:p]
+
+
+#: Columns of the maps :func:`sample_remap` hands OpenCV.
+_REMAP_COLUMNS = 1024
+
+
+def remap_footprint(xy, width, height, cubic=True):
+    """Ascending flat indices of every pixel :func:`sample_remap` may read for positions ``xy`` (P, 2).
+
+    The taps around each position (4 x 4 bicubic, 2 x 2 bilinear) and one
+    more column and row: OpenCV rounds a position to 1/32 pixel, which can
+    carry it onto the next pixel.
+    """
     xy = np.asarray(xy, dtype=np.float64)
     i0 = np.floor(np.clip(xy[:, 0] - 0.5, 0.0, width - 1.0)).astype(np.int64)
     j0 = np.floor(np.clip(xy[:, 1] - 0.5, 0.0, height - 1.0)).astype(np.int64)
     cell = np.zeros((height, width), dtype=bool)
     cell[j0, i0] = True
-    # the taps at offsets -1..2 of every cell; those beyond the border are clamped onto pixels already in it
+    taps = range(-1, 4) if cubic else range(0, 3)
+    # taps beyond the border are clamped onto pixels already in the footprint
     read = np.zeros_like(cell)
-    for b in range(-1, 3):
-        for a in range(-1, 3):
+    for b in taps:
+        for a in taps:
             read[max(b, 0):height + min(b, 0), max(a, 0):width + min(a, 0)] |= \
                 cell[max(-b, 0):height + min(-b, 0), max(-a, 0):width + min(-a, 0)]
     return np.flatnonzero(read)

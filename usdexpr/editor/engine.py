@@ -127,12 +127,12 @@ class SubjectEngine(EditorEngine):
     max_iter, tol : propagation stop criteria (defaults from ``usdexpr.tolerances``).
     locality : float or None
         The convex weights' locality term (default ``tolerances.QP_LOCALITY``; 0 is eq. 2).
-    interpolation : {'linear', 'cubic'}
-        The warp's sampling (``Synthesizer(interpolation=)``). Bilinear by default: a drag wants
-        the next frame soon, and cubic costs about 35 ms more of it at 600x800 on two cores.
+    interpolation : {'cubic', 'linear'}
+        The warp's sampling (``Synthesizer(interpolation=)``); what ``usdexpr synth`` uses by default,
+        so a saved image is what ``synth`` makes of the saved points.
     """
 
-    def __init__(self, subject, max_iter=None, tol=None, locality=None, interpolation="linear"):
+    def __init__(self, subject, max_iter=None, tol=None, locality=None, interpolation="cubic"):
         from .. import tolerances
         from ..core.propagation import MotionPropagation
         from ..core.synthesis import Synthesizer
