@@ -11,12 +11,12 @@ KKT_TOL = 1e-8
 #: the paper's eq. 2): lambda * sum_i ||G - G_i||^2 c_i^2 added to ||G - sum_i c_i G_i||^2.
 #: Chosen by leave-one-out over the sample's 14 face examples (each synthesized at its own
 #: points from the others; python tools/measure_locality.py SUBJECT EXAMPLES), with the regions
-#: aligned (core.qp) and the cubic warp, face PSNR at 0 / 0.1 / 0.2 / 0.3 / 0.5 / 0.7 / 1 / 1.5 /
-#: 2 / 3: usdexpr 30.06 / 30.15 / 30.19 / 30.24 / 30.28 / 30.294 / 30.299 / 30.28 / 30.25 / 30.19 dB
-#: (best 1, by 0.005 dB over 0.7); global 28.99 / 29.06 / 29.10 / 29.13 / 29.16 / 29.18 / 29.19 /
-#: 29.19 / 29.19 / 29.17. The same value serves both methods. On the held-out set, not used to
-#: choose it: usdexpr 34.23 -> 34.58 dB, global 32.44 -> 32.56 (at 0.7, the value chosen before
-#: the regions were aligned: 34.59 and 32.58).
+#: aligned (core.qp) and the bicubic warp, face PSNR at 0 / 0.1 / 0.2 / 0.3 / 0.5 / 0.7 / 1 / 1.5 /
+#: 2 / 3: usdexpr 30.03 / 30.11 / 30.17 / 30.21 / 30.25 / 30.268 / 30.275 / 30.25 / 30.23 / 30.17 dB
+#: (best 1, by 0.007 dB over 0.7); global 28.97 / 29.04 / 29.08 / 29.10 / 29.14 / 29.16 / 29.17 /
+#: 29.17 / 29.17 / 29.15. The same value serves both methods. On the held-out set, not used to
+#: choose it: usdexpr 34.22 -> 34.58 dB, global 32.42 -> 32.55 (at 0.7, the value chosen before
+#: the regions were aligned: 34.59 and 32.57).
 QP_LOCALITY = 1.0
 
 #: A triangle whose signed area is below this fraction of its area in the

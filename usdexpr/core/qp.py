@@ -42,12 +42,12 @@ in the query, onto the reference's points of that region by their own
 least-squares similarity (eq. 9 on the region's points): the weights then
 depend on the region's shape alone. Synthesis aligns onto the standard shape.
 On the default sample's leave-one-out over its 14 face examples (issue 4;
-``tools/measure_alignment.py``) face PSNR 30.21 dB unaligned, 30.28 translated,
-30.30 rigid, 30.30 similarity (a tie with rigid to 0.001 dB: the similarity is
-kept, the invariance eq. 8-9 already removes from the whole face), 30.09
-affine (it takes expression for alignment), 30.11 with the similarity fitted on
+``tools/measure_alignment.py``) face PSNR 30.18 dB unaligned, 30.25 translated,
+30.28 rigid, 30.28 similarity (a tie with rigid to 0.001 dB: the similarity is
+kept, the invariance eq. 8-9 already removes from the whole face), 30.06
+affine (it takes expression for alignment), 30.09 with the similarity fitted on
 the region and its neighbours. The held-out set, not used to choose: 34.47 dB
-unaligned, 34.58 similarity (global, aligned on all its points likewise, 32.47 -> 32.56).
+unaligned, 34.58 similarity (global, aligned on all its points likewise, 32.47 -> 32.55).
 
 Examples
 --------
