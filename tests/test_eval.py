@@ -243,6 +243,16 @@ def test_leave_one_out_reproduces_an_example_another_one_repeats():
             assert up_psnr == again_psnr == PSNR_CAP
             assert down_psnr < 40.0
     assert [e.name for e in s.examples] == ["neutral", "up", "down", "up_again"]   # the subject is untouched
+    # the tools' report: the per-fold means, the best setting and each setting on held-out frames
+    from usdexpr.core.evaluation import compare_settings, mean_face_psnr
+
+    frames = [(e.name, photos[e.name], e.points) for e in s.examples[1:]]
+    rep = compare_settings(s, photos, {"default": Synthesizer, 0.0: lambda x: Synthesizer(x, locality=0)},
+                           heldout=frames)
+    assert rep["folds"] == 3 and set(rep["leave_one_out"]["usdexpr"]) == {"default", "0.0"}
+    assert rep["leave_one_out"]["global"]["0.0"] == float(np.mean(got["global"]["eq2"]))
+    assert rep["best"] == max(["default", 0.0], key=lambda k: rep["leave_one_out"]["usdexpr"][str(k)])
+    assert rep["heldout"]["default"]["usdexpr"] == mean_face_psnr(syn, frames)
     del photos["down"]
     with pytest.raises(InputError, match="'down'"):
         leave_one_out(copy.copy(s), photos, {"default": Synthesizer})

@@ -163,19 +163,18 @@ def test_sample_cubic_is_exact_on_centres_and_quadratics_and_sharper_than_biline
     assert err[True] < 0.8 * err[False]
 
 
-def test_sample_cubic_threads_and_remap_footprint(monkeypatch):
-    """Many positions are sampled in blocks on a thread pool, byte for byte as on one thread; the remap
-    footprint holds every pixel synthesis' sampler reads, and the remap agrees with ours."""
+def test_sample_cubic_blocks_and_remap_footprint(monkeypatch):
+    """Many positions are sampled in blocks, byte for byte as in one pass; the remap footprint holds
+    every pixel synthesis' sampler reads, and the remap agrees with ours."""
     from usdexpr.core import warp
 
     rng = np.random.default_rng(6)
     h, w = 40, 30
     img = rng.random((h, w, 3)).astype(np.float32)
     xy = np.stack([rng.uniform(-3, w + 3, 5000), rng.uniform(-3, h + 3, 5000)], 1)
-    monkeypatch.setattr(warp, "_THREAD_BLOCK", 700)                 # 8 blocks
-    monkeypatch.setattr(warp, "SAMPLE_THREADS", 2)
+    monkeypatch.setattr(warp, "_BLOCK", 700)                        # 8 blocks
     many = sample_cubic(img, xy)
-    monkeypatch.setattr(warp, "SAMPLE_THREADS", 1)
+    monkeypatch.setattr(warp, "_BLOCK", len(xy))                    # one pass
     np.testing.assert_array_equal(many, sample_cubic(img, xy))
     few = xy[:40]
     for cubic in (True, False):

@@ -35,7 +35,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from usdexpr.core.evaluation import face_mask, leave_one_out, masked_psnr  # noqa: E402
+from usdexpr.core.evaluation import compare_settings  # noqa: E402
 from usdexpr.core.qp import RegionSolver  # noqa: E402
 from usdexpr.core.similarity import similarity  # noqa: E402
 from usdexpr.core.synthesis import Synthesizer  # noqa: E402
@@ -95,11 +95,6 @@ def synthesizer(sub, mode):
     return syn
 
 
-def _mean_psnr(syn, frames, lay, size, method):
-    return float(np.mean([masked_psnr(syn.synthesize(p, method=method).image, img, face_mask(lay, p, size))
-                          for _, img, p in frames]))
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("subject")
@@ -112,19 +107,10 @@ def main(argv=None):
     if bad:
         raise SystemExit(f"--modes: unknown mode {bad[0]!r}; valid: {', '.join(MODES)}")
     sub = read_subject(args.subject)
-    lay = sub.layout
     photos = {name: read_image(path) for name, _, path in find_examples(args.examples)}
-    loo = leave_one_out(sub, photos, {mode: (lambda s, mode=mode: synthesizer(s, mode)) for mode in modes},
-                        progress=lambda k, n, name: print(f"[{k}/{n}] {name}", file=sys.stderr))
-    out = {"folds": len(loo["usdexpr"][modes[0]]),
-           "leave_one_out": {m: {mode: float(np.mean(v)) for mode, v in loo[m].items()} for m in loo}}
-    out["best"] = max(modes, key=lambda mode: np.mean(loo["usdexpr"][mode]))
-    if args.heldout:
-        frames = read_heldout(args.heldout, lay, sub.size)
-        out["heldout"] = {}
-        for mode in modes:
-            syn = synthesizer(sub, mode)
-            out["heldout"][mode] = {m: _mean_psnr(syn, frames, lay, sub.size, m) for m in ("usdexpr", "global")}
+    frames = read_heldout(args.heldout, sub.layout, sub.size) if args.heldout else None
+    out = compare_settings(sub, photos, {mode: (lambda s, mode=mode: synthesizer(s, mode)) for mode in modes},
+                           heldout=frames, progress=lambda k, n, name: print(f"[{k}/{n}] {name}", file=sys.stderr))
     print(json.dumps(out, indent=1))
 
 

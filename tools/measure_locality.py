@@ -20,19 +20,12 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from usdexpr.core.evaluation import face_mask, leave_one_out, masked_psnr  # noqa: E402
+from usdexpr.core.evaluation import compare_settings  # noqa: E402
 from usdexpr.core.synthesis import Synthesizer  # noqa: E402
 from usdexpr.io.images import read_image  # noqa: E402
 from usdexpr.io.subject import find_examples, read_heldout, read_subject  # noqa: E402
-
-
-def _mean_psnr(syn, frames, lay, size, method):
-    return float(np.mean([masked_psnr(syn.synthesize(p, method=method).image, img, face_mask(lay, p, size))
-                          for _, img, p in frames]))
 
 
 def main(argv=None):
@@ -44,19 +37,10 @@ def main(argv=None):
     args = ap.parse_args(argv)
     lams = [float(v) for v in args.locality.split(",")]
     sub = read_subject(args.subject)
-    lay = sub.layout
     photos = {name: read_image(path) for name, _, path in find_examples(args.examples)}
-    loo = leave_one_out(sub, photos, {lam: (lambda s, lam=lam: Synthesizer(s, locality=lam)) for lam in lams},
-                        progress=lambda k, n, name: print(f"[{k}/{n}] {name}", file=sys.stderr))
-    out = {"folds": len(loo["usdexpr"][lams[0]]),
-           "leave_one_out": {m: {str(lam): float(np.mean(v)) for lam, v in loo[m].items()} for m in loo}}
-    out["best"] = max(lams, key=lambda lam: np.mean(loo["usdexpr"][lam]))
-    if args.heldout:
-        frames = read_heldout(args.heldout, lay, sub.size)
-        out["heldout"] = {}
-        for lam in lams:
-            syn = Synthesizer(sub, locality=lam)
-            out["heldout"][str(lam)] = {m: _mean_psnr(syn, frames, lay, sub.size, m) for m in ("usdexpr", "global")}
+    frames = read_heldout(args.heldout, sub.layout, sub.size) if args.heldout else None
+    out = compare_settings(sub, photos, {lam: (lambda s, lam=lam: Synthesizer(s, locality=lam)) for lam in lams},
+                           heldout=frames, progress=lambda k, n, name: print(f"[{k}/{n}] {name}", file=sys.stderr))
     print(json.dumps(out, indent=1))
 
 

@@ -26,7 +26,8 @@ from .layers import PIECES, layer_texture
 from .synthesis import METHODS, Synthesizer
 from .warp import Warp, raster_triangles
 
-__all__ = ["PSNR_CAP", "evaluate", "leave_one_out", "masked_psnr", "face_mask", "crop_box"]
+__all__ = ["PSNR_CAP", "evaluate", "leave_one_out", "compare_settings", "mean_face_psnr", "masked_psnr", "face_mask",
+           "crop_box"]
 
 #: PSNR reported for identical images (dB).
 PSNR_CAP = 100.0
@@ -240,4 +241,43 @@ def leave_one_out(subject, photos, synthesizers, methods=("usdexpr", "global"), 
                 out[m][key].append(masked_psnr(syn.synthesize(pts, method=m).image, photos[e.name], face))
         if progress is not None:
             progress(k + 1, len(folds), e.name)
+    return out
+
+
+def mean_face_psnr(syn, frames, method="usdexpr"):
+    """Mean face PSNR of a synthesizer's ``method`` over ground-truth ``frames`` (name, image, points)."""
+    lay, size = syn.layout, syn.subject.size
+    return float(np.mean([masked_psnr(syn.synthesize(p, method=method).image, img, face_mask(lay, p, size))
+                          for _, img, p in frames]))
+
+
+def compare_settings(subject, photos, synthesizers, heldout=None, progress=None):
+    """Leave-one-out face PSNR of each synthesis setting, the best one, and on request the held-out PSNR.
+
+    The report of ``tools/measure_locality.py`` and ``tools/measure_alignment.py``.
+
+    Parameters
+    ----------
+    subject, photos, synthesizers, progress
+        As :func:`leave_one_out`'s; the setting keys are reported as ``str(key)``.
+    heldout : list of (name, image, points) or None
+        Held-out frames to report each setting on, not to choose by.
+
+    Returns
+    -------
+    dict
+        ``folds``, ``leave_one_out`` (``[method][str(key)]``: mean face PSNR, usdexpr and
+        global), ``best`` (the key of the highest usdexpr mean) and with ``heldout``
+        ``heldout`` (``[str(key)][method]``).
+    """
+    loo = leave_one_out(subject, photos, synthesizers, progress=progress)
+    keys = list(synthesizers)
+    out = {"folds": len(loo["usdexpr"][keys[0]]),
+           "leave_one_out": {m: {str(key): float(np.mean(v)) for key, v in loo[m].items()} for m in loo}}
+    out["best"] = max(keys, key=lambda key: np.mean(loo["usdexpr"][key]))
+    if heldout is not None:
+        out["heldout"] = {}
+        for key, make in synthesizers.items():
+            syn = make(subject)
+            out["heldout"][str(key)] = {m: mean_face_psnr(syn, heldout, m) for m in ("usdexpr", "global")}
     return out

@@ -459,12 +459,8 @@ class Synthesizer:
                 if not len(sel):
                     continue
                 centre[warp.flat[sel]] = k + 1
-                xy = pixel_centres(warp.flat[sel], w)
-                side = layer_pieces(self.regions[k], dst, xy)
-                for piece in np.unique(side):
-                    at = side == piece
-                    pos[sel[at]] = apply_affine(piece_map(k, int(piece)), xy[at])
-                    pieces.append((int(piece), sel[at]))
+                side, pos[sel] = self._layer_positions(k, dst, warp.flat[sel], piece_map)
+                pieces += [(int(piece), sel[side == piece]) for piece in np.unique(side)]
             if self.antialias:
                 edge = self._opening_edges(dst, centre, piece_map)
         vals = self._sample(std_image.reshape(h, w, 3), pos)
@@ -541,12 +537,7 @@ class Synthesizer:
                 continue
             flat = (rows + y0) * w + (cols + x0)
             inside = centre[flat] == k + 1
-            xy = pixel_centres(flat, w)
-            side = layer_pieces(self.regions[k], dst, xy)
-            pos = np.empty((len(flat), 2))
-            for piece in np.unique(side):
-                at = side == piece
-                pos[at] = apply_affine(piece_map(k, int(piece)), xy[at])
+            side, pos = self._layer_positions(k, dst, flat, piece_map)
             for key, v in (("flat", flat), ("cover", cover[rows, cols]), ("inside", inside), ("piece", side),
                            ("pos", pos)):
                 out[key].append(v)
@@ -555,6 +546,19 @@ class Synthesizer:
         res = {key: np.concatenate(v) for key, v in out.items()}
         res["opening"] = centre > 0
         return res
+
+    def _layer_positions(self, k, dst, flat, piece_map):
+        """Layered region ``k``'s piece and layer-image position at the centres of pixels ``flat``.
+
+        Returns ``(side (P,) int64, pos (P, 2) float64)``; ``piece_map(k, piece)`` as in :meth:`warp_to`.
+        """
+        xy = pixel_centres(flat, self.width)
+        side = layer_pieces(self.regions[k], dst, xy)
+        pos = np.empty((len(flat), 2))
+        for piece in np.unique(side):
+            at = side == piece
+            pos[at] = apply_affine(piece_map(k, int(piece)), xy[at])
+        return side, pos
 
     def _blend_opening_edges(self, out, edge, layer_image):
         """Mix layer and skin at the contour pixels by the opening's share (in place on flat ``out``)."""

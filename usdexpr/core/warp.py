@@ -23,16 +23,13 @@ Examples
 True
 """
 
-import os
-from concurrent.futures import ThreadPoolExecutor
-
 import cv2
 import numpy as np
 
 from .. import tolerances
 
 __all__ = ["raster_triangles", "warp_image", "Warp", "folded_triangles", "sample_bilinear", "sample_cubic",
-           "sample_remap", "bilinear_footprint", "remap_footprint", "signed_areas", "source_positions",
+           "sample_remap", "remap_footprint", "signed_areas", "source_positions",
            "barycentric_coordinates", "scatter_rows", "gather_rows"]
 
 #: Barycentric slack so that pixel centres exactly on a shared edge are not lost
@@ -251,12 +248,6 @@ def _bilinear_cells(xy, width, height):
     return base, fu, fv
 
 
-def bilinear_footprint(xy, width, height):
-    """Ascending flat indices of every pixel that :func:`sample_bilinear` reads for positions ``xy`` (P, 2)."""
-    base, _, _ = _bilinear_cells(np.asarray(xy, dtype=np.float64), int(width), int(height))
-    return np.unique(np.concatenate([base, base + 1, base + width, base + width + 1]))
-
-
 def sample_bilinear(image, xy):
     """Sample an image bilinearly at pixel positions (edge pixels are repeated outside).
 
@@ -302,9 +293,9 @@ def sample_cubic(image, xy):
     Sharper than :func:`sample_bilinear` (it reproduces quadratics exactly;
     bilinear blurs what falls between pixel centres) at four times the reads.
     The build aligns the example photos with it (synthesis' per-frame warp
-    uses OpenCV's faster :func:`sample_remap`). Many positions are split
-    into blocks sampled on a thread pool (:data:`SAMPLE_THREADS`); each block
-    is computed alike whatever the split, so the result does not depend on it.
+    uses OpenCV's faster :func:`sample_remap`). Many positions are sampled
+    in blocks of :data:`_BLOCK`, which keeps each pass's taps in cache; each
+    position is computed alike whatever the split.
 
     Parameters
     ----------
@@ -321,35 +312,17 @@ def sample_cubic(image, xy):
     h, w = img.shape[:2]
     flat_img = img.reshape(h * w, -1)
     xy = np.asarray(xy, dtype=np.float64)
-    if len(xy) <= _THREAD_BLOCK:
+    if len(xy) <= _BLOCK:
         return _cubic_block(flat_img, w, h, xy)
     out = np.empty((len(xy), flat_img.shape[1]), dtype=np.float32)
-    starts = range(0, len(xy), _THREAD_BLOCK)
-
-    def block(lo):
-        out[lo:lo + _THREAD_BLOCK] = _cubic_block(flat_img, w, h, xy[lo:lo + _THREAD_BLOCK])
-
-    if SAMPLE_THREADS < 2:
-        for lo in starts:                 # blocks keep each pass's taps in cache, threads or not
-            block(lo)
-    else:
-        list(_pool().map(block, starts))
+    for lo in range(0, len(xy), _BLOCK):
+        out[lo:lo + _BLOCK] = _cubic_block(flat_img, w, h, xy[lo:lo + _BLOCK])
     return out
 
 
-#: Threads :func:`sample_cubic` uses for many positions (numpy releases the GIL in its gathers and
-#: arithmetic). On the 2-core test machine a 600x800 frame's 412 000 positions take about 48 ms on
-#: one thread, 36 on two (blocks of _THREAD_BLOCK either way: one pass over all of them took 103).
-SAMPLE_THREADS = min(4, os.cpu_count() or 1)
-#: Positions per block of a threaded :func:`sample_cubic`.
-_THREAD_BLOCK = 32768
-_POOL = []
-
-
-def _pool():
-    if not _POOL:
-        _POOL.append(ThreadPoolExecutor(max_workers=SAMPLE_THREADS, thread_name_prefix="usdexpr-sample"))
-    return _POOL[0]
+#: Positions per block of :func:`sample_cubic`: a 600x800 frame's 412 000 positions took 103 ms in
+#: one pass on the 2-core test machine, 48 in blocks of this size.
+_BLOCK = 32768
 
 
 def _cubic_block(flat_img, w, h, xy):
@@ -585,7 +558,7 @@ class Warp:
         return (out[:, :, 0] if squeeze else out), self.covered.copy()
 
 
-def warp_image(image, src_points, dst_points, triangles, out_size=None, cubic=False):
+def warp_image(image, src_points, dst_points, triangles, out_size=None):
     """Warp ``image`` from geometry ``src_points`` to geometry ``dst_points``.
 
     Parameters
@@ -596,17 +569,15 @@ def warp_image(image, src_points, dst_points, triangles, out_size=None, cubic=Fa
     triangles : (t, 3) int
     out_size : (int, int) or None
         ``(width, height)`` of the output; the input's size when None.
-    cubic : bool
-        Sample with :func:`sample_cubic` instead of bilinearly.
 
     Returns
     -------
     out : (H', W', C) float32
-        Geometry ``dst_points``, sampled from ``image``; 0 outside the triangulation.
+        Geometry ``dst_points``, sampled bilinearly from ``image``; 0 outside the triangulation.
     covered : (H', W') bool
         Pixels inside the destination triangulation.
     """
     img = np.asarray(image)
     if out_size is None:
         out_size = (img.shape[1], img.shape[0])
-    return Warp(dst_points, triangles, out_size).apply(img, src_points, cubic=cubic)
+    return Warp(dst_points, triangles, out_size).apply(img, src_points)
