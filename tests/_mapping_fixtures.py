@@ -1,4 +1,4 @@
-"""Tiny synthetic layouts and tracks for the MAPPING tests (no sample needed)."""
+"""Tiny synthetic layouts and tracks for the mapping, driver and tracker tests (no sample needed)."""
 
 import numpy as np
 

@@ -1,4 +1,4 @@
-"""A tiny hand-made subject (60x60, 9 points, 2-3 regions) for ENGINE's unit tests."""
+"""A tiny hand-made subject (60x60, 9 points, 2-3 regions) for unit tests."""
 
 import numpy as np
 from scipy.spatial import Delaunay

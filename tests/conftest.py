@@ -1,12 +1,20 @@
-"""Shared fixtures: one small sample subject per test session.
+"""Shared fixtures and markers: one small sample subject per test session.
 
 ``small_sample`` runs ``usdexpr sample`` once at 150x200 (the same command a
 user runs, with the small-sample flags); ``small_subject`` builds it into a
 subject asset with ``usdexpr build``. Both live in a session temp folder and
 are read-only for tests: copy before you corrupt.
+
+Every test that uses either fixture (directly or through another fixture) is
+marked ``slow`` and ``renderer`` at collection, so ``pytest -m "not slow"``
+leaves them out. A test marked ``renderer`` needs a working offscreen renderer
+(pyrender on EGL); where none can be created, it skips with the reason.
 """
 
+import functools
 import os
+import subprocess
+import sys
 
 import pytest
 
@@ -14,6 +22,45 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 SMALL_SAMPLE_ARGS = ["--size", "150x200", "--heldout", "6", "--novel", "4", "--training", "20",
                      "--performer-frames", "12"]
+
+#: Fixtures that render the sample subject.
+SAMPLE_FIXTURES = frozenset({"small_sample", "small_subject"})
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """Mark the tests of the rendered sample ``slow`` and ``renderer`` (before ``-m`` deselects)."""
+    for item in items:
+        if SAMPLE_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)
+            item.add_marker(pytest.mark.renderer)
+
+
+@functools.cache
+def renderer_problem():
+    """Why no offscreen renderer can be created here, or None when one can.
+
+    Checked once per session, in a subprocess (a broken EGL cannot take the
+    test session down): it creates and closes an 8x8 ``OffscreenRenderer``.
+    """
+    code = "from usdexpr.render.offscreen import OffscreenRenderer\nwith OffscreenRenderer(8, 8):\n    pass\n"
+    try:
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    except subprocess.TimeoutExpired:
+        return "creating an 8x8 offscreen renderer timed out"
+    if r.returncode == 0:
+        return None
+    lines = (r.stderr or r.stdout).strip().splitlines()
+    return lines[-1] if lines else f"the check exited with status {r.returncode}"
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    """Skip a ``renderer`` test, with the reason, where no offscreen renderer works."""
+    if item.get_closest_marker("renderer") is not None:
+        problem = renderer_problem()
+        if problem is not None:
+            pytest.skip(f"no working offscreen renderer (pyrender on EGL): {problem}")
 
 
 @pytest.fixture(scope="session")

@@ -178,8 +178,7 @@ def test_align_and_unwarp_reproduces_examples(raw, built):
         inner = regions.polygon_mask(e.points[layout.teeth_region().polygon], s.size)
         keep = face & cov & ~ndimage.binary_dilation(inner, iterations=2)
         worst = min(worst, _psnr(back, photo, keep))
-    # measured: 58.8 dB worst on this smooth synthetic texture (the sample subject: 36-42 dB at 150x200,
-    # 40-45 dB at 600x800, where pore-scale detail loses more to the two bilinear resamplings)
+    # two resamplings (align, unwarp) of a smooth texture lose little
     assert worst > 50.0, worst
 
 
@@ -463,7 +462,7 @@ def test_the_standard_is_fitted_into_the_frame_by_whole_pixels():
     """A standard whose chin falls below the photo (an open jaw's) moves up by whole pixels, so its upper face
     is still the neutral's to the pixel; one too tall for the frame is shrunk; one that fits is unchanged."""
     from usdexpr import tolerances
-    from usdexpr.io.subject import fit_standard
+    from usdexpr.core.standard import fit_standard
 
     layout = load_layout("ict134")
     size = (600, 800)

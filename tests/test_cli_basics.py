@@ -78,3 +78,19 @@ def test_locality_must_be_a_nonnegative_number(command, capsys):
             cli_main.main(command + ["--locality", bad])
         assert exc.value.code == 2
         assert "--locality" in capsys.readouterr().err
+
+
+def test_every_cli_module_is_a_command():
+    """cli/ holds one module per command besides _common and main; each defines what main's registry reads."""
+    import importlib
+    import pkgutil
+
+    import usdexpr.cli
+
+    names = [i.name for i in pkgutil.iter_modules(usdexpr.cli.__path__)
+             if not i.name.startswith("_") and i.name != "main"]
+    assert names
+    for name in names:
+        mod = importlib.import_module(f"usdexpr.cli.{name}")
+        missing = [a for a in ("NAME", "HELP", "add_arguments", "main") if not hasattr(mod, a)]
+        assert not missing, f"usdexpr.cli.{name} lacks {missing}"

@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 from usdexpr.cli import main as cli_main
-from usdexpr.core import imagediff
+from usdexpr.compare import imagediff
+from usdexpr.core import imagestats
+from usdexpr.errors import InputError
 from usdexpr.io.images import read_image, write_image
 
 H, W = 48, 64
@@ -153,7 +155,7 @@ def test_channel_padding_and_size_mismatch():
     rgba = np.concatenate([a, np.ones((4, 4, 1), np.float32)], axis=2)
     s = imagediff.compare(rgba, a, imagediff.Thresholds(failpercent=0))
     assert s.channels == 4 and s.max_c == 3 and s.n_fail == 16  # alpha read as 0 in the RGB image
-    with pytest.raises(imagediff.InputError, match="differ in size"):
+    with pytest.raises(InputError, match="differ in size"):
         imagediff.compare(a, a[:3])
 
 
@@ -167,7 +169,7 @@ def test_nan_mismatch_fails():
 
 
 def _brute_ssim_at(a, b, y, x, c1=1e-4, c2=9e-4):
-    g = imagediff.gaussian_window()
+    g = imagestats.gaussian_window()
     w = np.outer(g, g)
     r = len(g) // 2
     vals = []
@@ -185,14 +187,14 @@ def test_ssim_matches_windowed_definition():
     rng = np.random.default_rng(5)
     a = rng.random((30, 34, 3)).astype(np.float32)
     b = np.clip(a + rng.normal(0, 0.1, a.shape), 0, 1).astype(np.float32)
-    m, smap = imagediff.ssim(b, a, return_map=True)
+    m, smap = imagestats.ssim(b, a, return_map=True)
     for y, x in [(5, 5), (12, 20), (24, 28)]:
         assert smap[y, x] == pytest.approx(_brute_ssim_at(b, a, y, x), abs=1e-10)
     assert m == pytest.approx(smap[5:25, 5:29].mean(), abs=1e-12)
-    assert imagediff.ssim(a, b) == pytest.approx(m, abs=1e-12)  # symmetric
-    assert imagediff.ssim(a, a) == pytest.approx(1.0, abs=1e-12)
+    assert imagestats.ssim(a, b) == pytest.approx(m, abs=1e-12)  # symmetric
+    assert imagestats.ssim(a, a) == pytest.approx(1.0, abs=1e-12)
     worse = np.clip(a + rng.normal(0, 0.2, a.shape), 0, 1)
-    assert imagediff.ssim(worse, a) < m < 1
+    assert imagestats.ssim(worse, a) < m < 1
 
 
 def test_ssim_constant_images_closed_form():
@@ -201,7 +203,7 @@ def test_ssim_constant_images_closed_form():
     b = np.full((20, 20, 1), vb)
     c1 = 1e-4
     expect = (2 * va * vb + c1) / (va ** 2 + vb ** 2 + c1)
-    assert imagediff.ssim(a, b) == pytest.approx(expect, abs=1e-9)
+    assert imagestats.ssim(a, b) == pytest.approx(expect, abs=1e-9)
 
 
 def test_metric_verdicts():
@@ -212,7 +214,7 @@ def test_metric_verdicts():
     s = imagediff.compare(res, ref, imagediff.Thresholds(metric="ssim"))
     assert 0.99 < s.metric_value < 1 and s.status == "pass"
     assert imagediff.compare(res, ref, imagediff.Thresholds(metric="ssim", threshold=0.99999)).status == "fail"
-    with pytest.raises(imagediff.InputError, match="unknown comparison metric"):
+    with pytest.raises(InputError, match="unknown comparison metric"):
         imagediff.Thresholds(metric="mse")
 
 
@@ -369,17 +371,17 @@ def _make_images():
 
 
 def _ref_thresholds():
-    from usdexpr.io import rendertest
+    from usdexpr.compare.manifest import load_manifest
 
-    return rendertest.load_manifest(REF).cases[0].thresholds  # one source: tests/ref/rendertest.json
+    return load_manifest(REF).cases[0].thresholds  # one source: tests/ref/rendertest.json
 
 
 def _compare_with_refs(out):
-    from usdexpr.io import rendertest
+    from usdexpr.compare.frames import compare_folders, format_frame
+    from usdexpr.compare.rendertest import current_renderer_key
 
-    frames = rendertest.compare_folders(out, REF / "images", _ref_thresholds(),
-                                        variant=rendertest.current_renderer_key())
-    return frames, "\n".join(rendertest.format_frame(f) for f in frames)
+    frames = compare_folders(out, REF / "images", _ref_thresholds(), variant=current_renderer_key())
+    return frames, "\n".join(format_frame(f) for f in frames)
 
 
 def test_reference_thresholds_are_the_documented_defaults():

@@ -5,8 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from usdexpr import demo
+from usdexpr.pipeline import demo
 from usdexpr.core.pose import pose_matrix
+
+pytestmark = pytest.mark.renderer
 
 
 def test_pose_errors_measure_rotation_and_translation():
@@ -27,7 +29,9 @@ def test_pose_errors_measure_rotation_and_translation():
 def test_mesh_layer_split_keeps_the_animation_and_projects_st(tmp_path):
     from pxr import Usd, UsdGeom
 
-    from usdexpr.io.shot import ShotWriter, project
+    from usdexpr.core.camera import project
+    from usdexpr.io.meshlayer import split_mesh_layer
+    from usdexpr.io.shot import ShotWriter
 
     cam = {"width": 40, "height": 60, "fx": 100.0, "fy": 100.0, "cx": 20.0, "cy": 30.0,
            "world_to_camera": [[1, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, 50], [0, 0, 0, 1]]}
@@ -37,7 +41,7 @@ def test_mesh_layer_split_keeps_the_animation_and_projects_st(tmp_path):
     with ShotWriter(tmp_path / "shot.usda", (40, 60), 24, (1, 2), ["a"], ["n"], camera=cam, mesh=mesh) as w:
         for f in (1, 2):
             w.write_frame(f, img, np.zeros((2, 2)), {"a": [1.0]}, (1, 0, 0, 0), mesh_points=pts * f)
-    assert demo.split_mesh_layer(tmp_path / "shot.usda", cam) == 2
+    assert split_mesh_layer(tmp_path / "shot.usda", cam) == 2
     assert "point3f[] points.timeSamples" not in (tmp_path / "shot.usda").read_text()
     assert (tmp_path / "shot.mesh.usdc").is_file()
     stage = Usd.Stage.Open(str(tmp_path / "shot.usda"))
@@ -58,11 +62,11 @@ def test_demo_on_small_sample(small_sample, tmp_path):
     """The demo reuses a sample of its configuration and writes every output with sane numbers."""
     from dataclasses import asdict
 
-    cfg = demo.DemoConfig(width=150, height=200, heldout=6, training=20, performer_frames=12)
+    cfg = demo.DemoConfig().with_sample(width=150, height=200, heldout=6, training=20, performer_frames=12)
     out = tmp_path / "demo"
     out.mkdir()
     (out / "sample").symlink_to(small_sample, target_is_directory=True)
-    (out / "sample.config.json").write_text(json.dumps(asdict(cfg.sample_config())))
+    (out / "sample.config.json").write_text(json.dumps(asdict(cfg.sample)))
     res = demo.run_demo(out, cfg)
     for name in ("shot.usda", "shot.mp4", "side_by_side.mp4", "report.html", "report.json", "report.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name

@@ -1,4 +1,4 @@
-"""The expression editor's server (issue 9): safety, bad requests, state, keys.
+"""The expression editor's server: safety, bad requests, state, keys.
 
 Runs Flask's test client against the real engine (motion propagation +
 synthesis) over the small sample subject.
@@ -487,13 +487,13 @@ def test_affine_propagation_equals_motion_propagation(engine):
     rng = np.random.default_rng(7)
     iterations = set()
     # the editor's own limits, and a limit of 3 iterations that stops before the tolerance does
-    for max_iter in (engine.max_iter, 3):
-        ap = AffinePropagation(mp, max_iter, engine.tol, cache_size=2)
+    for max_iter in (engine.settings.iterations, 3):
+        ap = AffinePropagation(mp, max_iter, engine.settings.tolerance, cache_size=2)
         for T in ([48], [48, 54], [8, 30, 51, 62], sorted([48] + held_points(subject.layout, 48))):
             T = np.array(T)
             for _ in range(3):
                 dv = rng.normal(0.0, 3.0, (len(T), 2))
-                ref = mp.run(T, dv, max_iter=max_iter, tol=engine.tol)
+                ref = mp.run(T, dv, max_iter=max_iter, tol=engine.settings.tolerance)
                 iterations.add(ref.converged)
                 got = ap.run(T, dv)
                 assert np.abs(got - ref.disp).max() < 1e-9

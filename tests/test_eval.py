@@ -137,7 +137,6 @@ def test_eval_ordering_on_small_sample(small_sample, small_subject, capsys):
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     assert out["frames"] >= 6
-    # measured at 150x200, 6 frames: usdexpr 34.17 dB, global 32.28, warp_only 28.99
     assert out["methods"]["usdexpr"]["psnr"] > out["methods"]["global"]["psnr"] + 1.0
     assert out["methods"]["global"]["psnr"] > out["methods"]["warp_only"]["psnr"]
     assert out["locality"] == tolerances.QP_LOCALITY and out["interpolation"] == "cubic"
@@ -145,15 +144,16 @@ def test_eval_ordering_on_small_sample(small_sample, small_subject, capsys):
 
 def test_cubic_warp_beats_bilinear_on_small_sample(small_sample, small_subject):
     """The warp to the target is each output pixel's second resampling: bicubic blurs less than
-    bilinear (measured at 150x200, 6 frames: usdexpr 34.17 against 33.91 dB; the ground truth aligned
-    and warped back, the resampling alone, 42.44 against 39.90 dB)."""
-    from usdexpr.core.evaluation import evaluate
-    from usdexpr.io.subject import read_heldout, read_subject
+    bilinear, in the synthesis and in the ground truth aligned and warped back (the resampling alone)."""
+    from usdexpr.io.examples import read_heldout
+    from usdexpr.io.subject import read_subject
+    from usdexpr.pipeline.evaluate import evaluate_synthesis
+    from usdexpr.pipeline.settings import DEFAULTS
 
     subject = read_subject(small_subject)
     frames = read_heldout(small_sample / "heldout", subject.layout, subject.size)
-    cubic, _ = evaluate(subject, frames)
-    linear, _ = evaluate(subject, frames, interpolation="linear")
+    cubic, _ = evaluate_synthesis(subject, frames)
+    linear, _ = evaluate_synthesis(subject, frames, DEFAULTS.replace(interpolation="linear"))
     assert (cubic["interpolation"], linear["interpolation"]) == ("cubic", "linear")
     assert cubic["methods"]["usdexpr"]["psnr"] > linear["methods"]["usdexpr"]["psnr"] + 0.1
     assert cubic["misalignment"]["roundtrip_psnr"] > linear["misalignment"]["roundtrip_psnr"] + 1.0
@@ -164,9 +164,8 @@ def test_cubic_warp_beats_bilinear_on_small_sample(small_sample, small_subject):
 @pytest.mark.slow
 def test_subregions_win_on_recombined_expressions(small_sample, small_subject, capsys):
     """Upper face of one expression, lower of another (heldout_novel): outside the hull of whole-face
-    examples, so the global combination loses where the subregions don't (measured at 150x200, 4 frames:
-    face +2.09 dB over global and +4.49 over warp_only, brows +4.5 / +4.2, forehead +8.4 / +10.4; with
-    eq. 2 alone (``--locality 0``) +1.72 over global)."""
+    examples, so the global combination loses where the subregions don't: on the face, the brows and
+    the forehead."""
     assert main(["eval", str(small_subject), str(small_sample / "heldout_novel"), "--json"]) == 0
     m = json.loads(capsys.readouterr().out)["methods"]
     assert m["usdexpr"]["psnr"] > m["global"]["psnr"] + 1.0
@@ -176,7 +175,7 @@ def test_subregions_win_on_recombined_expressions(small_sample, small_subject, c
 
 
 def test_points_of_another_layout_are_mapped_or_refused(tmp_path):
-    from usdexpr.cli.infer import read_known_points
+    from usdexpr.io.points import read_known_points
     from usdexpr.errors import PointsFormatError
     from usdexpr.io.layouts import load_layout
 
@@ -196,8 +195,7 @@ def test_points_of_another_layout_are_mapped_or_refused(tmp_path):
 @pytest.mark.slow
 def test_shape_prior_inference_on_small_sample(small_sample, small_subject, tmp_path, capsys):
     """The shape prior (beyond the paper) beats the hierarchical propagation and both baselines on the
-    small sample's held-out points (measured at 150x200, track17: local prior 0.46 px vs 0.66, neutral 1.67,
-    global PCA 0.68)."""
+    small sample's held-out points (track17)."""
     rc = main(["eval-propagation", str(small_subject), str(small_sample / "heldout"), "--known", "track17",
                "--json", "--no-synthesis"])
     assert rc == 0

@@ -21,7 +21,7 @@ def subject(small_subject):
 
 @pytest.fixture(scope="module")
 def heldout(small_sample, subject):
-    from usdexpr.io.subject import read_heldout
+    from usdexpr.io.examples import read_heldout
 
     return read_heldout(small_sample / "heldout", subject.layout, subject.size)
 
@@ -151,8 +151,7 @@ def test_layers_beat_the_triangulation_in_the_teeth(subject, heldout):
 
 
 def test_layers_beat_the_triangulation_in_the_eyes(subject, heldout):
-    """Held-out ground truth: the eyeballs through their layer have less error than carried by the lids
-    (measured at 150x200, 6 frames: 27.2 against 23.7 dB; at 600x800, 30 frames: 25.0 against 19.5)."""
+    """Held-out ground truth: the eyeballs through their layer have less error than carried by the lids."""
     layered, plain = Synthesizer(subject), Synthesizer(_without_layers(subject, ("eye_r", "eye_l")))
     names = [r.name for r in subject.layout.regions]
     sse = {"layered": 0.0, "plain": 0.0}

@@ -8,8 +8,10 @@ import pytest
 from usdexpr.core.mapping import map_expression, smooth_tracks
 from usdexpr.core.similarity import apply_similarity
 from usdexpr.errors import InputError, LayoutError, StageError
-from usdexpr.io.shot import check_shot, map_shot, read_movie, read_shot, stitch, write_movie
+from usdexpr.io.movie import read_movie, write_movie
+from usdexpr.io.shot import check_shot, read_shot, stitch
 from usdexpr.io.trackers import Track
+from usdexpr.pipeline.map import map_shot
 
 from _mapping_fixtures import toy_layout
 from _synthetic_subject import GRID, tiny_subject
@@ -262,7 +264,7 @@ def test_map_locality_zero_gives_the_papers_weights(cross, small_subject, tmp_pa
 @pytest.mark.slow
 def test_self_mapping_all_points_matches_direct_synthesis(small_sample, small_subject, tmp_path):
     from usdexpr.cli.main import main
-    from usdexpr.core.imagediff import psnr
+    from usdexpr.compare.imagediff import psnr
     from usdexpr.core.regions import face_mask
     from usdexpr.core.synthesis import Synthesizer
     from usdexpr.io.images import read_image
@@ -289,14 +291,9 @@ def test_self_mapping_all_points_matches_direct_synthesis(small_sample, small_su
         nothing = psnr(subj.neutral_image[m], img[m])
         # motion compensation of an expression without head motion removes a little of the
         # expression's own motion of the stable points (< 1% scale): a small loss, never a large one.
-        # Measured at 150x200: gaps -0.03-0.50 dB but for fear (3.79: its wide eyes move the outer eye
-        # corners, which are stable points) and sneer (2.35). The bound follows direct synthesis: fear's
-        # gap was 2.44 dB before the locality term and the fitted standard raised its direct frame by
-        # 0.6 dB (its mapped frame gained 0.05); 3.01 before the contour points and the forehead split,
-        # 3.36 before the region alignment of eq. 2 (3.54 with it), 3.79 with the bicubic warp, which
-        # sharpens the direct frame and the misplaced eyes of the mapped one alike
+        # Fear loses most: its wide eyes move the outer eye corners, which are stable points
         assert mapped > direct - 4.0, n
-        # better than the neutral photo on every frame (a near-neutral lip suck: by 1.8 dB), by 3 dB on average
+        # better than the neutral photo on every frame, by 3 dB on average
         assert mapped > nothing + 1.0, n
         gains.append(mapped - nothing)
         gaps.append(direct - mapped)

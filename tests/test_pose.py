@@ -76,8 +76,8 @@ def test_bad_points_would_spoil_a_plain_fit():
     uv = P.project(POSE_MODEL, truth, K)
     uv[[0, 5]] += [[40.0, -30.0], [-35.0, 25.0]]
     x0 = np.concatenate([Rotation.from_matrix(truth[:3, :3]).as_rotvec(), truth[:3, 3]])
-    xn = P._normalised(uv, K)
-    plain = least_squares(P._residuals, x0, args=(POSE_MODEL, xn), method="lm").x
+    xn = P.normalised_image_points(uv, K)
+    plain = least_squares(P.reprojection_residuals, x0, args=(POSE_MODEL, xn), method="lm").x
     plain_rot = P.rotation_error_deg(Rotation.from_rotvec(plain[:3]).as_matrix(), truth[:3, :3])
     robust_rot, _ = _errors(P.estimate_pose(uv, POSE_MODEL, K).matrix, truth)
     assert plain_rot > 3.0 and robust_rot < 0.5
@@ -152,7 +152,7 @@ def test_mediapipe_generic_model_recovers_pose():
     from usdexpr.io import headmodel
     from usdexpr.io.layouts import load_layout
 
-    if headmodel._mediapipe_obj() is None:
+    if headmodel.mediapipe_obj() is None:
         pytest.skip("MediaPipe's canonical_face_model.obj is not available")
     lay = load_layout("mediapipe478")
     model = headmodel.generic_model_points(lay)

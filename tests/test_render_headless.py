@@ -1,8 +1,11 @@
 """pyrender renders headless through EGL with numpy 2, deterministically."""
 
 import numpy as np
+import pytest
 
 from usdexpr.render.offscreen import OffscreenRenderer, import_pyrender
+
+pytestmark = pytest.mark.renderer
 
 
 def _scene():

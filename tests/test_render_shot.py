@@ -17,6 +17,8 @@ from usdexpr.cli.main import main
 from usdexpr.io.images import read_image, write_image
 from usdexpr.render.shot import ShotRenderer, frame_path, render_shot, usd_camera_from_opencv
 
+pytestmark = pytest.mark.renderer
+
 W, H = 45, 64   # an odd width: texture rows not 4-byte aligned in RGB
 FX = 1.2 * H
 DEPTH = 60.0
@@ -126,7 +128,7 @@ def test_default_frontal_camera(tmp_path):
 
 
 def test_shot_writer_stage_renders(tmp_path):
-    """A stage from MAPPING's ShotWriter (card case, 3D head transform) renders."""
+    """A stage from ShotWriter (card case, 3D head transform) renders."""
     from usdexpr.io.shot import ShotWriter
 
     img = np.zeros((H, W, 3), np.float32)
@@ -187,6 +189,6 @@ def test_lights_are_summed_in_a_fixed_order(card):
     from usdexpr.render.shot import LIGHTS
 
     with ShotRenderer(card) as r:
-        scene = r._scene(1)
+        scene = r.scene(1)
         order = [n.light.intensity for n in scene.light_nodes]
     assert order == [i for _, i in LIGHTS]

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from usdexpr.cli import main as cli_main
-from usdexpr.io import rendertest
+from usdexpr.compare.frames import reference_files
+from usdexpr.compare.manifest import load_manifest
+from usdexpr.compare.rendertest import case_argv, current_renderer_key, renderer_key
 from usdexpr.io.images import read_image
 
 # A tiny image writer used as the "renderer": frames 1..N, a hot pixel of size DELTA in the last one.
@@ -142,15 +144,15 @@ def test_renderer_variants(tmp_path, capsys):
     code, out, _ = _cli([m, "--renderer-key", "mesa-gpu"], capsys)
     assert code == 0, out
     assert _cli([m, "--renderer-key", "llvmpipe"], capsys)[0] == 1  # no variant for that key: defaults
-    refs = rendertest.reference_files(ref, "mesa-gpu")
+    refs = reference_files(ref, "mesa-gpu")
     assert refs["frame.0001"] == ref / "frame.0001.png" and refs["frame.0002"] == ref / "mesa-gpu/frame.0002.png"
 
 
 def test_renderer_key_sanitised():
-    assert rendertest.renderer_key("llvmpipe (LLVM 15.0.6, 256 bits)") == "llvmpipe"
-    assert rendertest.renderer_key("NVIDIA GeForce RTX 3080/PCIe/SSE2") == "nvidia-geforce-rtx-3080-pcie-sse2"
-    assert rendertest.renderer_key("  ") is None
-    key = rendertest.current_renderer_key()  # this machine's headless GL, or None without EGL
+    assert renderer_key("llvmpipe (LLVM 15.0.6, 256 bits)") == "llvmpipe"
+    assert renderer_key("NVIDIA GeForce RTX 3080/PCIe/SSE2") == "nvidia-geforce-rtx-3080-pcie-sse2"
+    assert renderer_key("  ") is None
+    key = current_renderer_key()  # this machine's headless GL, or None without EGL
     assert key is None or re.fullmatch(r"[a-z0-9]+(-[a-z0-9]+)*", key)
 
 
@@ -218,9 +220,9 @@ def test_missing_or_ambiguous_manifest_exit_2(tmp_path, capsys):
 def test_stage_case_command_line(tmp_path):
     (tmp_path / "rendertest.json").write_text(json.dumps({"cases": [
         {"name": "shot", "stage": "shot.usda", "frames": "1-3", "render": {"size": "150x200", "no_movie": True}}]}))
-    case = rendertest.load_manifest(tmp_path).cases[0]
+    case = load_manifest(tmp_path).cases[0]
     assert case.kind == "stage" and case.reference == tmp_path.resolve() / "ref" / "shot"
-    argv = rendertest.case_argv(case, tmp_path / "out", tmp_path)
+    argv = case_argv(case, tmp_path / "out", tmp_path)
     assert argv == [sys.executable, "-m", "usdexpr", "render", "shot.usda", "--out", str(tmp_path / "out"),
                     "--frames", "1-3", "--size", "150x200", "--no-movie"]
 
@@ -274,13 +276,7 @@ def Xform "Shot"
 """
 
 
-def _has_render_command():
-    import importlib.util
-
-    return importlib.util.find_spec("usdexpr.cli.render") is not None
-
-
-@pytest.mark.skipif(not _has_render_command(), reason="`usdexpr render` (THREED) not in this tree yet")
+@pytest.mark.renderer
 def test_stage_case_renders_updates_and_catches_a_change(tmp_path, capsys):
     m = tmp_path / "m"
     m.mkdir()

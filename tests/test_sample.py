@@ -16,6 +16,8 @@ from usdexpr.cli.main import main as cli_main
 from usdexpr.io.images import read_image
 from usdexpr.io.points import read_points, read_sequence
 
+pytestmark = [pytest.mark.slow, pytest.mark.renderer]  # runs the sample generator
+
 TRACK40 = list(range(17, 27)) + list(range(36, 48)) + [30, 31, 33, 35, 48, 50, 51, 52, 54, 56, 57, 58,
                                                        60, 62, 64, 66, 8, 27]
 
@@ -237,7 +239,7 @@ def _hull(points, shape):
     return (Delaunay(points).find_simplex(np.stack([xs.ravel(), ys.ravel()], 1)) >= 0).reshape(shape)
 
 
-#: Wrinkle areas (issue 2): forehead and glabella, crow's feet, nasolabial folds, chin, as point groups
+#: Wrinkle areas: forehead and glabella, crow's feet, nasolabial folds, chin, as point groups
 #: of ict134 by name (their convex hulls on the target geometry).
 WRINKLE_AREAS = (
     ("brow_", "forehead", "hairline", "glabella", "procerus"),

@@ -1,14 +1,19 @@
-"""The codeless expr: schema plugin: registered, documented, generated files not stale."""
+"""The codeless expr: schema plugin: registered by usdexpr.io, documented, generated files not stale.
+
+The package and its core layer import without usd-core.
+"""
 
 import importlib.util
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import pytest
 
-import usdexpr  # noqa: F401  (registers schemas/)
+import usdexpr.io  # noqa: F401  (registers schemas/)
 from pxr import Sdf, Usd
+from usdexpr.io.stages import SCHEMA_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
 SCHEMAS = ROOT / "schemas"
@@ -67,3 +72,46 @@ def test_generated_files_not_stale(tmp_path):
                    check=True, capture_output=True)
     for name in ("generatedSchema.usda", "plugInfo.json"):
         assert (tmp_path / name).read_text() == (SCHEMAS / name).read_text(), f"{name} is stale: run tools/gen_schemas.py"
+
+
+def test_schema_dir_is_the_repository_plugin():
+    assert SCHEMA_DIR == SCHEMAS
+
+
+def _run(code):
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True,
+                          cwd=ROOT)
+
+
+def test_io_registers_before_the_registry_is_first_used():
+    """A fresh process that imports pxr first, then usdexpr.io, finds the schemas on first registry use."""
+    r = _run("""
+        from pxr import Usd
+        import usdexpr.io
+        assert Usd.SchemaRegistry().FindAppliedAPIPrimDefinition("ExprSubjectAPI") is not None
+    """)
+    assert r.returncode == 0, r.stderr
+
+
+def test_package_and_core_import_without_usd():
+    """With every ``pxr`` import blocked, usdexpr, its errors, tolerances and every core module import."""
+    r = _run("""
+        import importlib, pkgutil, sys
+
+        class BlockPxr:
+            def find_spec(self, name, path=None, target=None):
+                if name == "pxr" or name.startswith("pxr."):
+                    raise ModuleNotFoundError(f"No module named {name!r} (blocked)", name=name)
+                return None
+
+        sys.meta_path.insert(0, BlockPxr())
+        import usdexpr, usdexpr.errors, usdexpr.tolerances, usdexpr.core
+        names = [f"usdexpr.core.{m.name}" for m in pkgutil.iter_modules(usdexpr.core.__path__)]
+        assert names, "no core modules found"
+        for name in names:
+            importlib.import_module(name)
+        assert not [m for m in sys.modules if m == "pxr" or m.startswith("pxr.")]
+        print(len(names))
+    """)
+    assert r.returncode == 0, r.stderr
+    assert int(r.stdout) >= 10

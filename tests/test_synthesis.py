@@ -54,11 +54,11 @@ def test_weights_are_convex_and_kkt(teeth_subject, teeth_from):
     for _ in range(10):
         pts = GRID + rng.normal(0, 2.0, GRID.shape)
         res = syn.synthesize(pts)
-        norm, _ = syn._normalise(pts)
+        norm, _ = syn.normalise(pts)
         for k, reg in enumerate(teeth_subject.layout.regions):
             w = res.weights[reg.name]
             assert (w >= 0).all() and abs(w.sum() - 1) < 1e-12
-            role = syn._teeth_from if reg.teeth else syn.face_idx
+            role = syn.teeth_examples if reg.teeth else syn.face_idx
             other = np.setdiff1d(np.arange(syn.m), role)
             assert (w[other] == 0).all()              # teeth region from its own example set (sec. 8)
             if reg.teeth and teeth_from == "teeth":
@@ -215,7 +215,7 @@ def test_weights_from_another_geometry(teeth_subject):
 
 def test_pixels_beyond_the_standard_image_take_the_warped_neutral(teeth_subject):
     """Where a target's margin triangles reach beyond the standard image (a standard whose chin falls below
-    the frame, as builds before fit_standard made), the pixels are the neutral photo warped to the target,
+    the frame, as a standard not fitted into the frame has), the pixels are the neutral photo warped to the target,
     as warp_only draws them, not the neutral photo left where it lies."""
     import copy
 

@@ -4,7 +4,7 @@
     python tools/bench_demo.py --quick              # the README's first-impression run
     python tools/bench_demo.py                      # the default demo
     python tools/bench_demo.py --out /tmp/d --keep  # reuse a folder (sample generated once)
-    python tools/bench_demo.py --measure out/sample # issue-7 numbers on a sample folder, no demo run:
+    python tools/bench_demo.py --measure out/sample # measurements on a sample folder, no demo run:
         3D head pose vs the performer's true pose (40-point noisy track, and all 134 points),
         3D synthesis on the held-out meshes (usdexpr vs global vs neutral)
 
@@ -37,13 +37,13 @@ def main():
     if a.measure:
         import json
 
-        from usdexpr.demo import sample_mesh_evaluation, sample_pose_evaluation
+        from usdexpr.pipeline.demo import sample_mesh_evaluation, sample_pose_evaluation
 
         for track in ("tracked40", "points"):
             print(f"head pose from {track}:", json.dumps(sample_pose_evaluation(a.measure, track)))
         print("3D synthesis on held-out meshes:", json.dumps(sample_mesh_evaluation(a.measure)))
         return 0
-    from usdexpr.demo import DemoConfig, run_demo
+    from usdexpr.pipeline.demo import DemoConfig, run_demo
 
     cfg = DemoConfig.quick() if a.quick else DemoConfig()
     tmp = None
@@ -53,7 +53,7 @@ def main():
     else:
         out = Path(a.out)
     print(f"cpus {os.cpu_count()}, load {os.getloadavg()[0]:.1f}; config {'quick' if a.quick else 'default'} "
-          f"{cfg.width}x{cfg.height}, {cfg.performer_frames} frames; out {out}")
+          f"{cfg.sample.width}x{cfg.sample.height}, {cfg.sample.performer_frames} frames; out {out}")
     for r in range(a.runs):
         t0 = time.perf_counter()
         res = run_demo(out, cfg)

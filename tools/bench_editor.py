@@ -1,4 +1,4 @@
-"""Benchmark the editor's drag latency (issue 9): drag event in -> image out, server side.
+"""Benchmark the editor's drag latency: drag event in -> image out, server side.
 
 Drives the real Flask app in-process with its test client (a full WSGI
 request: JSON parsing, motion propagation, synthesis, JPEG encoding, base64,

@@ -1,4 +1,4 @@
-"""Peak memory of `usdexpr map` as the frame count grows (issue 6: long sequences stream).
+"""Peak memory of `usdexpr map` as the frame count grows (long sequences stream).
 
 Loops a performer track (ping-pong, so there is no jump at the seams) to each
 requested length, imports it as a driver stage, then runs `usdexpr map` in a

@@ -6,9 +6,9 @@ no skipping of negligible weights), the blend of eq. 7 evaluated at every
 pixel from the stack of region images, the layered regions (teeth, eyeballs)
 composited from every example over their whole domains, the QP set up from
 scratch per region, the warp by OpenCV's remap over the whole image (the
-sampler synthesis uses, bicubic by default), and the openings'
-contour pixels from a 4 x 4 supersampled raster of the whole image. Both run in the same process on
-the same frame; the script prints the per-stage medians, the ratio and the
+sampler synthesis uses, bicubic by default), and the openings' contour
+pixels from a 4 x 4 supersampled raster of the whole image. Both run in the
+same process on the same frame; the script prints the per-stage medians, the ratio and the
 largest pixel difference between the two outputs.
 
     python tools/bench_synthesis.py /tmp/s600/subject/subject.usda [--points P.json] [--repeat 7] \
@@ -49,7 +49,7 @@ def dense_frame(subject, points, syn):
     norm = apply_similarity(similarity(points[st], subject.standard[st]), points)
     exn = [apply_similarity(similarity(e.points[st], subject.standard[st]), e.points) for e in subject.examples]
     face = [i for i, e in enumerate(subject.examples) if e.role == "face"]
-    teeth = list(syn._teeth_from)                      # the synthesizer's teeth example set
+    teeth = list(syn.teeth_examples)                      # the synthesizer's teeth example set
     m = len(subject.examples)
     W = np.zeros((len(lay.regions), m))
     std = subject.standard

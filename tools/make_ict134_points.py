@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from usdexpr.core.mesh_synthesis import triangulate, vertex_normals
+
 ROOT = Path(__file__).resolve().parent.parent
 
 IBUG_NAMES = (
@@ -68,24 +70,6 @@ _sym("philtrum", 0.55, -2.25)
 TEETH_X = {"c": 0.0, "1": 0.9, "2": 1.8}
 
 
-def vertex_normals(verts, counts, indices):
-    normals = np.zeros_like(verts)
-    start = 0
-    # fan triangulation of each polygon
-    tris = []
-    for c in np.unique(counts):
-        sel = np.flatnonzero(counts == c)
-        offs = np.concatenate([[0], np.cumsum(counts)[:-1]])[sel]
-        for k in range(1, c - 1):
-            tris.append(np.stack([indices[offs], indices[offs + k], indices[offs + k + 1]], 1))
-    tris = np.concatenate(tris)
-    fn = np.cross(verts[tris[:, 1]] - verts[tris[:, 0]], verts[tris[:, 2]] - verts[tris[:, 0]])
-    for j in range(3):
-        np.add.at(normals, tris[:, j], fn)
-    del start
-    return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", default=str(ROOT.parent / "shared/data/ict-facekit/ict_facekit.npz"))
@@ -93,7 +77,7 @@ def main():
     args = ap.parse_args()
     d = np.load(args.model)
     v = d["neutral"].astype(np.float64)
-    normals = vertex_normals(v, d["face_vertex_counts"], d["face_vertex_indices"])
+    normals = vertex_normals(v, triangulate(d["face_vertex_counts"], d["face_vertex_indices"]))
     names = list(d["expression_names"])
     points = [{"name": n, "vertex": int(i)} for n, i in zip(IBUG_NAMES, d["landmarks68"])]
     used = {p["vertex"] for p in points}

@@ -50,7 +50,7 @@ ICT_NOTICE = ("Derived from the ICT-FaceKit light face model (USC Institute for 
               "permission notice shall be included in all copies or substantial portions of the Software. "
               "THE SOFTWARE IS PROVIDED \"AS IS\", WITHOUT WARRANTY OF ANY KIND.")
 
-# Named subsets of ict134 (team brief; track40 in exactly this order).
+# Named subsets of ict134 (track40 in exactly this order: the sample's tracked40.json rows).
 TRACK17 = [17, 19, 21, 22, 24, 26, 36, 39, 42, 45, 30, 48, 51, 54, 57, 62, 66]
 INTERIOR27 = list(range(17, 27)) + [36, 39, 42, 45, 27, 30, 31, 33, 35, 48, 50, 51, 52, 54, 56, 57, 58]
 TRACK40 = (list(range(17, 27)) + list(range(36, 48)) + [30, 31, 33, 35, 48, 50, 51, 52, 54, 56, 57, 58]
@@ -489,8 +489,8 @@ def check_layout(d, ref):
 
 #: The natural contours of the iBUG points that the warp follows as curves (contour points):
 #: each eye's upper and lower lid line, corner to corner; their chords cut off the corners of the
-#: eye openings. The inner lip keeps its chords: with contour points there the sample's mouth and
-#: teeth were worse (ICT's inner-lip vertices are not on the visible lip edge).
+#: eye openings. The inner lip keeps its chords: ICT's inner-lip vertices are not on the visible
+#: lip edge, and contour points there make the sample's mouth and teeth worse.
 IBUG_CONTOURS = ([36, 37, 38, 39], [39, 40, 41, 36], [42, 43, 44, 45], [45, 46, 47, 42])
 
 
@@ -533,8 +533,8 @@ def ict134(model_path):
     # end of the nasolabial fold and the marionette lines run down and out from the corner
     cheek_r = I(1, "cheek_1_r", "nose_side_r", 31, "philtrum_r", 50, 49, 48, "mentolabial_r", "chin_r", 6, 5, 4, 3, 2)
     # The forehead is split at the midline: the frontalis has a left and a right belly, and one brow can
-    # rise alone (skeptical). Leave-one-out over the sample's face examples (tools/measure_locality.py):
-    # 30.52 -> 30.69 dB; splitting the chin, the nose, the mouth or the cheeks likewise gained nothing.
+    # rise alone (skeptical); the leave-one-out over the sample's face examples (tools/measure_locality.py)
+    # gains by it, while splitting the chin, the nose, the mouth or the cheeks likewise gains nothing.
     forehead_r = I("temple_r", 17, 18, 19, 20, 21, "glabella", "forehead_c", "hairline_c", "hairline_1_r",
                    "hairline_2_r")
     regions = {
@@ -595,10 +595,9 @@ def ict134(model_path):
     subsets = {"track17": TRACK17, "interior27": INTERIOR27, "track40": TRACK40,
                "ibug68": list(range(68)), "skin": skin, "teeth": teeth}
     # Points that stay put under expressions: the hairline, the temples and the eye corners. Not the jaw's
-    # top ends (a cheek puff pushes them out), the lower nose (a sneer lifts it up to 5 px at 600x800) nor
-    # the top of the nose bridge (a brow raise lifts it 11 px; RMS motion over the 200 training expressions
-    # 4.6 px, against 0.9-2.2 px for the points kept): with them the similarity took expression for head
-    # motion (a mapped fear frame lost 2.5 dB against direct synthesis, the others < 0.2 dB).
+    # top ends (a cheek puff pushes them out), the lower nose (a sneer lifts it) nor the top of the nose
+    # bridge (a brow raise lifts it; it moves several times more over the training expressions than the
+    # points kept): with them the similarity takes expression for head motion.
     stable = I(36, 39, 42, 45, "hairline_c", "hairline_1_r", "hairline_1_l",
                "hairline_2_r", "hairline_2_l", "temple_r", "temple_l")
     pose = I("hairline_c", "hairline_1_r", "hairline_1_l", "hairline_2_r", "hairline_2_l", 39, 42)
@@ -634,11 +633,9 @@ def eye_layers(pose):
     as a layer mapped by the pose points (the points the head pose is solved
     from, which move with the skull: the hairline and the inner eye corners),
     every example's eyeball lands on the same pixels of the standard image,
-    round, behind the target's opening. With eq. 2's weights, on the sample's 30 held-out
-    expressions the eye regions went from 19.5 to 25.0 dB (usdexpr) and from
-    16.7 to 23.1 dB (global); with the stable points as anchors (which add the
-    outer eye corners, which move with a squint, and the temples) 23.2 and
-    21.4 dB. Gaze is not in these layouts' points: an eyeball keeps the gaze
+    round, behind the target's opening. The pose points, not the stable
+    points: those add the outer eye corners, which move with a squint, and the
+    temples. Gaze is not in these layouts' points: an eyeball keeps the gaze
     of the examples it is composited from.
     """
     return {"eye_r": {"anchors": list(pose)}, "eye_l": {"anchors": list(pose)}}

@@ -1,4 +1,4 @@
-"""Compare ways of aligning each region's points before eq. 2, by leave-one-out over the subject's examples (issue 4).
+"""Compare ways of aligning each region's points before eq. 2, by leave-one-out over the subject's examples.
 
     usdexpr sample --out /tmp/s600
     usdexpr build /tmp/s600/examples --layout ict134 --teeth /tmp/s600/teeth --training /tmp/s600/training \
@@ -40,7 +40,8 @@ from usdexpr.core.qp import RegionSolver  # noqa: E402
 from usdexpr.core.similarity import similarity  # noqa: E402
 from usdexpr.core.synthesis import Synthesizer  # noqa: E402
 from usdexpr.io.images import read_image  # noqa: E402
-from usdexpr.io.subject import find_examples, read_heldout, read_subject  # noqa: E402
+from usdexpr.io.examples import find_examples, read_heldout  # noqa: E402
+from usdexpr.io.subject import read_subject  # noqa: E402
 
 MODES = ("none", "translation", "rigid", "similarity", "affine", "neighbours")
 
@@ -89,7 +90,7 @@ def synthesizer(sub, mode):
 
     syn.face_solver = solver(syn.face_idx, syn.face_regions)
     if syn.teeth_regions:
-        syn.teeth_solver = solver(syn._teeth_from, syn.teeth_regions)
+        syn.teeth_solver = solver(syn.teeth_examples, syn.teeth_regions)
     syn.global_solver = ModeSolver(norm[syn.face_idx], [np.arange(lay.n)], lam, syn.standard, mode,
                                    [np.arange(lay.n)])
     return syn

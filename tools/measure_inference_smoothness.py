@@ -1,4 +1,4 @@
-"""How smoothly inferred points follow smoothly moving known points (issue 5; a mapped shot must not pop).
+"""How smoothly inferred points follow smoothly moving known points (a mapped shot must not pop).
 
     usdexpr sample --out S
     usdexpr build S/examples --layout ict134 --teeth S/teeth --training S/training --out S/subject/subject.usda
@@ -25,7 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from usdexpr.core.propagation import infer_points  # noqa: E402
 from usdexpr.io.layouts import subset_indices  # noqa: E402
-from usdexpr.io.subject import read_heldout, read_subject  # noqa: E402
+from usdexpr.io.examples import read_heldout  # noqa: E402
+from usdexpr.io.subject import read_subject  # noqa: E402
 
 
 def main(argv=None):

@@ -1,4 +1,4 @@
-"""Choose the locality of the convex weights by leave-one-out over the subject's own examples (issue 4).
+"""Choose the locality of the convex weights by leave-one-out over the subject's own examples.
 
     usdexpr sample --out /tmp/s600
     usdexpr build /tmp/s600/examples --layout ict134 --teeth /tmp/s600/teeth --training /tmp/s600/training \
@@ -25,7 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from usdexpr.core.evaluation import compare_settings  # noqa: E402
 from usdexpr.core.synthesis import Synthesizer  # noqa: E402
 from usdexpr.io.images import read_image  # noqa: E402
-from usdexpr.io.subject import find_examples, read_heldout, read_subject  # noqa: E402
+from usdexpr.io.examples import find_examples, read_heldout  # noqa: E402
+from usdexpr.io.subject import read_subject  # noqa: E402
 
 
 def main(argv=None):

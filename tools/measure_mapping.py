@@ -1,4 +1,4 @@
-"""Issue 6's measurements on a generated sample: self-mapping PSNR, cross-mapping stability, movie.
+"""Mapping measurements on a generated sample: self-mapping PSNR, cross-mapping stability, movie.
 
     usdexpr sample --out /tmp/s600
     usdexpr build /tmp/s600/examples --layout ict134 --teeth /tmp/s600/teeth --training /tmp/s600/training \
@@ -47,7 +47,7 @@ def _rigid(sims, ref=None):
 
 
 def self_mapping(sample, subject_path, subject, out, smooth):
-    from usdexpr.core.imagediff import psnr
+    from usdexpr.compare.imagediff import psnr
     from usdexpr.core.regions import face_mask
     from usdexpr.core.synthesis import Synthesizer
     from usdexpr.io.images import read_image
@@ -108,7 +108,7 @@ def cross_mapping(sample, subject_path, subject, out, smooth):
     mask = face_mask(neutral, lay, subject.size)
     res = {}
     from usdexpr.io.driver import read_driver
-    from usdexpr.io.shot import map_shot
+    from usdexpr.pipeline.map import map_shot
 
     track = read_driver(d / "driver.usda")
     for label, sigma in (("raw", 0.0), ("smoothed", smooth)):
@@ -143,7 +143,8 @@ def cross_mapping(sample, subject_path, subject, out, smooth):
 
 def side_by_side(sample, out, fps):
     from usdexpr.io.images import read_image
-    from usdexpr.io.shot import read_shot, write_movie
+    from usdexpr.io.movie import write_movie
+    from usdexpr.io.shot import read_shot
 
     shot = read_shot(out / "cross" / "smoothed" / "shot.usda")
 

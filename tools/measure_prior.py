@@ -1,4 +1,4 @@
-"""Choose the shape prior's size and noise by cross-validation on training points alone (issue 5).
+"""Choose the shape prior's size and noise by cross-validation on training points alone.
 
     usdexpr sample --out /tmp/s600
     python tools/measure_prior.py --sample /tmp/s600
@@ -33,7 +33,8 @@ from usdexpr.core.propagation import prior_pose_fit, propagate, similarity_to_ne
 from usdexpr.core.similarity import apply_similarity, invert_similarity  # noqa: E402
 from usdexpr.io.layouts import load_layout  # noqa: E402
 from usdexpr.io.points import read_points  # noqa: E402
-from usdexpr.io.subject import aligned_displacements, find_examples  # noqa: E402
+from usdexpr.core.standard import aligned_displacements  # noqa: E402
+from usdexpr.io.examples import find_examples  # noqa: E402
 
 
 def main(argv=None):

@@ -1,4 +1,4 @@
-"""Where synthesis error comes from, and how much better any geometry-driven weights could do (issue 4).
+"""Where synthesis error comes from, and how much better any geometry-driven weights could do.
 
     usdexpr sample --out /tmp/s600
     usdexpr build /tmp/s600/examples --layout ict134 --teeth /tmp/s600/teeth --training /tmp/s600/training \
@@ -30,7 +30,8 @@ from usdexpr.core.evaluation import face_mask  # noqa: E402
 from usdexpr.core.qp import ConvexProjector  # noqa: E402
 from usdexpr.core.synthesis import Synthesizer  # noqa: E402
 from usdexpr.core.warp import Warp  # noqa: E402
-from usdexpr.io.subject import read_heldout, read_subject  # noqa: E402
+from usdexpr.io.examples import read_heldout  # noqa: E402
+from usdexpr.io.subject import read_subject  # noqa: E402
 
 
 def _psnr(sse, count):

@@ -84,12 +84,12 @@ def perturbed_weights(syn, W, region):
         raise SystemExit(f"no region {region!r}; valid: {', '.join(names)}")
     k = names.index(region)
     lo, hi = next((lo, hi) for kk, lo, hi in syn.pure_slices if kk == k)
-    base = syn._combine(W[k], lo, hi)
+    base = syn.combine_textures(W[k], lo, hi)
     best, best_j = -1.0, None
     for j in syn.face_idx:
         row = W[k] * (1.0 - PERTURBATION)
         row[j] += PERTURBATION
-        change = float(np.abs(syn._combine(row, lo, hi) - base).max())
+        change = float(np.abs(syn.combine_textures(row, lo, hi) - base).max())
         if change > best:
             best, best_j = change, int(j)
     W = W.copy()
@@ -114,7 +114,8 @@ def render_frame(subject, syn, image, points, weights, work, name):
     """Render ``image`` as the texture of a one-frame shot; return the frame (H, W, 3) float32."""
     from usdexpr.cli.main import main
     from usdexpr.io.images import read_image
-    from usdexpr.io.shot import ShotWriter, subject_mesh
+    from usdexpr.io.shot import ShotWriter
+    from usdexpr.pipeline.map import subject_mesh
 
     mesh, camera = subject_mesh(subject)
     stage = Path(work) / name / "shot.usda"

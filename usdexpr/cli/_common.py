@@ -32,44 +32,89 @@ def size_type(minimum=1, maximum=None):
     return parse
 
 
-def _finite_float(text, positive):
-    """``text`` as a finite float, > 0 (``positive``) or >= 0; anything else an argparse error naming it."""
+def setting_type(name):
+    """An argparse ``type`` running the validator of setting ``name`` (``usdexpr.pipeline.settings``).
+
+    A bad value is a usage error (exit status 2) naming it and what would be valid.
+    """
     import argparse
-    import math
 
-    valid = "a finite number > 0" if positive else "a finite number >= 0"
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid number {text!r}; valid: {valid}") from None
-    if not (math.isfinite(v) and (v > 0 if positive else v >= 0)):
-        raise argparse.ArgumentTypeError(f"must be {valid}, got {text}")
-    return v
+    from ..pipeline.settings import SettingsError, validate
 
+    def parse(text):
+        try:
+            return validate(name, text)
+        except SettingsError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
 
-def nonnegative_float(text):
-    """An argparse ``type`` for a finite number >= 0; anything else is a usage error naming the value."""
-    return _finite_float(text, positive=False)
+    parse.__name__ = name  # argparse names the type in its messages
+    return parse
 
 
-def positive_float(text):
-    """An argparse ``type`` for a finite number > 0; anything else is a usage error (exit status 2) naming it."""
-    return _finite_float(text, positive=True)
-
-
-def add_synthesis_arguments(parser, interpolation="cubic"):
+def add_synthesis_arguments(parser):
     """``--locality L`` (the convex weights' locality term, usdexpr.core.qp) and ``--interpolation``
-    (the warp's sampling, ``Synthesizer(interpolation=)``), for synth, eval, map and edit."""
-    from .. import tolerances
+    (the warp's sampling), for synth, eval, map and edit."""
     from ..core.synthesis import INTERPOLATIONS
+    from ..pipeline.settings import DEFAULTS
 
-    parser.add_argument("--locality", type=nonnegative_float, default=tolerances.QP_LOCALITY, metavar="L",
+    parser.add_argument("--locality", type=setting_type("locality"), default=DEFAULTS.locality, metavar="L",
                         help="weight of the convex weights' locality term, which prefers examples near the "
                              "target over far ones that average to it; 0 is the paper's eq. 2 "
                              "(default %(default)s)")
-    parser.add_argument("--interpolation", choices=INTERPOLATIONS, default=interpolation,
-                        help="how the warp to the target geometry samples (OpenCV's remap): cubic (sharper, about 8 ms "
-                             "more per 600x800 frame on two cores) or linear (default %(default)s)")
+    parser.add_argument("--interpolation", choices=INTERPOLATIONS, default=DEFAULTS.interpolation,
+                        help="how the warp to the target geometry samples (OpenCV's remap): cubic (sharper) "
+                             "or linear (default %(default)s)")
+
+
+def add_inference_arguments(parser):
+    """``--inference {hierarchical,prior}`` and ``--prior-noise``, for the commands that complete partial points."""
+    from ..core.propagation import INFERENCE
+    from ..pipeline.settings import DEFAULTS
+
+    parser.add_argument("--inference", choices=INFERENCE, default=DEFAULTS.inference,
+                        help="how missing points are inferred: the paper's hierarchical PCA propagation, or the "
+                             "subject's shape prior (the Gaussian of the training expressions nearest the known "
+                             "points; lower error from few points, no hierarchy; default %(default)s)")
+    add_prior_noise_argument(parser, "with --inference prior: the known points' error variance in px^2, i.e. "
+                                     "the tracker's noise (default %(default)s)")
+
+
+def add_prior_noise_argument(parser, help):
+    """``--prior-noise PX2`` (> 0)."""
+    from ..pipeline.settings import DEFAULTS
+
+    parser.add_argument("--prior-noise", type=setting_type("prior_noise"), default=DEFAULTS.prior_noise, metavar="PX2",
+                        help=help)
+
+
+def add_propagation_arguments(parser):
+    """``--iterations N`` and ``--tolerance T``: the propagation's stop criteria."""
+    from ..pipeline.settings import DEFAULTS
+
+    parser.add_argument("--iterations", type=setting_type("iterations"), default=DEFAULTS.iterations, metavar="N",
+                        help="maximum propagation iterations (default %(default)s)")
+    parser.add_argument("--tolerance", type=setting_type("tolerance"), default=DEFAULTS.tolerance, metavar="T",
+                        help="stop when the known points' mean progress per iteration is below T px "
+                             "(default %(default)s)")
+
+
+def settings_from_args(args, **overrides):
+    """The :class:`~usdexpr.pipeline.settings.SynthesisSettings` of a command's parsed arguments.
+
+    Every setting the command has an argument for is taken from it (``--teeth-from`` is
+    ``args.teeth_from``, ...); the rest keep their defaults. ``overrides`` win. A bad
+    value is a usage error (exit status 2).
+    """
+    from dataclasses import fields
+
+    from ..pipeline.settings import SettingsError, SynthesisSettings
+
+    values = {f.name: getattr(args, f.name) for f in fields(SynthesisSettings) if hasattr(args, f.name)}
+    values.update(overrides)
+    try:
+        return SynthesisSettings(**values)
+    except SettingsError as e:
+        args._parser.error(str(e))
 
 
 def layout_from_files(folder):

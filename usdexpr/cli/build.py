@@ -41,7 +41,8 @@ def main(args):
     from pathlib import Path
 
     from ..io.layouts import load_layout
-    from ..io.subject import build_subject, write_subject
+    from ..io.subject import write_subject
+    from ..pipeline.build import build_subject
 
     require_usd_out(args)
     layout = load_layout(args.layout or layout_from_files(args.examples))

@@ -21,9 +21,9 @@ import sys
 from pathlib import Path
 
 from .. import tolerances
-from ..core import imagediff
-from ..errors import ImageReadError, InputError
-from ..io import rendertest
+from ..compare.frames import compare_paths, format_frame, summarize
+from ..compare.imagediff import METRICS, Thresholds, flip_available
+from ..errors import InputError
 
 NAME = "compare"
 HELP = "compare images or frame folders with references (idiff thresholds, PSNR, SSIM, FLIP)"
@@ -55,7 +55,7 @@ def add_arguments(parser):
                    help="warn when more than this percent of pixels are over --warn (default 0)")
     g.add_argument("--hardwarn", type=float, default=math.inf,
                    help="warn when any value differs by more than this (default inf)")
-    parser.add_argument("--metric", choices=imagediff.METRICS, default="abs",
+    parser.add_argument("--metric", choices=METRICS, default="abs",
                         help="what decides the verdict (default abs: the thresholds above)")
     parser.add_argument("--threshold", type=float, default=None,
                         help=f"limit of --metric psnr (min dB, default {tolerances.COMPARE_MIN_PSNR:g}), ssim "
@@ -66,56 +66,24 @@ def add_arguments(parser):
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of lines")
 
 
-def thresholds_from_args(args):
-    """An :class:`imagediff.Thresholds` from the parsed options (InputError if invalid)."""
-    if args.threshold is not None and args.metric == "abs":
-        raise InputError("--threshold applies to --metric psnr, ssim or flip; with abs use --fail/--hardfail")
-    return imagediff.Thresholds(fail=args.fail, failpercent=args.failpercent, hardfail=args.hardfail,
+def main(args):
+    if args.threshold is not None and args.metric == "abs":  # usage errors exit 2
+        args._parser.error("--threshold applies to --metric psnr, ssim or flip; with abs use --fail/--hardfail")
+    try:
+        thresholds = Thresholds(fail=args.fail, failpercent=args.failpercent, hardfail=args.hardfail,
                                 failrelative=args.failrelative, allowfailures=args.allowfailures, warn=args.warn,
                                 warnpercent=args.warnpercent, hardwarn=args.hardwarn, metric=args.metric,
                                 threshold=args.threshold)
-
-
-def _usage(args, message):
-    args._parser.error(message)  # exits 2
-
-
-def run_compare(result, reference, thresholds, diff_out=None):
-    """Compare files or folders; return the list of :class:`rendertest.FrameResult`."""
-    result, reference = Path(result), Path(reference)
-    for p, what in ((result, "RESULT"), (reference, "REFERENCE")):
-        if not p.exists():
-            raise ImageReadError(f"{p}: {what} does not exist; valid: an image file or a folder of frames")
-    if result.is_dir():
-        if not reference.is_dir():
-            raise InputError(f"{reference}: RESULT {result} is a folder, so REFERENCE must be a folder too")
-        frames = rendertest.compare_folders(result, reference, thresholds, diff_out)
-        if not frames:
-            raise ImageReadError(f"{result} and {reference}: no image files to compare "
-                                 f"(valid extensions: {', '.join(rendertest.IMAGE_EXTENSIONS)})")
-        return frames
-    if reference.is_dir():
-        refs = rendertest.image_files(reference)
-        if result.stem not in refs:
-            return [rendertest.FrameResult(result.stem, "extra", result, None,
-                                           message=f"no frame {result.stem!r} in the reference folder {reference}")]
-        reference = refs[result.stem]
-    return [rendertest.compare_files(result, reference, thresholds, diff_out)]
-
-
-def main(args):
-    try:
-        thresholds = thresholds_from_args(args)
     except InputError as exc:
-        _usage(args, str(exc))
-    if args.metric == "flip" and not imagediff.flip_available():
-        _usage(args, "--metric flip needs the optional package flip-evaluator (pip install flip-evaluator)")
+        args._parser.error(str(exc))
+    if args.metric == "flip" and not flip_available():
+        args._parser.error("--metric flip needs the optional package flip-evaluator (pip install flip-evaluator)")
     try:
-        frames = run_compare(args.result, args.reference, thresholds, args.diff_out)
+        frames = compare_paths(args.result, args.reference, thresholds, args.diff_out)
     except InputError as exc:  # unreadable or unusable input: exit 2, as idiff's file errors
         print(f"usdexpr compare: error: {exc}", file=sys.stderr)
         return 2
-    summary = rendertest.summarize(frames)
+    summary = summarize(frames)
     if args.json:
         out = {"passed": summary["passed"], "result": str(args.result), "reference": str(args.reference),
                "thresholds": thresholds.to_dict(), "frames": [f.to_dict() for f in frames],
@@ -123,6 +91,6 @@ def main(args):
         print(json.dumps(out, indent=1, sort_keys=True, allow_nan=False))
     else:
         for fr in frames:
-            print(rendertest.format_frame(fr))
+            print(format_frame(fr))
         print(summary["line"])
     return 0 if summary["passed"] else 1

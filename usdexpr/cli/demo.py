@@ -1,7 +1,7 @@
-"""``usdexpr demo``: the whole pipeline on the bundled sample (see :mod:`usdexpr.demo`).
+"""``usdexpr demo``: the whole pipeline on the bundled sample (see :mod:`usdexpr.pipeline.demo`).
 
---quick uses a small sample (240x320, 24 performer frames) for a first look
-in under a minute; the default (360x480, 72 frames) takes about 90 s.
+--quick uses a small sample (240x320, 24 performer frames) for a first look;
+the default is 360x480, 72 frames.
 """
 
 import sys
@@ -20,7 +20,7 @@ EXAMPLES = (
 
 def add_arguments(p):
     p.add_argument("--out", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
-    p.add_argument("--quick", action="store_true", help="small and fast: 240x320, 24 frames (under a minute)")
+    p.add_argument("--quick", action="store_true", help="small and fast: 240x320, 24 frames")
     p.add_argument("--size", type=size_type(32, 4096), default=None, metavar="WxH",
                    help="sample image size (default 360x480; quick 240x320)")
     p.add_argument("--frames", type=int, default=None, metavar="N",
@@ -32,15 +32,15 @@ def add_arguments(p):
 def main(args):
     from tqdm import tqdm
 
-    from ..demo import DemoConfig, run_demo
+    from ..pipeline.demo import DemoConfig, run_demo
 
     cfg = DemoConfig.quick() if args.quick else DemoConfig()
     if args.size is not None:
-        cfg.width, cfg.height = args.size
+        cfg = cfg.with_sample(width=args.size[0], height=args.size[1])
     if args.frames is not None:
         if args.frames < 2:
             args._parser.error(f"--frames must be at least 2, got {args.frames}")
-        cfg.performer_frames = args.frames
+        cfg = cfg.with_sample(performer_frames=args.frames)
     if args.smooth < 0:
         args._parser.error(f"--smooth must be >= 0, got {args.smooth}")
     cfg.smooth = args.smooth

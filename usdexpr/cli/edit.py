@@ -75,6 +75,7 @@ def main(args):
     from ..editor.engine import SubjectEngine
     from ..editor.server import create_app
     from ..io.subject import read_subject
+    from ._common import settings_from_args
 
     if not 0 <= args.port <= 65535:
         args._parser.error(f"--port {args.port} is out of range; valid: 0..65535")
@@ -88,7 +89,7 @@ def main(args):
     try:
         print(f"usdexpr edit: loading {args.subject} ...", file=sys.stderr)
         subject = read_subject(args.subject)
-        engine = SubjectEngine(subject, locality=args.locality, interpolation=args.interpolation)
+        engine = SubjectEngine(subject, settings_from_args(args))
         app = create_app(engine, Path(args.out), max_sessions=args.max_sessions, loopback_only=loopback,
                          subject_name=Path(args.subject).stem)
         server = make_server(args.host, sock.getsockname()[1], app, threaded=True, fd=sock.fileno())

@@ -37,6 +37,10 @@ EXAMPLES = (
 
 
 def add_arguments(p):
+    from ..core.synthesis import METHODS
+    from ..pipeline.settings import DEFAULTS
+    from ._common import add_inference_arguments, add_synthesis_arguments
+
     p.add_argument("--subject", required=True, help="subject asset (usdexpr build)")
     p.add_argument("--driver", required=True, help="driver stage (usdexpr import-curves)")
     p.add_argument("--out", required=True, help="shot stage to write (.usda); with --frames, OUT.A-B.usda")
@@ -47,17 +51,14 @@ def add_arguments(p):
                    help="folder for the per-frame textures (default: textures/ beside OUT)")
     p.add_argument("--no-unfold", action="store_true",
                    help="write folded geometry as mapped (default: relax folded triangles' displacements)")
-    p.add_argument("--method", default="usdexpr", choices=("usdexpr", "global", "warp_only"),
+    p.add_argument("--method", default=DEFAULTS.method, choices=METHODS,
                    help="synthesis method (baselines: global, warp_only)")
     p.add_argument("--head-pose", default="3d", choices=("3d", "2d"),
                    help="head transform: 3D pose from the 2D points (sec. 12.1) or the 2D similarity "
                         "(default %(default)s)")
     p.add_argument("--camera", default=None, metavar="FILE.json",
                    help="performer camera intrinsics (camera.json); default: the subject's camera")
-    from ._common import add_synthesis_arguments
-    from .infer import add_inference_argument
-
-    add_inference_argument(p)
+    add_inference_arguments(p)
     add_synthesis_arguments(p)
 
 
@@ -65,13 +66,15 @@ def main(args):
     from tqdm import tqdm
 
     from ..io.driver import read_driver
-    from ..io.shot import check_compatible, map_shot, parse_frames
+    from ..io.shot import parse_frames
     from ..io.subject import read_subject
-    from ._common import require_usd_out
+    from ..pipeline.map import check_compatible, head_pose_hook, map_shot
+    from ._common import require_usd_out, settings_from_args
 
     if args.smooth < 0:
         args._parser.error(f"--smooth must be >= 0, got {args.smooth}")
     require_usd_out(args)
+    settings = settings_from_args(args)
     frames = parse_frames(args.frames) if args.frames is not None else None
     track = read_driver(args.driver)
     subject = read_subject(args.subject)
@@ -82,12 +85,10 @@ def main(args):
     check_compatible(subject, track)
     hook = None
     if args.head_pose == "3d":
-        hook = _pose_hook(args, subject, track)
-    r = map_shot(subject, track, args.out, frames=frames, smooth=args.smooth, texture_dir=args.textures,
-                 subject_path=args.subject, driver_path=args.driver, progress=progress, method=args.method,
-                 repair=not args.no_unfold, frame_hook=hook, inference=args.inference,
-                 prior_noise=args.prior_noise, locality=args.locality,
-                 interpolation=args.interpolation)
+        hook = head_pose_hook(subject, track, camera=args.camera, subject_path=args.subject, smooth=args.smooth)
+    r = map_shot(subject, track, args.out, settings, frames=frames, smooth=args.smooth, texture_dir=args.textures,
+                 subject_path=args.subject, driver_path=args.driver, progress=progress,
+                 repair=not args.no_unfold, frame_hook=hook)
     print(f"{r['path']}: {r['frames']} frames ({r['first']}-{r['last']}) in {r['seconds']:.1f} s; "
           f"face scale {r['scale']:.3f}, rotation {r['rotation_deg']:.1f} deg; "
           f"{'propagated from ' + str(len(track.indices)) + ' points' if r['propagated'] else 'all points tracked'}; "
@@ -96,26 +97,3 @@ def main(args):
     if frames is not None:
         print(f"assemble the chunks with: usdexpr stitch {args.out}")
     return 0
-
-
-def _pose_hook(args, subject, track):
-    """The 3D head pose frame hook, with the performer camera from --camera or the subject."""
-    import json
-    from pathlib import Path
-
-    from ..errors import InputError
-    from ..io.headmodel import map_frame_hook
-
-    if args.camera is not None:
-        try:
-            camera = json.loads(Path(args.camera).read_text())
-            camera = {k: float(camera[k]) for k in ("width", "height", "fx", "fy", "cx", "cy")}
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise InputError(f"{args.camera}: not a camera.json with width, height, fx, fy, cx, cy ({exc})") from None
-    elif subject.camera is not None:
-        camera = subject.camera
-    else:
-        raise InputError(f"{args.subject}: has no camera and no --camera was given; 3D head pose needs the "
-                         "performer camera's intrinsics (give --camera FILE.json, or use --head-pose 2d)")
-    hook, _ = map_frame_hook(subject, track, intrinsics=camera, smooth=args.smooth)
-    return hook

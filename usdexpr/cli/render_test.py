@@ -18,8 +18,10 @@ import json
 import sys
 from pathlib import Path
 
+from ..compare.frames import format_frame, summarize
+from ..compare.manifest import load_manifest
+from ..compare.rendertest import choose_variant, run_manifest
 from ..errors import InputError
-from ..io import rendertest
 
 NAME = "render-test"
 HELP = "render the cases of a test manifest and compare them with reference images"
@@ -46,7 +48,7 @@ def add_arguments(parser):
 
 def main(args):
     try:
-        manifest = rendertest.load_manifest(args.manifest)
+        manifest = load_manifest(args.manifest)
         if args.case:
             names = {c.name for c in manifest.cases}
             unknown = [n for n in args.case if n not in names]
@@ -55,14 +57,9 @@ def main(args):
     except InputError as exc:
         print(f"usdexpr render-test: error: {exc}", file=sys.stderr)
         return 2
-    if args.renderer_key is not None:
-        variant = None if args.renderer_key.lower() == "none" else rendertest.renderer_key(args.renderer_key)
-    elif rendertest.needs_renderer_key(manifest):
-        variant = rendertest.current_renderer_key()
-    else:
-        variant = None
-    results = rendertest.run_manifest(manifest, args.report, args.update, variant, args.case,
-                                      progress=lambda line: print(line, file=sys.stderr, flush=True))
+    variant = choose_variant(manifest, args.renderer_key)
+    results = run_manifest(manifest, args.report, args.update, variant, args.case,
+                           progress=lambda line: print(line, file=sys.stderr, flush=True))
     ok = all(r.passed for r in results)
     if args.json:
         print(json.dumps({"manifest": str(manifest.path), "passed": ok, "variant": variant,
@@ -71,8 +68,8 @@ def main(args):
         return 0 if ok else 1
     for r in results:
         for f in r.frames:
-            print(f"{r.case.name}: {rendertest.format_frame(f, show_diff=False)}")
-        detail = r.message or (rendertest.summarize(r.frames)["line"] if r.frames else "")
+            print(f"{r.case.name}: {format_frame(f, show_diff=False)}")
+        detail = r.message or (summarize(r.frames)["line"] if r.frames else "")
         print(f"{r.status.upper():<7} case {r.case.name} ({r.seconds:.1f} s): {detail}")
         if r.status == "error" and r.log:
             print("  " + "\n  ".join(r.log.splitlines()[-8:]))

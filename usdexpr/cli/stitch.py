@@ -7,7 +7,6 @@ Chunks must not overlap; a gap between chunks is an error unless
 --allow-gaps.
 """
 
-import re
 from pathlib import Path
 
 NAME = "stitch"
@@ -25,16 +24,9 @@ def add_arguments(p):
     p.add_argument("--allow-gaps", action="store_true", help="accept frames missing between chunks")
 
 
-def find_chunks(out):
-    out = Path(out)
-    pat = re.compile(re.escape(out.stem) + r"\.(-?\d+)-(-?\d+)" + re.escape(out.suffix) + "$")
-    found = [p for p in out.parent.glob(f"{out.stem}.*{out.suffix}") if pat.match(p.name)]
-    return sorted(found, key=lambda p: int(pat.match(p.name).group(1)))
-
-
 def main(args):
     from ..errors import InputError
-    from ..io.shot import stitch
+    from ..io.shot import find_chunks, stitch
 
     chunks = [Path(c) for c in args.chunks] or find_chunks(args.out)
     if not chunks:

@@ -19,12 +19,13 @@ the 3D points and the example meshes are blended; --out is then a USD mesh
 import json
 import sys
 
-from ..core.synthesis import METHODS, Synthesizer
+from ..core.synthesis import METHODS, TEETH_FROM
 from ..errors import InputError
 from ..io.atomic import write_text
 from ..io.images import write_image
-from ..io.points import check_points, read_points
-from ._common import add_synthesis_arguments
+from ..io.points import check_points, read_known_points, read_points
+from ..pipeline.settings import DEFAULTS
+from ._common import add_inference_arguments, add_synthesis_arguments, settings_from_args
 
 MESH_EXTENSIONS = (".usda", ".usdc", ".usd")
 
@@ -45,77 +46,51 @@ def add_arguments(parser):
     parser.add_argument("--out", required=True, metavar="IMAGE", help="output image (.png, .exr, .tif, ...)")
     parser.add_argument("--weights-out", metavar="FILE.json", default=None,
                         help="also write the per-region weights as JSON")
-    parser.add_argument("--method", choices=METHODS, default="usdexpr",
+    parser.add_argument("--method", choices=METHODS, default=DEFAULTS.method,
                         help="usdexpr (the paper), or a baseline: global, warp_only (default %(default)s)")
-    parser.add_argument("--teeth-from", choices=("all", "teeth"), default="all",
+    parser.add_argument("--teeth-from", choices=TEETH_FROM, default=DEFAULTS.teeth_from,
                         help="examples of the mouth interior: teeth examples only (the paper's sec. 8) or all "
                              "(teeth and face examples; default %(default)s)")
-    from .infer import add_inference_argument
-
-    add_inference_argument(parser)
+    add_inference_arguments(parser)
     add_synthesis_arguments(parser)
 
 
 def main(args):
     from ..io.subject import read_subject
-    from .infer import complete_subject_points, read_known_points
+    from ..pipeline.synthesize import synthesize_points, weights_record
 
+    settings = settings_from_args(args)
     subject = read_subject(args.subject)
     raw, _ = read_points(args.points)
     if raw.shape[1] == 3:
         return _synth_mesh(args, subject, raw)
     idx, pts = read_known_points(args.points, subject.layout)
-    full, res = complete_subject_points(subject, idx, pts, source=args.points, subject_source=args.subject,
-                                        inference=args.inference,
-                                        prior_noise=args.prior_noise)
-    syn = Synthesizer(subject, teeth_from=args.teeth_from, locality=args.locality, interpolation=args.interpolation)
-    out = syn.synthesize(full, method=args.method)
-    write_image(args.out, out.image)
+    syn = synthesize_points(subject, idx, pts, settings, source=args.points, subject_source=args.subject)
+    write_image(args.out, syn.result.image)
     if args.weights_out:
-        payload = {
-            "subject": str(args.subject),
-            "points": str(args.points),
-            "method": args.method,
-            "locality": float(syn.locality),
-            "interpolation": syn.interpolation,
-            "examples": out.example_names,
-            "weights": {k: [round(float(v), 9) for v in w] for k, w in out.weights.items()},
-            "similarity": [float(v) for v in out.similarity],
-            "propagated": res is not None,
-            "inference": args.inference if res is not None else None,
-            "known": int(len(idx)),
-        }
-        write_text(args.weights_out, json.dumps(payload, indent=2) + "\n")
-    note = f" ({subject.layout.n - len(idx)} points inferred from {len(idx)})" if res is not None else ""
-    print(f"wrote {args.out}{note} in {out.timings['total'] * 1000:.0f} ms", file=sys.stderr)
+        write_text(args.weights_out, json.dumps(weights_record(syn, args.subject, args.points), indent=2) + "\n")
+    note = f" ({subject.layout.n - len(idx)} points inferred from {len(idx)})" if syn.completion is not None else ""
+    print(f"wrote {args.out}{note} in {syn.result.timings['total'] * 1000:.0f} ms", file=sys.stderr)
     return 0
 
 
 def _synth_mesh(args, subject, points3d):
     from pathlib import Path
 
-    from ..core.mesh_synthesis import subject_mesh_synthesizer
     from ..io.subject import write_mesh
+    from ..pipeline.synthesize import synthesize_mesh
 
     if not subject.meshes:
         raise InputError(f"{args.points}: 3D points need a subject built with --meshes; {args.subject} has no meshes")
     if Path(args.out).suffix.lower() not in MESH_EXTENSIONS:
         raise InputError(f"{args.out}: 3D synthesis writes a USD mesh; valid extensions: {', '.join(MESH_EXTENSIONS)}")
     check_points(points3d, args.points, subject.layout.n)
-    synth = subject_mesh_synthesizer(subject)
-    points, normals = synth(points3d)
+    points, normals, weights, names = synthesize_mesh(subject, points3d)
     write_mesh(args.out, points, subject.meshes["face_vertex_counts"], subject.meshes["face_vertex_indices"],
                normals=normals)
     if args.weights_out:
-        import numpy as np
-
-        full = {}
-        for reg, ex, w in zip(synth.regions, synth.region_examples, synth.weights(points3d)):
-            row = np.zeros(len(synth.example_names))
-            row[ex] = w
-            full[reg.name] = [round(float(v), 9) for v in row]
         payload = {"subject": str(args.subject), "points": str(args.points), "method": "usdexpr-3d",
-                   "examples": list(synth.example_names), "weights": full}
+                   "examples": names, "weights": weights}
         write_text(args.weights_out, json.dumps(payload, indent=2) + "\n")
     print(f"wrote {args.out} ({len(points)} vertices)", file=sys.stderr)
     return 0

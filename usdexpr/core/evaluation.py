@@ -11,7 +11,8 @@ sliver, or unchanged, in a frame), its SSIM is the mean over the frames where
 it is visible. The misalignment blur of the method itself is measured by
 aligning each ground-truth image to the standard shape and warping it back
 (the two resamplings every synthesized image goes through; the teeth through
-their layer's anchor maps). ``usdexpr eval`` is the command around it.
+their layer's anchor maps). :mod:`usdexpr.pipeline.evaluate` runs it on a
+held-out folder (``usdexpr eval``).
 """
 
 import copy
@@ -19,11 +20,10 @@ import time
 
 import numpy as np
 
-from .. import tolerances
 from ..errors import InputError
-from .imagediff import ssim as ssim_map
+from .imagestats import ssim as ssim_map
 from .layers import PIECES, layer_texture
-from .synthesis import METHODS, Synthesizer
+from .synthesis import METHODS
 from .warp import Warp, raster_triangles
 
 __all__ = ["PSNR_CAP", "evaluate", "leave_one_out", "compare_settings", "mean_face_psnr", "masked_psnr", "face_mask",
@@ -93,26 +93,27 @@ def face_mask(layout, points, size):
 
 # ------------------------------------------------------------------ evaluation
 
-def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all", locality=tolerances.QP_LOCALITY,
-             interpolation="cubic"):
+def evaluate(syn, frames, sheet_frames=0, progress=None):
     """Run the three methods on every frame and measure them.
 
     Parameters
     ----------
-    subject : Subject
-    frames : list of (name, image, points)
+    syn : Synthesizer
+        The subject's synthesizer; its ``teeth_from``, ``locality`` and
+        ``interpolation`` are the settings measured (and recorded).
+    frames : list of (name, image (H, W, 3) float32, points (n, 2) float64)
     sheet_frames : int
         How many frames to keep images of for a contact sheet.
-    teeth_from, locality, interpolation
-        As :class:`~usdexpr.core.synthesis.Synthesizer`'s.
+    progress : object with ``update(n)`` or None
+        Advanced by one per frame.
 
     Returns
     -------
     summary : dict
-        The ``--json`` object.
-    sheet : list of (name, [gt, usdexpr, warp_only, global, error])
+        The ``usdexpr eval --json`` object.
+    sheet : list of (name, [gt, usdexpr, warp_only, global, error], crop box (r0, r1, c0, c1))
     """
-    syn = Synthesizer(subject, teeth_from=teeth_from, locality=locality, interpolation=interpolation)
+    subject = syn.subject
     lay = subject.layout
     names = [r.name for r in lay.regions]
     per = {m: [] for m in METHODS}
@@ -183,7 +184,7 @@ def evaluate(subject, frames, sheet_frames=0, progress=None, teeth_from="all", l
         "frames": len(frames),
         "methods": methods,
         "seconds_per_frame": float(np.mean(times["usdexpr"])),
-        "teeth_from": teeth_from,
+        "teeth_from": syn.teeth_from,
         "locality": syn.locality,
         "interpolation": syn.interpolation,
         "misalignment": {

@@ -10,12 +10,13 @@ combination of examples ghosts them (sec. 8 and the blur of sec. 14).
 A region with ``anchors`` (``Region.anchors``) is drawn as a layer behind the
 skin: its content is mapped by affine maps fitted to its anchor points only
 (the teeth, gum and tongue points), and it is seen where the region's own
-triangles win the raster (inside the opening, not behind the lips). Per example the layer is sampled once, at build time, on a
-*domain* of the standard image a little larger than the opening (so a
-target opening wider than the standard's still finds layer content), with a
-visibility channel: whether that layer pixel is inside the example's own
-opening. Synthesis composites the layer with the region's weights over the
-examples that see each pixel (``sum w_i v_i T_i / sum w_i v_i``).
+triangles win the raster (inside the opening, not behind the lips). Per
+example the layer is sampled once, at build time, on a *domain* of the
+standard image a little larger than the opening (so a target opening wider
+than the standard's still finds layer content), with a visibility channel:
+whether that layer pixel is inside the example's own opening. Synthesis
+composites the layer with the region's weights over the examples that see each
+pixel (``sum w_i v_i T_i / sum w_i v_i``).
 
 Transforms: rigid parts, each a least-squares affine map of its anchors
 (exactly invertible, so aligning an example and warping back returns it):
@@ -25,21 +26,19 @@ Transforms: rigid parts, each a least-squares affine map of its anchors
   hairline and the inner eye corners, which move with the skull). Gaze is not
   in these layouts' points; an eyeball keeps the gaze of the examples it is
   composited from (the sample's eyeballs never turn: its gaze blendshapes move
-  only the lids). On the sample's held-out set (eq. 2's weights) the eye regions went from 19.5
-  to 25.0 dB;
+  only the lids);
 - two pieces split by a curve (``Region.lower_anchors``, ``Region.split``):
   the upper teeth move with the skull, the lower teeth and the tongue with the
   jaw; a pixel above the upper incisal edge belongs to the upper piece.
-  (A thin-plate spline through all the teeth points was tried first: it
-  stretches the gap between the rows and is not its own inverse; the teeth
-  region was 13.3 dB against 17.2 with the two rigid pieces.)
+  (A thin-plate spline through all the teeth points would stretch the gap
+  between the rows and is not its own inverse.)
 """
 
 import numpy as np
 
 from .. import tolerances
 from ..errors import GeometryError
-from .warp import _raster_ids, sample_bilinear, sample_cubic
+from .warp import raster_ids, sample_bilinear, sample_cubic
 
 __all__ = ["PIECES", "anchor_transform", "apply_affine", "below_curve", "layer_map", "layer_pieces", "piece_anchors",
            "layer_triangles", "paint_order", "layer_domains", "layer_texture", "pixel_centres", "visible_layer"]
@@ -226,7 +225,7 @@ def visible_layer(layout, points, size, triangles=None):
     """
     w, h = int(size[0]), int(size[1])
     tris = paint_order(layout) if triangles is None else np.asarray(triangles, dtype=np.int64)
-    ids, _ = _raster_ids(layout.with_margin(np.asarray(points, dtype=np.float64)), tris, w, h)
+    ids, _ = raster_ids(layout.with_margin(np.asarray(points, dtype=np.float64)), tris, w, h)
     out = np.zeros(h * w, dtype=np.int16)
     hit = np.flatnonzero(ids >= 0)
     for k, inside in layer_triangles(layout, tris):
@@ -239,11 +238,11 @@ def layer_texture(layout, standard, image, points, size):
 
     Every domain pixel of :func:`layer_domains` is mapped by each piece's
     anchor transform (standard anchors -> the example's anchors) into the
-    example photo and sampled there (cubic, :func:`sample_cubic`); the fourth channel is 1 where that
-    position shows the example's own opening *and* lies on that piece's side
-    of the split there (bilinear in that mask, so 0..1 at its edge). Piece 1
-    is all zero for regions of one piece; everything is zero outside the
-    domains.
+    example photo and sampled there with Keys' cubic (:func:`sample_cubic`);
+    the fourth channel is 1 where that position shows the example's own
+    opening *and* lies on that piece's side of the split there (bilinear in
+    that mask, so 0..1 at its edge). Piece 1 is all zero for regions of one
+    piece; everything is zero outside the domains.
 
     Parameters
     ----------

@@ -2,7 +2,7 @@
 
 For each subregion R the weights solve eq. 2 with ``G`` and ``G_i`` the 3D
 positions (a 3k-vector) of the layout points within or on the boundary of R,
-by ENGINE's exact solver :func:`usdexpr.core.qp.convex_weights`. The
+by the exact solver :func:`usdexpr.core.qp.convex_weights`. The
 subregion mesh is the same convex combination of the example meshes'
 vertex positions, and regions are blended across their boundaries on the
 surface, as the 2D method blends images with its weight map (sec. 7):
@@ -46,16 +46,23 @@ DEFAULT_BLEND_ITERATIONS = 6
 def triangulate(counts, indices):
     """Fan-triangulate USD polygons.
 
+    Polygon ``p`` with corners ``c0, c1, ..., c(n-1)`` gives the triangles
+    ``(c0, ck, ck+1)``, k = 1 .. n-2; polygons of fewer than 3 corners give
+    none. The triangles come grouped by polygon size (ascending), then in
+    polygon order, then by k: not in polygon order when sizes mix.
+
     Parameters
     ----------
     counts : (P,) int
         ``faceVertexCounts``.
     indices : (sum counts,) int
-        ``faceVertexIndices``.
+        ``faceVertexIndices``; ``np.arange(counts.sum())`` gives the
+        triangles as corner numbers instead of vertex ids.
 
     Returns
     -------
-    (T, 3) int64 vertex ids
+    (T, 3) int64
+        Entries of ``indices`` (vertex ids); (0, 3) when no polygon has 3 corners.
     """
     counts = np.asarray(counts, dtype=np.int64)
     indices = np.asarray(indices, dtype=np.int64)
@@ -75,14 +82,21 @@ def triangulate(counts, indices):
 def vertex_normals(points, triangles):
     """Area-weighted unit vertex normals.
 
+    Each vertex's normal is the normalised sum of the (unnormalised, twice
+    the area) cross products ``(p1 - p0) x (p2 - p0)`` of the triangles that
+    use it, accumulated in float64 corner by corner (all corners 0, then 1,
+    then 2). Counter-clockwise triangles seen from +z give +z normals.
+
     Parameters
     ----------
-    points : (V, 3) float64
+    points : (V, 3) float
     triangles : (T, 3) int64
+        Vertex ids.
 
     Returns
     -------
-    (V, 3) float64; +z for vertices no triangle uses.
+    (V, 3) float64
+        Unit normals; +z for vertices no triangle uses (or whose sum is zero).
     """
     p = np.asarray(points, dtype=np.float64)
     fn = np.cross(p[triangles[:, 1]] - p[triangles[:, 0]], p[triangles[:, 2]] - p[triangles[:, 0]])

@@ -25,9 +25,8 @@ _RANK_TOL = 1e-9
 
 
 #: Default basis size: the fewest components explaining this share of the variance, at most
-#: :data:`MAX_COMPONENTS`. Chosen by cross-validation on the sample's training points alone (150 shapes
-#: fitted, 50 held back; track17 known): unknown-point error 3.58 / 2.61 / 2.23 / 3.12 px at
-#: 0.95 / 0.98 / 0.99 / 0.995 (max 10 / 10 / 15 / 20). Fewer components cannot follow the points,
+#: :data:`MAX_COMPONENTS`, chosen by cross-validation on the sample's training points alone
+#: (the unknown-point error of motion propagation). Fewer components cannot follow the points,
 #: more fit the known points' noise and extrapolate it to the unknown ones.
 VARIANCE = 0.99
 MAX_COMPONENTS = 15

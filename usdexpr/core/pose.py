@@ -153,7 +153,20 @@ def rotation_error_deg(ra, rb):
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
-def _normalised(points2d, k):
+def normalised_image_points(points2d, k):
+    """Pixels to normalised camera coordinates ``(x0 / x2, x1 / x2)``.
+
+    Parameters
+    ----------
+    points2d : (n, 2) float64
+        Corner-origin pixels.
+    k : (3, 3) float64
+        Intrinsics.
+
+    Returns
+    -------
+    (n, 2) float64
+    """
     h = np.concatenate([points2d, np.ones((len(points2d), 1))], axis=1)
     return (h @ np.linalg.inv(k).T)[:, :2]
 
@@ -183,7 +196,23 @@ def _weak_perspective(xn, p):
     return out
 
 
-def _residuals(x, p, xn):
+def reprojection_residuals(x, p, xn):
+    """Perspective reprojection residuals of a pose in normalised coordinates (``least_squares``' function).
+
+    Parameters
+    ----------
+    x : (6,) float64
+        Rotation vector then translation.
+    p : (k, 3) float64
+        Model points.
+    xn : (k, 2) float64
+        Their normalised image positions (:func:`normalised_image_points`).
+
+    Returns
+    -------
+    (2 k,) float64
+        Projected minus observed, x and y per point (depths under 1e-9 count as 1e-9).
+    """
     cam = Rotation.from_rotvec(x[:3]).apply(p) + x[3:]
     z = cam[:, 2]
     z = np.where(np.abs(z) < 1e-9, 1e-9, z)
@@ -192,9 +221,9 @@ def _residuals(x, p, xn):
 
 def _refine(x0, p, xn, loss, f_scale):
     if loss == "linear":  # MINPACK's Levenberg-Marquardt: fastest for these tiny problems
-        sol = least_squares(_residuals, x0, args=(p, xn), method="lm", x_scale="jac", max_nfev=400)
+        sol = least_squares(reprojection_residuals, x0, args=(p, xn), method="lm", x_scale="jac", max_nfev=400)
     else:
-        sol = least_squares(_residuals, x0, args=(p, xn), loss=loss, f_scale=f_scale, method="trf",
+        sol = least_squares(reprojection_residuals, x0, args=(p, xn), loss=loss, f_scale=f_scale, method="trf",
                             x_scale="jac", max_nfev=200)
     if sol.x[5] <= 0 or not np.all(np.isfinite(sol.x)) or not _faces_camera(sol.x):
         return None
@@ -212,7 +241,7 @@ def _starts(xn, p, extra):
     for rv, t in _weak_perspective(xn, p):
         if t[2] > 0 and _faces_camera(np.concatenate([rv, t])):
             x0 = np.concatenate([rv, t])
-            r = _residuals(x0, p, xn).reshape(-1, 2)
+            r = reprojection_residuals(x0, p, xn).reshape(-1, 2)
             cands.append((float(np.median(np.hypot(r[:, 0], r[:, 1]))), len(cands), x0))
     cands.sort(key=lambda c: c[:2])
     return list(extra) + [c[2] for c in cands]
@@ -256,7 +285,7 @@ def estimate_pose(points2d, model3d, intrinsics, init=None, max_drop=2):
     used = np.flatnonzero(ok)
     if len(used) < POSE_MIN_POINTS:
         raise GeometryError(f"3D head pose needs at least {POSE_MIN_POINTS} finite points, got {len(used)}")
-    p, xn = model3d[used], _normalised(points2d[used], k)
+    p, xn = model3d[used], normalised_image_points(points2d[used], k)
     f = 0.5 * (k[0, 0] + k[1, 1])
     extent = float(np.linalg.norm(np.ptp(points2d[used], axis=0)))
     scale_px = max(1.0, POSE_ROBUST_SCALE_FRACTION * extent)
@@ -268,7 +297,7 @@ def estimate_pose(points2d, model3d, intrinsics, init=None, max_drop=2):
         warm = [np.concatenate([Rotation.from_matrix(init[:3, :3]).as_rotvec(), init[:3, 3]])]
 
     def errors(x):
-        return np.hypot(*(_residuals(x, p, xn).reshape(-1, 2) * f).T)
+        return np.hypot(*(reprojection_residuals(x, p, xn).reshape(-1, 2) * f).T)
 
     x_all = None
     for x0 in _starts(xn, p, warm):

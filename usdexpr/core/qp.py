@@ -16,20 +16,21 @@ only semidefinite; ``tolerances.QP_RIDGE`` (relative to its trace) makes it
 strictly convex, and the active set quadprog finds is then polished by
 solving the equality-constrained least squares on it exactly.
 
-Locality (beyond the paper). With ``locality`` lambda > 0 the objective gains
-``lambda * sum_i d_i c_i^2`` with ``d_i = ||G - G_i||^2`` (both terms scale
-alike, so lambda has no unit), the locality term of locality-constrained
-linear coding (Wang et al., CVPR 2010) under the simplex constraint. Eq. 2 alone accepts any
-combination that reproduces the points, and on a region with few points and
-many examples the exact fit often mixes expressions that look nothing alike
-(a concentrated mouth made of a skeptical, a sad and a puffed-cheek one), and
-so their textures. The locality term makes a far example's weight cost more
-than a near one's: where several combinations fit, the weights go to the
-examples near the target, in inverse proportion to their squared distances.
-It also makes the problem strictly convex for every query that is not exactly
-an example, and an example's own geometry still gives exactly that example
-(both terms vanish there). Synthesis uses ``tolerances.QP_LOCALITY``;
-lambda = 0 is eq. 2.
+Locality (beyond the paper). With ``locality`` lambda > 0 the objective
+gains ``lambda * sum_i d_i c_i^2`` with ``d_i = ||G - G_i||^2`` (both terms
+scale alike, so lambda has no unit), the locality term of
+locality-constrained linear coding (Wang et al., CVPR 2010) under the
+simplex constraint. Eq. 2 alone accepts any combination that reproduces the
+points, and on a region with few points and many examples the exact fit
+often mixes expressions that look nothing alike (a concentrated mouth made
+of a skeptical, a sad and a puffed-cheek one), and so their textures. The
+locality term makes a far example's weight cost more than a near one's:
+where several combinations fit, the weights go to the examples near the
+target, in inverse proportion to their squared distances. It also makes the
+problem strictly convex for every query that is not exactly an example, and
+an example's own geometry still gives exactly that example (both terms
+vanish there). Synthesis uses ``tolerances.QP_LOCALITY``; lambda = 0 is
+eq. 2.
 
 Region alignment (beyond the paper). Eq. 2 compares a region's points where
 the global similarity of eq. 8-9 (fitted on the layout's stable points) puts
@@ -41,13 +42,9 @@ weights on position rather than shape. With a ``reference`` geometry,
 in the query, onto the reference's points of that region by their own
 least-squares similarity (eq. 9 on the region's points): the weights then
 depend on the region's shape alone. Synthesis aligns onto the standard shape.
-On the default sample's leave-one-out over its 14 face examples (issue 4;
-``tools/measure_alignment.py``) face PSNR 30.18 dB unaligned, 30.25 translated,
-30.28 rigid, 30.28 similarity (a tie with rigid to 0.001 dB: the similarity is
-kept, the invariance eq. 8-9 already removes from the whole face), 30.06
-affine (it takes expression for alignment), 30.09 with the similarity fitted on
-the region and its neighbours. The held-out set, not used to choose: 34.47 dB
-unaligned, 34.58 similarity (global, aligned on all its points likewise, 32.47 -> 32.55).
+The similarity is the invariance eq. 8-9 already removes from the whole face;
+``tools/measure_alignment.py`` compares it with no, translation-only, rigid and
+affine alignment.
 
 Examples
 --------

@@ -22,18 +22,18 @@ move (the others keep their nearest point).
 
 Farthest-point selection (:func:`usdexpr.sample.expressions.farthest_points`)
 picks the extremes of the whole-face motion and covers the regions that move
-most, mouth and jaw. On the default sample's 30 held-out expressions (40
-training expressions) region cover raised usdexpr's face PSNR from 31.24 to
-31.62 dB and its lead over the global convex combination from 0.80 to 1.62
-dB; choosing the teeth examples by the teeth region's cover, starting from
-the face examples, raised the teeth region from 15.1 to 19.0 dB.
+most, mouth and jaw; region cover spreads the examples over every region.
+The teeth examples (sec. 8) are chosen the same way among the open mouths
+(:func:`mouth_openings`), by the teeth region's cover, starting from the face
+examples.
 """
 
 import numpy as np
 
 from .qp import ConvexProjector
+from .regions import polygon_area
 
-__all__ = ["hull_points", "hull_sq_distances", "select_examples"]
+__all__ = ["hull_points", "hull_sq_distances", "mouth_openings", "select_examples"]
 
 
 def hull_sq_distances(examples, queries):
@@ -145,3 +145,22 @@ def select_examples(displacements, regions, k, start=0, queries=None, candidates
         if with_uncovered:
             left.append(uncovered())
     return (sel, left) if with_uncovered else sel
+
+
+def mouth_openings(layout, points, region):
+    """How far each expression's mouth is open: the area of ``region``'s polygon over the face outline's.
+
+    Parameters
+    ----------
+    layout : Layout
+    points : sequence of (n, 2) float64
+        The expressions' layout points.
+    region : Region
+        The teeth region (its polygon may use the layout's margin points).
+
+    Returns
+    -------
+    (N,) float64
+    """
+    return np.array([polygon_area(layout.with_margin(p)[region.polygon])
+                     / max(polygon_area(p[layout.outline]), 1e-12) for p in points])

@@ -53,15 +53,18 @@ from .layers import (PIECES, apply_affine, layer_domains, layer_map, layer_piece
                      piece_anchors, pixel_centres)
 from .qp import RegionSolver, kept_weights
 from .similarity import apply_similarity, similarity
-from .warp import Warp, _raster_ids, remap_footprint, sample_remap, scatter_rows
+from .warp import Warp, raster_ids, remap_footprint, sample_remap, scatter_rows
 
-__all__ = ["Synthesizer", "SynthesisResult", "METHODS", "INTERPOLATIONS"]
+__all__ = ["Synthesizer", "SynthesisResult", "METHODS", "INTERPOLATIONS", "TEETH_FROM"]
 
 #: The synthesis methods :meth:`Synthesizer.synthesize` knows.
 METHODS = ("usdexpr", "global", "warp_only")
 
 #: How :class:`Synthesizer` can sample in its warp to the target (``interpolation``).
 INTERPOLATIONS = ("cubic", "linear")
+
+#: Which examples the teeth region is composited from: every example, or the teeth examples only.
+TEETH_FROM = ("all", "teeth")
 
 
 @dataclass
@@ -132,11 +135,9 @@ class Synthesizer:
         the layers, with OpenCV's remap (:func:`~usdexpr.core.warp.sample_remap`):
         bicubic (default) or bilinear. Every resampling blurs what falls
         between pixel centres, and the warp is the second one each output
-        pixel goes through (the build aligns the examples with Keys' cubic):
-        on the 600x800 sample's held-out set bicubic raises usdexpr from 34.48
-        to 34.58 dB (global 32.53 -> 32.55, warp_only 28.35 -> 28.22) for
-        about 8 ms more per frame (``tools/bench_synthesis.py``: 66 against
-        58 ms on two cores). Every method alike.
+        pixel goes through (the build aligns the examples with Keys' cubic);
+        bicubic blurs less for a few milliseconds more per frame
+        (``tools/bench_synthesis.py`` times both). Every method alike.
 
     Examples
     --------
@@ -176,24 +177,26 @@ class Synthesizer:
         self.neutral_index = self.example_names.index(subject.neutral)
 
         # examples' points in the standard frame (sec. 12: similarity on the stable points)
-        norm = np.stack([self._normalise(np.asarray(e.points, dtype=np.float64))[0] for e in subject.examples])
+        norm = np.stack([self.normalise(np.asarray(e.points, dtype=np.float64))[0] for e in subject.examples])
         self.normalised_examples = norm
         self.regions = list(lay.regions)
         self.face_regions = [k for k, r in enumerate(self.regions) if not r.teeth]
         self.teeth_regions = [k for k, r in enumerate(self.regions) if r.teeth]
-        if teeth_from not in ("all", "teeth"):
+        if teeth_from not in TEETH_FROM:
             raise InputError(f"teeth_from must be 'all' or 'teeth', got {teeth_from!r}")
         self.teeth_from = teeth_from
+        # the example ids the teeth region's weights range over, (k,) int64
         if teeth_from == "all" or not len(self.teeth_idx):
-            self._teeth_from = np.concatenate([self.face_idx, self.teeth_idx])
+            self.teeth_examples = np.concatenate([self.face_idx, self.teeth_idx])
         else:
-            self._teeth_from = self.teeth_idx
+            self.teeth_examples = self.teeth_idx
         # every convex projection aligns the points it solves over onto the standard's (core.qp, region alignment)
         std = self.standard
         self.face_solver = RegionSolver(norm[self.face_idx], [self.regions[k].points for k in self.face_regions],
                                         locality, std)
-        self.teeth_solver = (RegionSolver(norm[self._teeth_from], [self.regions[k].points for k in self.teeth_regions],
-                                          locality, std) if self.teeth_regions else None)
+        self.teeth_solver = (RegionSolver(norm[self.teeth_examples],
+                                          [self.regions[k].points for k in self.teeth_regions], locality, std)
+                             if self.teeth_regions else None)
         self.global_solver = RegionSolver(norm[self.face_idx], [np.arange(lay.n)], locality, std)
         self.locality = self.face_solver.locality
         self.antialias = antialias
@@ -210,7 +213,7 @@ class Synthesizer:
         self.textures = np.stack([np.ascontiguousarray(e.texture, dtype=np.float32).reshape(-1, 3)[self.flat]
                                   for e in subject.examples])
         # the standard image outside the face: neutral aligned texture, neutral photo beyond the warp's reach
-        ids, _ = _raster_ids(self.std_m, self.triangles, w, h)
+        ids, _ = raster_ids(self.std_m, self.triangles, w, h)
         base = np.ascontiguousarray(subject.neutral_image, dtype=np.float32).reshape(-1, 3).copy()
         inside = ids >= 0
         base[inside] = np.ascontiguousarray(neutral.texture, dtype=np.float32).reshape(-1, 3)[inside]
@@ -311,8 +314,20 @@ class Synthesizer:
             self.blend_slices.append((ra - 1, rb - 1, self.n_pure + int(lo), self.n_pure + int(hi), rr))
 
     # ------------------------------------------------------------------ per frame
-    def _normalise(self, points):
-        """Similarity-normalise ``points`` onto the standard shape (stable points). Returns (pts, params)."""
+    def normalise(self, points):
+        """Similarity-normalise ``points`` onto the standard shape (eq. 8-9 on the stable points).
+
+        Parameters
+        ----------
+        points : (n, 2) float64
+
+        Returns
+        -------
+        pts : (n, 2) float64
+            ``points`` in the standard frame.
+        similarity : (a, b, tx, ty)
+            The similarity applied (:mod:`usdexpr.core.similarity`).
+        """
         try:
             t = similarity(points[self.stable], self.standard[self.stable])
         except GeometryError as exc:
@@ -327,23 +342,34 @@ class Synthesizer:
         points : (n, 2) float64
             Input geometry (any head position, scale and roll).
         """
-        norm, t = self._normalise(points)
+        norm, t = self.normalise(points)
         W = np.zeros((len(self.regions), self.m))
         if self.face_regions:
             W[np.ix_(self.face_regions, self.face_idx)] = self.face_solver.solve(norm)
         if self.teeth_regions:
-            W[np.ix_(self.teeth_regions, self._teeth_from)] = self.teeth_solver.solve(norm)
+            W[np.ix_(self.teeth_regions, self.teeth_examples)] = self.teeth_solver.solve(norm)
         return W, t
 
     def global_weights(self, points):
         """One convex combination over all points and the face examples, ``(m,) float64``."""
-        norm, t = self._normalise(points)
+        norm, t = self.normalise(points)
         w = np.zeros(self.m)
         w[self.face_idx] = self.global_solver.solve(norm)[0]
         return w, t
 
-    def _combine(self, weights, lo, hi):
-        """``sum_i w_i tex_i[lo:hi]`` over the non-negligible weights (renormalised)."""
+    def combine_textures(self, weights, lo, hi):
+        """Eq. 6 on one slice of the face pixels: ``sum_i w_i tex_i[lo:hi]``, ``(hi - lo, 3) float32``.
+
+        Only the weights :func:`~usdexpr.core.qp.kept_weights` keeps (the
+        non-negligible ones, renormalised) are used.
+
+        Parameters
+        ----------
+        weights : (m,) float64
+            Convex weights over the examples.
+        lo, hi : int
+            Slice of the face pixels (slice order of ``self.flat``).
+        """
         keep, wk = kept_weights(weights)
         out = self.textures[keep[0], lo:hi] * np.float32(wk[0])
         for i, wi in zip(keep[1:], wk[1:]):
@@ -367,11 +393,11 @@ class Synthesizer:
         t0 = time.perf_counter()
         comp = np.empty((len(self.flat), 3), dtype=np.float32)
         for k, lo, hi in self.pure_slices:
-            comp[lo:hi] = self._combine(W[k], lo, hi)
+            comp[lo:hi] = self.combine_textures(W[k], lo, hi)
         t1 = time.perf_counter()
         for ka, kb, lo, hi, rr in self.blend_slices:
-            ia = self._combine(W[ka], lo, hi)
-            ib = self._combine(W[kb], lo, hi)
+            ia = self.combine_textures(W[ka], lo, hi)
+            ib = self.combine_textures(W[kb], lo, hi)
             ia -= ib
             ia *= rr
             ia += ib
@@ -528,7 +554,7 @@ class Synthesizer:
                 continue
             near = np.flatnonzero((hi_t[:, 0] >= x0) & (lo_t[:, 0] <= x1) & (hi_t[:, 1] >= y0) & (lo_t[:, 1] <= y1))
             bw, bh = x1 - x0, y1 - y0
-            ids, _ = _raster_ids((dst - (x0, y0)) * ss, tris[near], bw * ss, bh * ss)
+            ids, _ = raster_ids((dst - (x0, y0)) * ss, tris[near], bw * ss, bh * ss)
             mine = np.zeros(len(near) + 1, dtype=bool)           # id -1 (uncovered) maps to the last slot
             mine[:-1] = tri_in[near]
             cover = mine[ids].reshape(bh, ss, bw, ss).mean(axis=(1, 3), dtype=np.float32)
@@ -651,7 +677,7 @@ class Synthesizer:
         tm = {}
         names = [r.name for r in self.regions]
         if method == "warp_only":
-            _, sim = self._normalise(pts)
+            _, sim = self.normalise(pts)
             tm["weights"] = tm["composite"] = tm["blend"] = 0.0
             t1 = time.perf_counter()
             photo = self.neutral_photo.reshape(-1, 3)

@@ -4,7 +4,10 @@ A warp maps an image whose feature points are ``src_points`` to the geometry
 ``dst_points``: every destination pixel centre inside a triangle of the
 destination geometry is expressed in that triangle's barycentric coordinates,
 the same barycentrics give a position in the source triangle, and the source
-image is sampled there bilinearly.
+image is sampled there: bilinearly (:func:`sample_bilinear`, the default of
+:meth:`Warp.apply` and :func:`warp_image`), with Keys' cubic
+(:func:`sample_cubic`) or with OpenCV's remap (:func:`sample_remap`, what
+synthesis uses).
 
 Conventions (see :mod:`usdexpr.core.model`): points are pixels, x right, y
 down, origin at the top-left pixel's corner, so pixel (row r, column c) has its
@@ -28,14 +31,9 @@ import numpy as np
 
 from .. import tolerances
 
-__all__ = ["raster_triangles", "warp_image", "Warp", "folded_triangles", "sample_bilinear", "sample_cubic",
-           "sample_remap", "remap_footprint", "signed_areas", "source_positions",
+__all__ = ["raster_ids", "raster_triangles", "warp_image", "Warp", "folded_triangles", "sample_bilinear",
+           "sample_cubic", "sample_remap", "remap_footprint", "signed_areas", "source_positions",
            "barycentric_coordinates", "scatter_rows", "gather_rows"]
-
-#: Barycentric slack so that pixel centres exactly on a shared edge are not lost
-#: to rounding (they then belong to the later triangle, which is harmless:
-#: the map is continuous across the edge).
-_EDGE_EPS = 1e-9
 
 
 def signed_areas(points, triangles):
@@ -106,8 +104,8 @@ def _triangle_coefficients(points, triangles):
     return coef, ok
 
 
-def _raster_ids(points, triangles, width, height):
-    """Triangle id per pixel ``(H*W,) int32`` (-1 outside) and the coefficient array.
+def raster_ids(points, triangles, width, height):
+    """Triangle id of each pixel centre, flat, with each triangle's barycentric coefficients.
 
     Scanline rasterisation vectorised over all (triangle, row) pairs: each
     row's pixel-centre interval inside a triangle comes from the crossings of
@@ -115,6 +113,24 @@ def _raster_ids(points, triangles, width, height):
     is computed from the same endpoints in the same order in both triangles, so
     centres on the edge belong to both (the later triangle wins) and there are
     no cracks.
+
+    Parameters
+    ----------
+    points : (N, 2) float64
+        Vertex positions in pixels.
+    triangles : (t, 3) int
+    width, height : int
+        Raster size.
+
+    Returns
+    -------
+    ids : (H*W,) int32
+        Triangle id covering each pixel centre (row-major), -1 outside every
+        triangle; where triangles overlap the highest id wins.
+    coef : (t, 2, 3) float64
+        Per triangle, the affine map pixel position -> barycentrics (l1, l2):
+        ``l_k = coef[t, k-1] @ (x, y, 1)``, ``l0 = 1 - l1 - l2``; zero for
+        degenerate triangles.
     """
     tris = np.asarray(triangles, dtype=np.int64)
     pts = np.asarray(points, dtype=np.float64)
@@ -220,7 +236,7 @@ def raster_triangles(points, triangles, size):
         the triangle's three vertices, in the order of ``triangles``); 0 outside.
     """
     width, height = int(size[0]), int(size[1])
-    ids, coef = _raster_ids(points, triangles, width, height)
+    ids, coef = raster_ids(points, triangles, width, height)
     flat = np.flatnonzero(ids >= 0)
     bary = np.zeros((height * width, 3), dtype=np.float32)
     bary[flat] = _barycentrics(flat, ids[flat], coef, width)
@@ -320,8 +336,7 @@ def sample_cubic(image, xy):
     return out
 
 
-#: Positions per block of :func:`sample_cubic`: a 600x800 frame's 412 000 positions took 103 ms in
-#: one pass on the 2-core test machine, 48 in blocks of this size.
+#: Positions per block of :func:`sample_cubic`: small enough that a block's taps stay in cache.
 _BLOCK = 32768
 
 
@@ -355,13 +370,12 @@ def _cubic_block(flat_img, w, h, xy):
 def sample_remap(image, xy, cubic=True):
     """Sample an image at pixel positions with OpenCV's ``remap`` (edge pixels repeated).
 
-    Synthesis' per-frame warp (``Synthesizer(interpolation=)``). OpenCV's
-    remap is vectorised and threaded: a 600x800 frame's 412 000 bicubic
-    samples take about 7 ms on two cores, against 36-48 for
+    Synthesis' per-frame warp (``Synthesizer(interpolation=)``); OpenCV's
+    remap is vectorised and threaded, several times faster than
     :func:`sample_cubic`. Two differences from :func:`sample_cubic` and
     :func:`sample_bilinear`: OpenCV's bicubic has a = -0.75 (Keys' -0.5 is
-    a little softer; the two differ by 6e-4 on average on a face frame), and
-    it quantises every position to 1/32 pixel (``INTER_TAB_SIZE``).
+    a little softer), and it quantises every position to 1/32 pixel
+    (``INTER_TAB_SIZE``).
 
     Parameters
     ----------
@@ -492,7 +506,7 @@ class Warp:
         self.size = (int(size[0]), int(size[1]))
         self.triangles = np.asarray(triangles, dtype=np.int64)
         w, h = self.size
-        ids, coef = _raster_ids(dst_points, self.triangles, w, h)
+        ids, coef = raster_ids(dst_points, self.triangles, w, h)
         self.flat = np.flatnonzero(ids >= 0)
         self.tri = ids[self.flat]
         self._coef = coef

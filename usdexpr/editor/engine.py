@@ -124,21 +124,21 @@ class SubjectEngine(EditorEngine):
     Parameters
     ----------
     subject : usdexpr.core.model.Subject
-    max_iter, tol : propagation stop criteria (defaults from ``usdexpr.tolerances``).
-    locality : float or None
-        The convex weights' locality term (default ``tolerances.QP_LOCALITY``; 0 is eq. 2).
-    interpolation : {'cubic', 'linear'}
-        The warp's sampling (``Synthesizer(interpolation=)``); what ``usdexpr synth`` uses by default,
-        so a saved image is what ``synth`` makes of the saved points.
+    settings : usdexpr.pipeline.settings.SynthesisSettings
+        Locality, interpolation (what ``usdexpr synth`` uses by default, so a
+        saved image is what ``synth`` makes of the saved points) and the
+        propagation's stop criteria.
     """
 
-    def __init__(self, subject, max_iter=None, tol=None, locality=None, interpolation="cubic"):
-        from .. import tolerances
+    def __init__(self, subject, settings=None):
         from ..core.propagation import MotionPropagation
-        from ..core.synthesis import Synthesizer
+        from ..pipeline.complete import Completer
+        from ..pipeline.settings import DEFAULTS
         from .propagation_map import AffinePropagation
 
+        settings = DEFAULTS if settings is None else settings
         self.subject = subject
+        self.settings = settings
         self.layout = subject.layout
         self.size = tuple(int(v) for v in subject.size)
         self.neutral_points = quantize_points(subject.example(subject.neutral).points[:, :2])
@@ -146,12 +146,10 @@ class SubjectEngine(EditorEngine):
         self.face_example_names = [e.name for e in subject.face_examples()]
         self.teeth_example_names = [e.name for e in subject.teeth_examples()]
         self.region_names = [r.name for r in subject.layout.regions]
-        self.max_iter = tolerances.PROPAGATION_MAX_ITER if max_iter is None else max_iter
-        self.tol = tolerances.PROPAGATION_TOL if tol is None else tol
-        self._synth = Synthesizer(subject, locality=tolerances.QP_LOCALITY if locality is None else locality,
-                                  interpolation=interpolation)
-        self._propagation = AffinePropagation(MotionPropagation(subject.layout, subject.bases),
-                                              self.max_iter, self.tol)
+        self._synth = settings.synthesizer(subject)
+        affine = AffinePropagation(MotionPropagation(subject.layout, subject.bases), settings.iterations,
+                                   settings.tolerance)
+        self._completer = Completer(subject, settings, propagation=affine.run)
         self._lock = threading.Lock()
 
     def infer(self, known_idx, known_points):
@@ -169,7 +167,7 @@ class SubjectEngine(EditorEngine):
         if len(idx) == 0:
             return self.neutral_points.copy()
         ref = self.neutral_points
-        pts = ref + self._propagation.run(idx, known - ref[idx])
+        pts = ref + self._completer.displacements(idx, known - ref[idx])
         pts[idx] = known
         w, h = self.size
         return np.clip(pts, [-w, -h], [2 * w, 2 * h])

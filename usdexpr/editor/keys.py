@@ -1,8 +1,8 @@
 """Key an edited expression into a shot stage at a time code.
 
-The stage is written by MAPPING's :class:`usdexpr.io.shot.ShotWriter`, so it
-has exactly the layout ``usdexpr map`` writes and ``usdexpr render`` plays
-back: time-sampled ``expr:points`` and ``expr:weights:<region>`` on
+The stage is written by :class:`usdexpr.io.shot.ShotWriter`, so it has exactly
+the layout ``usdexpr map`` writes and ``usdexpr render`` plays back:
+time-sampled ``expr:points`` and ``expr:weights:<region>`` on
 ``/Shot/Expression``, and the texture file time-sampled on
 ``/Shot/Looks/Face/Texture.inputs:file`` (``textures/face.NNNN.png``). The
 editor is 2D: the face is a card seen by a frontal camera, and the head stays

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..errors import InputError, StageError
 from .stages import export_layer, open_stage, set_stage_units
+from .trackers import USD_EXTENSIONS, Track, fill_lost, read_track, to_layout, with_overrides
 
 PRIM = "/Driver"
 
@@ -39,7 +40,8 @@ DRIVER_API = "ExprDriverAPI"
 SCHEMA_PROPERTIES = ("expr:layoutName", "expr:indices", "expr:points", "expr:neutralPoints",
                      "expr:neutralFrame", "expr:filledFrames")
 
-__all__ = ["write_driver", "read_driver", "import_curves", "describe_driver", "check_driver", "PRIM"]
+__all__ = ["write_driver", "read_driver", "read_driving_sequence", "import_curves", "describe_driver",
+           "check_driver", "PRIM"]
 
 
 def _apply_schema(prim):
@@ -145,8 +147,6 @@ def read_driver(path, require_neutral=True):
     """
     from pxr import Usd
 
-    from .trackers import Track
-
     path = Path(path)
     stage = _open(path)
     prim = stage.GetDefaultPrim() or stage.GetPrimAtPath(PRIM)
@@ -192,6 +192,29 @@ def read_driver(path, require_neutral=True):
                  filled=fill, neutral_points=neutral,
                  neutral_frame=None if get("expr:neutralFrame") is None else int(get("expr:neutralFrame")),
                  extra={"neutral_choice": get("expr:neutralChoice")})
+
+
+def read_driving_sequence(source, fps=None, source_layout=None):
+    """Read a driver stage or anything :func:`usdexpr.io.trackers.read_track` reads.
+
+    Parameters
+    ----------
+    source : str or Path
+        A USD driver stage (``.usda``, ``.usdc``, ``.usd``), a folder of
+        per-frame points files, ``.npy``, OpenFace ``.csv`` or JSON sequence.
+    fps : float or None
+        Overrides the source's frame rate.
+    source_layout : str or None
+        The layout the source's rows are numbered in, for sources that do not say.
+
+    Returns
+    -------
+    usdexpr.io.trackers.Track
+    """
+    path = Path(source)
+    if path.exists() and not path.is_dir() and path.suffix.lower() in USD_EXTENSIONS:
+        return with_overrides(read_driver(path), path, fps=fps, source_layout=source_layout)
+    return read_track(source, fps=fps, source_layout=source_layout)
 
 
 def describe_driver(path):
@@ -269,7 +292,7 @@ def import_curves(source, layout, out, fps=None, neutral_frame=None, source_layo
     Parameters
     ----------
     source : str or Path
-        Anything :func:`usdexpr.io.trackers.read_track` reads.
+        Anything :func:`read_driving_sequence` reads.
     layout : Layout
         The layout the driver drives (the subject's).
     out : str or Path
@@ -291,9 +314,8 @@ def import_curves(source, layout, out, fps=None, neutral_frame=None, source_layo
         ``fps_given``, ``neutral_frame``, ``neutral_choice``, ``source_layout``.
     """
     from ..core.mapping import auto_neutral_frame, stable_rows
-    from .trackers import fill_lost, read_track, to_layout
 
-    track = read_track(source, fps=fps, source_layout=source_layout)
+    track = read_driving_sequence(source, fps=fps, source_layout=source_layout)
     track = to_layout(track, layout)
     track = fill_lost(track)
     nums = [int(n) for n in track.frame_numbers]

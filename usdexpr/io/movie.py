@@ -4,12 +4,15 @@ Bit-exact encoder flags keep the bytes free of timestamps and version strings,
 so the same frames give the same file.
 """
 
+import re
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError, StageError
 from .atomic import atomic_path
+
+__all__ = ["MovieWriter", "write_movie", "read_movie"]
 
 
 class MovieWriter:
@@ -84,3 +87,20 @@ def write_movie(frames, path, fps):
         if mw.count == 0:
             raise InputError(f"{path}: no frames to write")
     return mw.count
+
+
+def read_movie(path):
+    """Decode a movie to (F, H, W, 3) uint8 (for tests and measurements; small movies only)."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    exe = imageio_ffmpeg.get_ffmpeg_exe()
+    probe = subprocess.run([exe, "-i", str(path)], capture_output=True, text=True)
+    m = re.search(r"Video:.*?(\d{2,5})x(\d{2,5})", probe.stderr)
+    if not m:
+        raise StageError(f"{path}: not a readable movie")
+    w, h = int(m.group(1)), int(m.group(2))
+    raw = subprocess.run([exe, "-loglevel", "error", "-i", str(path), "-f", "rawvideo", "-pix_fmt", "rgb24", "-"],
+                         capture_output=True, check=True).stdout
+    return np.frombuffer(raw, np.uint8).reshape(-1, h, w, 3)

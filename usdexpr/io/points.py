@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import PointsFormatError
+from .layouts import complete_points
 from .atomic import write_text
 
 #: Points file extensions, in the order they are looked for beside an image.
@@ -201,3 +202,93 @@ def write_sequence(path, frames, layout=None, indices=None, fps=None):
         payload["fps"] = fps
     payload["frames"] = rows
     write_text(path, json.dumps(payload, separators=(",", ":")) + "\n")
+
+
+def _file_indices(path):
+    """The ``indices`` of a JSON points file, or None."""
+    if Path(path).suffix.lower() != ".json":
+        return None
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if isinstance(data, dict) and data.get("indices") is not None:
+        return np.asarray(data["indices"], dtype=np.int64)
+    return None
+
+
+def read_known_points(path, layout, known=None):
+    """Read full or partial points of ``layout``.
+
+    Parameters
+    ----------
+    path : str or Path
+    layout : Layout
+    known : (k,) int or None
+        Which points the caller says are known.
+
+    Returns
+    -------
+    idx : (k,) int64
+        Known layout indices (ascending file order kept).
+    pts : (k, 2) float64
+        Their positions.
+
+    Raises
+    ------
+    PointsFormatError
+        When the row count fits neither the layout, nor ``known``, nor a named subset.
+    """
+    pts, named = read_points(path)
+    if pts.shape[1] != 2:
+        raise PointsFormatError(f"{path}: needs 2D points, got {pts.shape[1]} coordinates per point")
+    fidx = _file_indices(path)
+    if named is not None and named != layout.name:
+        corr = (layout.correspondences or {}).get(named)
+        if corr is None:
+            raise PointsFormatError(f"{path}: points are for layout {named!r}, the subject's layout is "
+                                    f"{layout.name!r}; valid: {layout.name!r}"
+                                    + "".join(f" or {k!r}" for k in sorted(layout.correspondences or {})))
+        rows = np.asarray(corr["indices"], dtype=np.int64)
+        if fidx is not None:          # a subset of the other layout's points
+            fidx = rows[fidx]
+        elif len(pts) == len(rows):
+            fidx = rows
+        else:
+            raise PointsFormatError(f"{path}: layout {named!r} has {len(rows)} points, the file {len(pts)}")
+    if fidx is not None:
+        if len(fidx) != len(pts):
+            raise PointsFormatError(f"{path}: 'indices' lists {len(fidx)} points but the file has {len(pts)} rows")
+        idx = fidx
+    elif len(pts) == layout.n:
+        idx = np.arange(layout.n)
+    elif known is not None and len(pts) == len(known):
+        idx = np.asarray(known, dtype=np.int64)
+        known = None
+    elif layout.derived is not None and len(pts) == int(layout.derived["given"]):
+        pts = complete_points(layout, pts)
+        idx = np.arange(layout.n)
+    else:
+        names = [k for k, v in layout.subsets.items() if len(v) == len(pts)]
+        if len(names) == 1:
+            idx = np.asarray(layout.subsets[names[0]], dtype=np.int64)
+        else:
+            raise PointsFormatError(
+                f"{path}: has {len(pts)} rows; valid: all {layout.n} points of layout {layout.name!r}, the "
+                f"points named by --known, a JSON file with 'indices', or a named subset "
+                f"({', '.join(f'{k} = {len(v)}' for k, v in layout.subsets.items())})")
+    if idx.min(initial=0) < 0 or idx.max(initial=0) >= layout.n or len(np.unique(idx)) != len(idx):
+        raise PointsFormatError(f"{path}: point indices must be distinct and in 0..{layout.n - 1}")
+    fin = np.isfinite(pts).all(axis=1)
+    idx, pts = idx[fin], pts[fin]
+    if known is not None:
+        want = np.asarray(known, dtype=np.int64)
+        pos = {int(i): r for r, i in enumerate(idx)}
+        missing = [int(i) for i in want if int(i) not in pos]
+        if missing:
+            raise PointsFormatError(f"{path}: known point(s) {missing[:8]} are missing or null in the file")
+        rows = np.array([pos[int(i)] for i in want])
+        idx, pts = want, pts[rows]
+    if len(idx) == 0:
+        raise PointsFormatError(f"{path}: no finite points")
+    return idx, pts

@@ -13,21 +13,24 @@ import numpy as np
 from .atomic import write_text
 from .images import write_image
 
-__all__ = ["write_json", "format_table", "contact_sheet", "line_plot", "write_contact_sheet", "write_plot"]
+__all__ = ["write_json", "json_ready", "format_table", "to_pil", "from_pil", "fit_height", "contact_sheet", "line_plot",
+           "write_contact_sheet", "write_plot"]
 
 
 def write_json(path, obj):
     """Write ``obj`` as indented JSON (atomically); NaN becomes null."""
-    write_text(path, json.dumps(_clean(obj), indent=2) + "\n")
+    write_text(path, json.dumps(json_ready(obj), indent=2) + "\n")
 
 
-def _clean(obj):
+def json_ready(obj):
+    """``obj`` with JSON-ready values: string keys, lists for tuples and arrays, numpy scalars as Python
+    numbers, floats rounded to 6 decimals, NaN and infinities as None."""
     if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
+        return {str(k): json_ready(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
+        return [json_ready(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
+        return json_ready(obj.tolist())
     if isinstance(obj, (np.floating, float)):
         v = float(obj)
         return None if not np.isfinite(v) else round(v, 6)
@@ -51,7 +54,8 @@ def _fmt(v):
     return str(v)
 
 
-def _to_pil(img):
+def to_pil(img):
+    """An RGB Pillow image of ``img`` ((H, W, 3) or (H, W) float in [0, 1], clipped; 8-bit, rounded)."""
     from PIL import Image
 
     a = np.clip(np.rint(np.clip(np.asarray(img, dtype=np.float32), 0, 1) * 255), 0, 255).astype(np.uint8)
@@ -60,8 +64,20 @@ def _to_pil(img):
     return Image.fromarray(a[:, :, :3], "RGB")
 
 
-def _from_pil(im):
+def from_pil(im):
+    """A Pillow image as (H, W, C) float32 in [0, 1]."""
     return np.asarray(im, dtype=np.float32) / 255.0
+
+
+def fit_height(img, height):
+    """``img`` (H, W, 3) float32 resized (bilinear, through 8 bits) to ``height`` rows, aspect kept;
+    returned as is when it has that height already."""
+    from PIL import Image
+
+    if img.shape[0] == height:
+        return img
+    w = max(1, int(round(img.shape[1] * height / img.shape[0])))
+    return from_pil(to_pil(img).resize((w, height), Image.BILINEAR))
 
 
 def contact_sheet(rows, column_labels=None, row_labels=None, scale=0.5, pad=4):
@@ -93,13 +109,13 @@ def contact_sheet(rows, column_labels=None, row_labels=None, scale=0.5, pad=4):
         draw.text((pad + j * (tw + pad) + 2, 3), str(lab), fill=(235, 235, 235))
     for i, row in enumerate(rows):
         for j, img in enumerate(row):
-            tile = _to_pil(img).resize((tw, th), Image.BILINEAR)
+            tile = to_pil(img).resize((tw, th), Image.BILINEAR)
             sheet.paste(tile, (pad + j * (tw + pad), top + pad + i * (th + pad)))
         if row_labels:
             x, y = pad + 2, top + pad + i * (th + pad) + 2
             draw.rectangle([x - 1, y - 1, x + 6 * len(str(row_labels[i])) + 2, y + 11], fill=(0, 0, 0))
             draw.text((x, y), str(row_labels[i]), fill=(255, 255, 0))
-    return _from_pil(sheet)
+    return from_pil(sheet)
 
 
 _COLOURS = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14), (23, 190, 207)]
@@ -180,7 +196,7 @@ def line_plot(series, hlines=None, title="", xlabel="", ylabel="", size=(640, 42
         d.line([W - right + 22, legend_y + 5, W - right + 30, legend_y + 5], fill=col)
         d.text((W - right + 34, legend_y), str(name), fill=(0, 0, 0))
         legend_y += 14
-    return _from_pil(im)
+    return from_pil(im)
 
 
 def write_contact_sheet(path, rows, column_labels=None, row_labels=None, scale=0.5):

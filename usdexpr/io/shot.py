@@ -1,6 +1,6 @@
 """Shot stages: the mapped performance as time-sampled USD (``usdexpr map`` writes them).
 
-Layout (the team's "Shot stage" contract; THREED's ``render/shot.py`` reads it)::
+Layout (the shot stage contract; ``usdexpr.render.shot`` reads it)::
 
     (timeCodesPerSecond = driver fps, startTimeCode, endTimeCode, upAxis = "Y",
      metersPerUnit = 0.01, defaultPrim = "Shot")
@@ -22,10 +22,11 @@ Layout (the team's "Shot stage" contract; THREED's ``render/shot.py`` reads it):
 
 Time codes are the driver's frame numbers. ``expr:similarity`` is the
 performer's 2D head similarity (eq. 8: performer neutral -> frame, performer
-pixels). Without a 3D head pose (THREED passes one per frame), the Head's
-xformOps carry the same motion moved into the subject's image (conjugated by
-the performer-to-subject similarity) and lifted to 3D as a rotation about the
-camera's optical axis, a uniform scale and a translation at the face's depth.
+pixels). Without a 3D head pose (``map --head-pose 3d`` gives one per frame),
+the Head's xformOps carry the same motion moved into the subject's image
+(conjugated by the performer-to-subject similarity) and lifted to 3D as a
+rotation about the camera's optical axis, a uniform scale and a translation at
+the face's depth (:func:`usdexpr.core.camera.similarity_to_matrix`).
 
 Writing streams: :class:`ShotWriter` opens one in-memory layer, each
 :meth:`ShotWriter.write_frame` writes that frame's texture file (atomic) and
@@ -42,21 +43,17 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import tolerances
+from ..core.camera import card_camera, card_geometry, project, similarity_to_matrix, usd_camera_from_opencv
 from ..errors import InputError, StageError
 from .atomic import atomic_path
 from .images import write_image
-from .movie import write_movie  # noqa: F401  (part of this module's API)
 from .stages import export_layer, open_stage, set_stage_units
 
-__all__ = ["ShotWriter", "card_camera", "similarity_to_matrix", "stitch", "chunk_path", "parse_frames",
-           "read_shot", "describe_shot", "check_shot", "write_movie", "read_movie", "map_shot", "TEXTURE_PATTERN"]
+__all__ = ["ShotWriter", "stitch", "chunk_path", "find_chunks", "parse_frames", "read_shot", "describe_shot",
+           "check_shot", "TEXTURE_PATTERN"]
 
 #: Per-frame texture file names, relative to the texture folder.
 TEXTURE_PATTERN = "face.{frame:04d}.png"
-
-#: Height of the face card (cm) when the subject has no mesh.
-CARD_HEIGHT_CM = 25.0
 
 
 def parse_frames(spec):
@@ -77,110 +74,12 @@ def chunk_path(out, first, last):
     return out.with_name(f"{out.stem}.{first}-{last}{out.suffix}")
 
 
-def card_camera(size):
-    """A frontal pinhole camera (OpenCV convention) seeing the card of a ``(W, H)`` image exactly.
-
-    The card lies in the world plane z = 0, image pixel (u, v) at
-    ``((u - W/2) k, (H/2 - v) k, 0)`` with ``k = CARD_HEIGHT_CM / H`` cm per pixel.
-
-    Returns
-    -------
-    dict
-        Like ``meshes/camera.json``: width, height, fx, fy, cx, cy,
-        world_to_camera (4x4 row-major), convention.
-    """
-    w, h = (int(v) for v in size)
-    k = CARD_HEIGHT_CM / h
-    f = 2.0 * max(w, h)  # a long lens: nearly orthographic
-    dist = f * k  # then one pixel of the image is one pixel of the card
-    w2c = np.diag([1.0, -1.0, -1.0, 1.0])
-    w2c[2, 3] = dist
-    return {"width": w, "height": h, "fx": f, "fy": f, "cx": w / 2.0, "cy": h / 2.0,
-            "world_to_camera": w2c.tolist(), "convention": "opencv: x right, y down, z forward"}
-
-
-def _card_geometry(size):
-    w, h = size
-    k = CARD_HEIGHT_CM / h
-    uv = np.array([[0, h], [w, h], [w, 0], [0, 0]], dtype=np.float64)  # pixel corners, counter-clockwise in 3D
-    pts = np.stack([(uv[:, 0] - w / 2) * k, (h / 2 - uv[:, 1]) * k, np.zeros(4)], axis=1)
-    return pts, np.array([4], np.int32), np.array([0, 1, 2, 3], np.int32)
-
-
-def project(camera, points):
-    """Pixel coordinates of world points (V, 3) through an OpenCV-convention camera dict -> (V, 2).
-
-    :func:`usdexpr.core.pose.project` with the dict's ``world_to_camera`` and intrinsics.
-    """
-    from ..core.pose import project as project_pose
-
-    return project_pose(np.asarray(points, dtype=np.float64), np.asarray(camera["world_to_camera"], np.float64),
-                        camera)
-
-
-def similarity_to_matrix(sim, camera, pivot):
-    """Lift an image-plane similarity to a 4x4 world transform (column-vector convention).
-
-    The similarity ``u -> s R u + t`` (subject-image pixels) becomes, in camera
-    coordinates, a rotation about the optical axis and a uniform scale about
-    ``pivot`` followed by the translation that moves ``pivot``'s image the same
-    way at ``pivot``'s depth.
-
-    Parameters
-    ----------
-    sim : (a, b, tx, ty)
-    camera : dict (OpenCV convention, see :func:`card_camera`)
-    pivot : (3,) float64
-        World point (the face's centre).
-
-    Returns
-    -------
-    (4, 4) float64
-    """
-    a, b, tx, ty = (float(v) for v in sim)
-    w2c = np.asarray(camera["world_to_camera"], dtype=np.float64)
-    pc = w2c[:3, :3] @ pivot + w2c[:3, 3]
-    c = project(camera, pivot[None])[0]
-    c2 = np.array([a * c[0] - b * c[1] + tx, b * c[0] + a * c[1] + ty])
-    shift = np.array([(c2[0] - c[0]) * pc[2] / camera["fx"], (c2[1] - c[1]) * pc[2] / camera["fy"], 0.0])
-    L = np.array([[a, -b, 0.0], [b, a, 0.0], [0.0, 0.0, np.hypot(a, b)]])
-    mc = np.eye(4)
-    mc[:3, :3] = L
-    mc[:3, 3] = pc + shift - L @ pc
-    return np.linalg.inv(w2c) @ mc @ w2c
-
-
-def usd_camera_from_opencv(camera, focal_length=50.0):
-    """USD camera attributes for an OpenCV pinhole camera (the sample's ``camera.json``).
-
-    Parameters
-    ----------
-    camera : mapping
-        ``width``, ``height``, ``fx``, ``fy``, ``cx``, ``cy`` (pixels) and
-        ``world_to_camera`` (4x4 row-major, OpenCV axes).
-    focal_length : float
-        The focal length to author; apertures are scaled to match (only ratios matter).
-
-    Returns
-    -------
-    dict
-        ``focalLength``, ``horizontalAperture``, ``verticalAperture``,
-        ``horizontalApertureOffset``, ``verticalApertureOffset`` (floats) and
-        ``transform`` : (4, 4) float64 camera-to-world (column vectors, USD camera axes).
-        Author ``transform.T`` as the camera's ``xformOp:transform`` (USD matrices are row-vector).
-    """
-    w, h = float(camera["width"]), float(camera["height"])
-    fx, fy, cx, cy = (float(camera[k]) for k in ("fx", "fy", "cx", "cy"))
-    w2c = np.asarray(camera.get("world_to_camera", np.eye(4)), dtype=np.float64).reshape(4, 4)
-    h_ap, v_ap = focal_length * w / fx, focal_length * h / fy
-    return {
-        "focalLength": float(focal_length),
-        "horizontalAperture": h_ap,
-        "verticalAperture": v_ap,
-        "horizontalApertureOffset": (w / 2.0 - cx) / w * h_ap,
-        "verticalApertureOffset": (cy - h / 2.0) / h * v_ap,
-        "transform": np.linalg.inv(np.diag([1.0, -1.0, -1.0, 1.0]) @ w2c),
-    }
+def find_chunks(out):
+    """The chunk stages ``OUT.A-B.usda`` beside ``out``, ordered by their first frame (list of Path)."""
+    out = Path(out)
+    pat = re.compile(re.escape(out.stem) + r"\.(-?\d+)-(-?\d+)" + re.escape(out.suffix) + "$")
+    found = [p for p in out.parent.glob(f"{out.stem}.*{out.suffix}") if pat.match(p.name)]
+    return sorted(found, key=lambda p: int(pat.match(p.name).group(1)))
 
 
 def _usd_camera(stage, path, camera):
@@ -288,7 +187,7 @@ class ShotWriter:
 
         face = UsdGeom.Mesh.Define(st, "/Shot/Head/Face")
         if mesh is None:
-            pts, counts, idx = _card_geometry(self.size)
+            pts, counts, idx = card_geometry(self.size)
             self.is_card = True
         else:
             pts = np.asarray(mesh["points"], dtype=np.float64)
@@ -372,7 +271,7 @@ class ShotWriter:
             The performer's 2D head similarity (a, b, tx, ty).
         head_xform : (4, 4) float64 or None
             A 3D head transform (column-vector convention, world units cm),
-            e.g. THREED's head pose; overrides the 2D-derived xformOps.
+            e.g. the estimated 3D head pose; overrides the 2D-derived xformOps.
         subject_similarity : (4,) float64 or None
             The head motion in subject-image pixels, lifted to the xformOps
             when ``head_xform`` is None (identity when both are None).
@@ -630,203 +529,3 @@ def check_shot(path, subject=None):
         if sorted(names) != sorted(s["region_names"]):
             out.append(("error", f"{path}: regions {s['region_names']} differ from the subject's {names}"))
     return out
-
-
-def read_movie(path):
-    """Decode a movie to (F, H, W, 3) uint8 (for tests and measurements; small movies only)."""
-    import subprocess
-
-    import imageio_ffmpeg
-
-    exe = imageio_ffmpeg.get_ffmpeg_exe()
-    probe = subprocess.run([exe, "-i", str(path)], capture_output=True, text=True)
-    m = re.search(r"Video:.*?(\d{2,5})x(\d{2,5})", probe.stderr)
-    if not m:
-        raise StageError(f"{path}: not a readable movie")
-    w, h = int(m.group(1)), int(m.group(2))
-    raw = subprocess.run([exe, "-loglevel", "error", "-i", str(path), "-f", "rawvideo", "-pix_fmt", "rgb24", "-"],
-                         capture_output=True, check=True).stdout
-    return np.frombuffer(raw, np.uint8).reshape(-1, h, w, 3)
-
-
-# ---------------------------------------------------------------- the map pipeline
-
-
-def subject_mesh(subject):
-    """The subject's neutral face mesh and camera for the shot, or (None, None) for a card.
-
-    Returns
-    -------
-    mesh : dict or None
-        ``points`` (V, 3) cm, ``face_vertex_counts``, ``face_vertex_indices``.
-    camera : dict or None
-        OpenCV-convention camera (``meshes/camera.json``) when the subject records one.
-    """
-    meshes = subject.meshes
-    camera = getattr(subject, "camera", None) or (meshes or {}).get("camera")
-    if not meshes:
-        return None, None
-    pts = meshes.get("points", {}).get(subject.neutral)
-    if pts is None or camera is None or "face_vertex_counts" not in meshes:
-        return None, None
-    return ({"points": np.asarray(pts, dtype=np.float64), "face_vertex_counts": meshes["face_vertex_counts"],
-             "face_vertex_indices": meshes["face_vertex_indices"]}, camera)
-
-
-def frame_selection(track, frames):
-    """0-based indices of the driver frames in ``frames`` = (A, B) (all when None); errors when empty."""
-    nums = np.asarray(track.frame_numbers, dtype=np.int64)
-    if frames is None:
-        return np.arange(len(nums))
-    a, b = frames
-    if b < a:
-        raise InputError(f"--frames {a}-{b} is an empty frame range")
-    sel = np.flatnonzero((nums >= a) & (nums <= b))
-    if len(sel) == 0:
-        raise InputError(f"--frames {a}-{b} selects no frame of the driver; valid: {int(nums[0])}-{int(nums[-1])}")
-    if a < nums[0] or b > nums[-1]:
-        raise InputError(f"--frames {a}-{b} reaches outside the driver's frames; valid: "
-                         f"{int(nums[0])}-{int(nums[-1])}")
-    return sel
-
-
-def check_compatible(subject, track):
-    """Raise :class:`LayoutError` unless the driver's layout and indices fit the subject."""
-    from ..errors import LayoutError
-
-    lay = subject.layout
-    if track.layout and track.layout != lay.name:
-        raise LayoutError(f"{track.source}: the driver drives layout {track.layout!r} but the subject's layout is "
-                          f"{lay.name!r}; re-import the track with `usdexpr import-curves SOURCE --layout {lay.name}`")
-    if len(track.indices) and (track.indices.min() < 0 or track.indices.max() >= lay.n):
-        raise LayoutError(f"{track.source}: driver point index {int(track.indices.max())} is outside layout "
-                          f"{lay.name!r} (valid: 0..{lay.n - 1})")
-    if track.neutral_points is None:
-        raise StageError(f"{track.source}: the driver has no performer neutral; re-import it with --neutral-frame K")
-
-
-def map_shot(subject, track, out, frames=None, smooth=0.0, texture_dir=None, subject_path=None,
-             driver_path=None, progress=None, frame_hook=None, method="usdexpr", max_iter=None, tol=None,
-             repair=True, inference="hierarchical", prior_noise=tolerances.PRIOR_NOISE_PX2,
-             locality=tolerances.QP_LOCALITY, interpolation="cubic"):
-    """Map a driver onto a subject and write the shot stage (or one chunk of it).
-
-    Per frame: motion compensation and expression mapping
-    (:func:`usdexpr.core.mapping.map_expression`, computed for the whole
-    driver so smoothing and results do not depend on chunking), motion
-    propagation to all points (:func:`usdexpr.core.propagation.propagate`)
-    when the driver tracks a subset, synthesis
-    (:class:`usdexpr.core.synthesis.Synthesizer`), then the texture and time
-    samples (:class:`ShotWriter`). Only one frame's image is held at a time.
-
-    Parameters
-    ----------
-    subject : Subject
-        With textures.
-    track : usdexpr.io.trackers.Track
-        From :func:`usdexpr.io.driver.read_driver`.
-    out : str or Path
-        The shot stage; with ``frames`` the chunk :func:`chunk_path` ``(out, A, B)``.
-    frames : (int, int) or None
-    smooth : float
-        Gaussian sigma in frames (sec. 14.1); 0 = none.
-    texture_dir : str or Path or None
-    progress : callable or None
-        Wraps the frame iterator (e.g. ``lambda it, n: tqdm(it, total=n)``).
-    frame_hook : callable or None
-        ``frame_hook(frame_number, points, synthesis_result, mapping_row) -> dict`` with any
-        of ``head_xform`` (4, 4), ``mesh_points`` (V, 3), ``mesh_normals`` (V, 3)
-        passed to :meth:`ShotWriter.write_frame` (THREED's 3D head pose and mesh).
-    method : {'usdexpr', 'global', 'warp_only'}
-        Synthesis method (baselines for comparisons).
-    repair : bool
-        Repair folded triangles of the mapped geometry (:func:`usdexpr.core.mapping.unfold`).
-    inference : {'hierarchical', 'prior'}
-        How a tracked subset is completed: the paper's propagation, or the
-        subject's shape prior (:func:`usdexpr.core.propagation.prior_fit`, with
-        ``prior_noise`` px^2 of observation noise).
-    locality : float
-        The convex weights' locality term (:class:`usdexpr.core.synthesis.Synthesizer`); 0 is eq. 2.
-    interpolation : {'cubic', 'linear'}
-        The warp's sampling (:class:`usdexpr.core.synthesis.Synthesizer`).
-
-    Returns
-    -------
-    dict
-        ``path``, ``frames`` (count), ``first``, ``last``, ``folded_frames``
-        (frames whose mapped geometry had a folded non-collapsible triangle,
-        before repair), ``left_folded`` (frames still folded as written),
-        ``scale``, ``rotation_deg``, ``propagated`` (bool), ``seconds``.
-    """
-    import time
-
-    from ..core.mapping import map_expression, unfold
-    from ..core.similarity import compose_similarity, invert_similarity, similarity
-    from ..core.synthesis import Synthesizer
-    from ..core.warp import folded_triangles
-
-    t0 = time.perf_counter()
-    check_compatible(subject, track)
-    sel = frame_selection(track, frames)
-    lay = subject.layout
-    nums = np.asarray(track.frame_numbers, dtype=np.int64)
-    first, last = int(nums[sel[0]]), int(nums[sel[-1]])
-    path = chunk_path(out, first, last) if frames is not None else Path(out)
-    neutral = np.asarray(subject.example(subject.neutral).points, dtype=np.float64)
-    res = map_expression(track.frames, track.indices, track.neutral_points, neutral, lay.stable, smooth)
-    # performer -> subject similarity A (on the rows used), to carry the head motion into the subject's image
-    A = similarity(np.asarray(track.neutral_points)[res.rows, :2], neutral[track.indices[res.rows]])
-    A_inv = invert_similarity(A)
-    full_set = len(track.indices) == lay.n and np.array_equal(np.sort(track.indices), np.arange(lay.n))
-    if not full_set and inference == "prior":
-        from ..core.propagation import prior_fit
-        from .subject import require_prior
-
-        require_prior(subject, subject_path or "the subject")
-    elif not full_set:
-        from ..core.propagation import MotionPropagation
-
-        propagator = MotionPropagation(lay, subject.bases)
-        kw = {}
-        if max_iter is not None:
-            kw["max_iter"] = max_iter
-        if tol is not None:
-            kw["tol"] = tol
-    syn = Synthesizer(subject, locality=locality, interpolation=interpolation)
-    mesh, camera = subject_mesh(subject)
-    ref = lay.with_margin(np.asarray(subject.standard, dtype=np.float64))
-    collapsible = set(np.asarray(lay.collapsible, dtype=np.int64).tolist())
-    folded_frames = left_folded = 0
-    writer = ShotWriter(path, subject.size, track.fps, (first, last), [r.name for r in lay.regions],
-                        syn.example_names, texture_dir=texture_dir, camera=camera, mesh=mesh,
-                        subject=subject_path, driver=driver_path,
-                        chunk=(first, last) if frames is not None else None)
-    it = progress(sel, len(sel)) if progress is not None else sel
-    for f in it:
-        pts = neutral.copy()
-        if full_set:
-            pts[track.indices] = res.points[f]
-        elif inference == "prior":
-            pts = neutral + prior_fit(track.indices, res.displacements[f], subject.prior, float(prior_noise))
-            pts[track.indices] = res.points[f]
-        else:
-            pr = propagator.run(track.indices, res.displacements[f], **kw)
-            pts = neutral + pr.disp
-            pts[track.indices] = res.points[f]
-        folded = set(folded_triangles(lay.with_margin(pts), lay.triangles, ref).tolist()) - collapsible
-        folded_frames += bool(folded)
-        if folded and repair:
-            pts, _ = unfold(pts, neutral, lay, ref)
-            folded = set(folded_triangles(lay.with_margin(pts), lay.triangles, ref).tolist()) - collapsible
-        left_folded += bool(folded)
-        out_res = syn.synthesize(pts, method=method)
-        extra = frame_hook(int(nums[f]), pts, out_res, f) if frame_hook is not None else None
-        subj_sim = compose_similarity(compose_similarity(A_inv, res.similarity[f]), A)
-        writer.write_frame(int(nums[f]), out_res.image, pts, out_res.weights, res.similarity[f],
-                           subject_similarity=subj_sim, **(extra or {}))
-        del out_res
-    writer.close()
-    return {"path": path, "frames": len(sel), "first": first, "last": last, "folded_frames": folded_frames,
-            "left_folded": left_folded,
-            "scale": res.scale, "rotation_deg": float(np.degrees(res.rotation)), "propagated": not full_set,
-            "seconds": time.perf_counter() - t0}

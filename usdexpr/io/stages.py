@@ -1,9 +1,35 @@
-"""Opening USD stages with usdexpr's errors."""
+"""Opening and writing USD stages with usdexpr's errors; the schema plugin's registration."""
 
 from pathlib import Path
 
 from ..errors import StageError
 from .atomic import atomic_path
+
+#: Folder of the codeless schema plugin (``plugInfo.json``, ``generatedSchema.usda``, ``schema.usda``).
+SCHEMA_DIR = Path(__file__).resolve().parent.parent.parent / "schemas"
+
+
+def register_schemas():
+    """Register the codeless ``expr:`` schema plugin in :data:`SCHEMA_DIR` with ``Plug.Registry``.
+
+    Runs when :mod:`usdexpr.io` is imported, before any stage is opened, so that
+    ``Usd.SchemaRegistry`` knows the ``expr:`` API schemas. Registering again is a
+    no-op. Does nothing when ``plugInfo.json`` is missing or usd-core is not
+    installed (then no stage can be opened either).
+
+    Returns
+    -------
+    bool
+        True when the plugin folder was handed to ``Plug.Registry``.
+    """
+    if not (SCHEMA_DIR / "plugInfo.json").is_file():
+        return False
+    try:
+        from pxr import Plug
+    except ImportError:
+        return False
+    Plug.Registry().RegisterPlugins(str(SCHEMA_DIR))
+    return True
 
 
 def open_stage(path, what="stage"):

@@ -10,12 +10,12 @@ A driving sequence is a performer's tracked feature points over frames
 - an OpenFace 2.0 CSV (``frame``, ``timestamp``, ``confidence``, ``success``,
   ``x_0..x_67``, ``y_0..y_67``; rows with ``success`` 0 are lost frames; the
   points are ibug68);
-- a JSON sequence (:func:`usdexpr.io.points.read_sequence`);
-- a USD driver stage (:func:`usdexpr.io.driver.read_driver`);
+- a JSON sequence (:func:`usdexpr.io.points.read_sequence`)
 
-and :func:`to_layout` re-indexes it into a target layout (the subject's): a
-source layout that is a subset of the target maps through the target's named
-correspondence (``layout.correspondences[source]["indices"]``).
+(:func:`usdexpr.io.driver.read_driving_sequence` reads these and USD driver
+stages). :func:`to_layout` re-indexes a track into a target layout (the
+subject's): a source layout that is a subset of the target maps through the
+target's named correspondence (``layout.correspondences[source]["indices"]``).
 :func:`fill_lost` fills lost frames and points by linear interpolation over
 time (edges held) and refuses a sequence that is mostly lost.
 """
@@ -99,13 +99,13 @@ class Track:
 
 
 def read_track(source, fps=None, source_layout=None):
-    """Read a driving sequence from any supported source (see module docstring).
+    """Read a driving sequence from a tracker's output (see module docstring).
 
     Parameters
     ----------
     source : str or Path
-        A folder of per-frame points files, ``.npy``, OpenFace ``.csv``,
-        JSON sequence ``.json`` or USD driver stage.
+        A folder of per-frame points files, ``.npy``, OpenFace ``.csv`` or
+        JSON sequence ``.json``.
     fps : float or None
         Overrides the source's frame rate.
     source_layout : str or None
@@ -132,12 +132,28 @@ def read_track(source, fps=None, source_layout=None):
         elif ext == ".json":
             track = _read_json(path)
         elif ext in USD_EXTENSIONS:
-            from .driver import read_driver
-
-            track = read_driver(path)
+            raise InputError(f"{path}: a USD driver stage, not a tracker's file; read it with "
+                             "usdexpr.io.driver.read_driving_sequence")
         else:
             raise InputError(f"{path}: unknown driving sequence format {ext!r}; valid: a folder, .npy, "
                              f".csv (OpenFace 2.0), .json (sequence), {', '.join(USD_EXTENSIONS)}")
+    return with_overrides(track, path, fps=fps, source_layout=source_layout)
+
+
+def with_overrides(track, path, fps=None, source_layout=None):
+    """``track`` with the caller's frame rate and source layout applied, checked; it must have frames.
+
+    Parameters
+    ----------
+    track : Track
+        Changed in place and returned.
+    path : str or Path
+        The source, for messages.
+    fps : float or None
+        Overrides the source's frame rate (> 0).
+    source_layout : str or None
+        The layout of the source's rows; must agree with the one the file names.
+    """
     if source_layout is not None:
         if track.source_layout is not None and track.source_layout != source_layout:
             raise LayoutError(f"{path}: the file says its layout is {track.source_layout!r}, "

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..errors import StageError, UsdExprError
 from .stages import open_stage
+from .usdattrs import authored_asset, expr_name, stage_folder
 
 #: OpenUSD's own validators run on every stage (composition, metadata, schema types, asset paths).
 USD_VALIDATORS = ("usdValidation:CompositionErrorTest", "usdValidation:StageMetadataChecker",
@@ -51,18 +52,6 @@ class _Collector:
 
     def warn(self, msg, path="/"):
         self.rows.append(("warning", msg, path))
-
-
-def _base(stage):
-    return Path(stage.GetRootLayer().realPath).parent
-
-
-def _asset(prim, name, base):
-    attr = prim.GetAttribute(name)
-    v = attr.Get() if attr and attr.HasAuthoredValue() else None
-    if v is None or not v.path:
-        return None, None
-    return v.path, (Path(v.resolvedPath) if v.resolvedPath else base / v.path)
 
 
 def _root(stage):
@@ -167,19 +156,19 @@ def check_layout(stage, out):
 def check_examples(stage, out):
     """The neutral exists, at least two face examples, points finite and inside the image, textures
     readable at the subject's size, and no example's triangles fold against the standard shape."""
-    from ..core.warp import folded_triangles
+    from ..core.standard import standard_folds
+    from .examples import check_in_image
     from .images import image_spec
-    from .subject import check_in_image
 
     root = _root(stage)
     layout = _layout(stage, _Collector(stage)) if root is not None else None
     if root is None or layout is None:
         return
-    base = _base(stage)
+    base = stage_folder(stage)
     w, h = root.GetAttribute("expr:imageSize").Get()
     ex_root = root.GetChild("Examples")
     prims = ex_root.GetChildren() if ex_root else []
-    names = [p.GetCustomDataByKey("exprName") or p.GetName() for p in prims]
+    names = [expr_name(p) for p in prims]
     roles = [str(p.GetAttribute("expr:role").Get()) for p in prims]
     neutral = root.GetAttribute("expr:neutral").Get()
     if neutral not in names:
@@ -207,8 +196,7 @@ def check_examples(stage, out):
         except UsdExprError as exc:
             out.error(str(exc), path)
         if len(std) == layout.n:
-            f = np.setdiff1d(folded_triangles(layout.with_margin(pts), layout.triangles, layout.with_margin(std)),
-                             layout.collapsible)
+            f = standard_folds(layout, pts, std)
             if len(f):
                 out.error(f"example {name!r}: {len(f)} triangles fold against the standard shape "
                           f"(first: points {layout.triangles[f[0]].tolist()})", path)
@@ -216,7 +204,7 @@ def check_examples(stage, out):
         if layout.layered_regions():
             attrs += [("expr:layerTexture", "layer texture", 4), ("expr:lowerLayerTexture", "lower layer texture", 4)]
         for attr, what, channels in attrs:
-            rel, tex = _asset(p, attr, base)
+            rel, tex = authored_asset(p, attr, base)
             if tex is None:
                 hint = "; rebuild the subject (its layout has layered regions)" if channels == 4 else ""
                 out.error(f"example {name!r} has no {attr}{hint}", path)
@@ -245,11 +233,11 @@ def check_maps(stage, out):
     layout = _layout(stage, _Collector(stage)) if root is not None else None
     if root is None or layout is None:
         return
-    base = _base(stage)
+    base = stage_folder(stage)
     w, h = root.GetAttribute("expr:imageSize").Get()
     imgs = {}
     for attr in ("expr:mask", "expr:blendWeight", "expr:blendRegions", "expr:neutralImage"):
-        rel, p = _asset(root, attr, base)
+        rel, p = authored_asset(root, attr, base)
         if p is None:
             out.error(f"{attr} is not set", "/Subject")
             continue
@@ -360,7 +348,7 @@ def check_asset_paths(stage, out):
     """Asset paths are relative (the asset can move) and resolve to existing files."""
     from pxr import Sdf
 
-    base = _base(stage)
+    base = stage_folder(stage)
     for prim in stage.Traverse():
         for attr in prim.GetAttributes():
             if attr.GetTypeName() != Sdf.ValueTypeNames.Asset:

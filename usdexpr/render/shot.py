@@ -1,6 +1,6 @@
 """Render shot stages with pyrender, headless: the textured face mesh, the head motion, the camera.
 
-Reads only the stage (layout: the team brief's "Shot stage"): every visible
+Reads only the stage (the shot stage :mod:`usdexpr.io.shot` writes): every visible
 ``Mesh`` under the default prim, with its world transform at each time (so
 ``/Shot/Head``'s time-sampled xformOps move the face), its time-sampled
 ``points`` / ``normals``, its ``primvars:st`` (vertex or face-varying,
@@ -18,9 +18,8 @@ vertical aperture is fitted to the output height and pixels are square.
 Lighting is fixed (:data:`LIGHTS`): a soft frontal light, a key from the
 upper left and a fill from the right, all from the camera's side, so the
 texture (a photo with its own shading) keeps its look where the face turns
-to the camera. The same stage renders the same pixels
-on the same machine: no randomness, one renderer per run, meshes uploaded in
-a fixed order.
+to the camera. The same stage renders the same pixels on the same machine:
+no randomness, one renderer per run, meshes uploaded in a fixed order.
 
 Frames are written as ``DIR/<stage stem>.####.png`` (#### = the time code),
 the names :func:`frame_path` gives and render-comparison checks look for.
@@ -31,11 +30,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.camera import usd_camera_from_opencv  # noqa: F401  (re-exported: the shot camera's contract)
 from ..errors import InputError, StageError
 from ..io.movie import MovieWriter, write_movie  # noqa: F401  (re-exported)
 from ..io.stages import open_stage
 from ..io.shot import parse_frames  # noqa: F401  (re-exported: the same --frames rule as map)
-from ..io.shot import usd_camera_from_opencv  # noqa: F401  (re-exported: the camera contract lives with the writer)
 
 #: Vertical field of view of the default frontal camera, degrees.
 DEFAULT_CAMERA_YFOV_DEG = 30.0
@@ -325,7 +324,7 @@ class ShotRenderer:
 
     # -- rendering -----------------------------------------------------
 
-    def _scene(self, time):
+    def scene(self, time):
         """The pyrender scene at ``time``: one scene per renderer, its meshes replaced each frame.
 
         Camera and lights are re-added only when the camera changes, so a
@@ -333,7 +332,7 @@ class ShotRenderer:
         """
         from pxr import UsdGeom
 
-        from ..render.offscreen import import_pyrender
+        from .offscreen import import_pyrender
 
         pyrender = import_pyrender()
         if self._pr_scene is None:
@@ -392,7 +391,7 @@ class ShotRenderer:
 
         if self._renderer is None:
             self._renderer = OffscreenRenderer(self.width, self.height)
-        color, _ = self._renderer.render(self._scene(time))
+        color, _ = self._renderer.render(self.scene(time))
         return np.ascontiguousarray(color[:, :, :3])
 
     def close(self):

@@ -4,8 +4,8 @@ A few dozen designed combinations (``X`` stands for both ``_L`` and ``_R``)
 are mixed: a main combination at a random intensity, optionally a second one
 weaker, a mirrored or asymmetric variant, small jitter and gaze. The sample's
 examples are chosen by region cover (:mod:`usdexpr.core.selection`);
-:func:`farthest_points` is the whole-face selection it replaced, kept as the
-baseline it is measured against.
+:func:`farthest_points` is a whole-face selection, the baseline the region
+cover is measured against.
 """
 
 from dataclasses import dataclass
@@ -66,7 +66,12 @@ class Expression:
     variant: str
 
 
-def _expand(combo, names, scale=1.0):
+def expand_combo(combo, names, scale=1.0):
+    """Blendshape weights of a combination: ``(len(names),) float64``.
+
+    ``combo`` maps shape names to weights; a name ending in ``X`` stands for
+    both its ``_L`` and ``_R`` shapes. Every weight is multiplied by ``scale``.
+    """
     w = np.zeros(len(names))
     for key, v in combo.items():
         keys = [key.replace("X", "_L"), key.replace("X", "_R")] if key.endswith("X") else [key]
@@ -89,12 +94,12 @@ def random_expression(rng, names):
     """Draw one plausible expression. Returns :class:`Expression`."""
     keys = sorted(DESIGNED)
     base = keys[int(rng.integers(len(keys)))]
-    w = _expand(DESIGNED[base], names, rng.uniform(0.55, 1.1))
+    w = expand_combo(DESIGNED[base], names, rng.uniform(0.55, 1.1))
     variant = []
     if rng.random() < 0.35:
         other = keys[int(rng.integers(len(keys)))]
         if other != base:
-            w += _expand(DESIGNED[other], names, rng.uniform(0.15, 0.5))
+            w += expand_combo(DESIGNED[other], names, rng.uniform(0.15, 0.5))
             variant.append(f"+{other}")
     if rng.random() < 0.5:
         w = w[mirror_index(names)]
@@ -105,11 +110,11 @@ def random_expression(rng, names):
         w = w * side
         variant.append("asym")
     for key in rng.choice(JITTER, size=int(rng.integers(0, 3)), replace=False):
-        w += _expand({key: rng.uniform(0.0, 0.2)}, names)
+        w += expand_combo({key: rng.uniform(0.0, 0.2)}, names)
     if rng.random() < 0.5:  # gaze
         g = rng.normal(0, 0.25, 2)
         look = {"eyeLookUpX": max(g[1], 0), "eyeLookDownX": max(-g[1], 0)}
-        w += _expand(look, names)
+        w += expand_combo(look, names)
         side = "Out_L" if g[0] > 0 else "In_L"
         w[names.index("eyeLook" + side)] += abs(g[0])
         w[names.index("eyeLook" + ("In_R" if g[0] > 0 else "Out_R"))] += abs(g[0])

@@ -1,7 +1,8 @@
 """Generate the sample subject: examples, teeth, training, held-out, meshes, performer.
 
-:func:`generate_sample` writes the layout described in the team brief
-("Sample subject output"); the CLI ``usdexpr sample`` wraps it. Same
+:func:`generate_sample` writes the sample folder (``examples/``, ``teeth/``,
+``training/``, ``heldout/``, ``heldout_novel/``, ``meshes/``, ``performer/``,
+``contact_sheet.png``, ``manifest.json``); the CLI ``usdexpr sample`` wraps it. Same
 arguments -> byte-identical files: every random choice comes from
 ``numpy.random.default_rng`` seeded by (seed, purpose).
 """
@@ -30,7 +31,7 @@ from .usdmesh import MeshTopology, write_mesh
 from .wrinkles import WrinkleMaps
 
 LAYOUT_FILE = Path(__file__).resolve().parents[1] / "layouts" / "ict134_points.json"
-#: The 40 tracker-like points (team brief), in this order.
+#: The 40 tracker-like points (the ict134 layout's ``track40`` subset), in this order.
 TRACK40 = list(range(17, 27)) + list(range(36, 48)) + [30, 31, 33, 35, 48, 50, 51, 52, 54, 56, 57, 58,
                                                        60, 62, 64, 66, 8, 27]
 #: Identity coefficients are N(0, IDENTITY_SIGMA), clipped to +-2.

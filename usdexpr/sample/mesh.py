@@ -1,13 +1,16 @@
-"""Render geometry built from the face model: triangles, UV-split vertices, normals, UV rasters.
+"""Render geometry built from the face model: triangles, UV-split vertices, UV rasters.
 
 pyrender needs one texture coordinate per vertex, so every material group is
 split at its UV seams: a *render vertex* is a unique (ICT vertex, UV) pair and
 ``vid`` maps it back to the ICT vertex whose position it takes each frame.
+Polygons are fan-triangulated by :func:`usdexpr.core.mesh_synthesis.triangulate`.
 """
 
 from dataclasses import dataclass
 
 import numpy as np
+
+from ..core.mesh_synthesis import triangulate
 
 #: Render groups: name -> (materials, polygon id range or None, UV tile). The eyelash strips
 #: need an alpha texture to look like lashes; they are left out and a lash line is painted instead.
@@ -42,18 +45,26 @@ class Group:
     vfaces: np.ndarray
 
 
-def triangulate(model, polys):
-    """Fan-triangulate polygons. Returns (t, 3) corner indices into ``model.indices``."""
-    offsets = np.concatenate([[0], np.cumsum(model.counts)])
-    tris = []
+def fan_corners(model, polys):
+    """Fan triangles of the polygons ``polys`` as corner numbers, in ascending polygon id.
+
+    Parameters
+    ----------
+    model : FaceModel
+    polys : (p,) int64
+        Polygon ids.
+
+    Returns
+    -------
+    (t, 3) int64
+        Indices into ``model.indices`` (and ``model.uv_indices``): the
+        triangles of each polygon together (fan order), polygons by ascending id.
+    """
     counts = model.counts[polys]
-    for n in np.unique(counts):
-        sel = polys[counts == n]
-        start = offsets[sel]
-        for k in range(1, n - 1):
-            tris.append(np.stack([start, start + k, start + k + 1], axis=1))
-    tris = np.concatenate(tris, axis=0)
-    return tris[np.argsort(tris[:, 0], kind="stable")]
+    first = np.concatenate([[0], np.cumsum(model.counts)])[polys]          # first corner of each polygon
+    corner_ids = np.repeat(first - (np.cumsum(counts) - counts), counts) + np.arange(counts.sum())
+    corners = triangulate(counts, corner_ids)                               # grouped by polygon size
+    return corners[np.argsort(corners[:, 0], kind="stable")]
 
 
 def build_group(model, name):
@@ -62,7 +73,7 @@ def build_group(model, name):
     polys = model.polygons_of(mats)
     if prange is not None:
         polys = polys[(polys >= prange[0]) & (polys < prange[1])]
-    corners = triangulate(model, polys)
+    corners = fan_corners(model, polys)
     v = model.indices[corners]
     u = model.uv_indices[corners]
     key = v.astype(np.int64) * (len(model.uv) + 1) + u
@@ -74,18 +85,6 @@ def build_group(model, name):
         uv[:, 0] -= tile
     st = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1).astype(np.float32)
     return Group(name, vid.astype(np.int64), st, inv.reshape(-1, 3).astype(np.int64), v.astype(np.int64))
-
-
-def vertex_normals(positions, vfaces, n_vertices):
-    """Area-weighted vertex normals. positions (V, 3), vfaces (f, 3) -> (V, 3) float32 (zero where unused)."""
-    p = positions.astype(np.float64)
-    a, b, c = p[vfaces[:, 0]], p[vfaces[:, 1]], p[vfaces[:, 2]]
-    fn = np.cross(b - a, c - a)
-    idx = vfaces.ravel()
-    rep = np.repeat(fn, 3, axis=0)
-    n = np.stack([np.bincount(idx, weights=rep[:, j], minlength=n_vertices) for j in range(3)], axis=1)
-    norm = np.linalg.norm(n, axis=1, keepdims=True)
-    return (n / np.maximum(norm, 1e-12)).astype(np.float32)
 
 
 @dataclass

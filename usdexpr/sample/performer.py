@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from .expressions import _expand, random_expression
+from .expressions import expand_combo, random_expression
 
 #: Peak head rotation (degrees) about x (pitch), y (yaw), z (roll); sum of the two sines stays <= 15.
 ROT_AMPLITUDE = (7.0, 13.0, 5.0)
@@ -52,7 +52,7 @@ def animate(rng, names, n_frames, fps=24):
         a = _smooth((t[f] - key_t[i] - 0.35 * span) / (0.65 * span))
         weights[f] = (1 - a) * key_w[i] + a * key_w[i + 1]
     # Blinks every 2-4 s (5 frames), not in frame 0.
-    blink = _expand({"eyeBlinkX": 1.0}, names) > 0
+    blink = expand_combo({"eyeBlinkX": 1.0}, names) > 0
     tb = rng.uniform(1.0, 2.5)
     while tb < t[-1]:
         c = tb * fps

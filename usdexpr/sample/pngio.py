@@ -5,8 +5,8 @@ import numpy as np
 from ..errors import ImageReadError
 from ..io.atomic import atomic_path
 
-#: zlib level of the rendered PNGs: level 3 writes ~3x faster than OpenImageIO's default (6)
-#: for files ~5% larger.
+#: zlib level of the rendered PNGs: lower than OpenImageIO's default (6), which writes the many
+#: frames several times slower for files only a little smaller.
 PNG_COMPRESSION = 3
 
 

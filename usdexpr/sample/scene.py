@@ -1,14 +1,14 @@
 """The pyrender scene of the sample subject: materials, lights, camera, per-frame geometry.
 
 World coordinates are the model's (cm, +y up, +z toward the camera). The
-camera looks down -z; :func:`camera_dict` gives it in the OpenCV convention
+camera looks down -z; :meth:`Camera.as_dict` gives it in the OpenCV convention
 of ``meshes/camera.json`` (x right, y down, z forward).
 """
 
 import numpy as np
 
+from ..core.mesh_synthesis import vertex_normals
 from ..render.offscreen import OffscreenRenderer, import_pyrender
-from .mesh import vertex_normals
 
 #: Camera distance from the face (cm) and vertical aim point (cm, model y).
 CAMERA_DISTANCE = 62.0
@@ -148,9 +148,10 @@ class FaceRenderer:
         depth : (H, W) float32   camera distance along the view axis (0 = background)
         """
         pr = self.pr
+        # Each group reads only the normals of its own vertices (rows of vertices no face uses are +z).
         normals = vertex_normals(positions, np.concatenate(
-            [self.groups[g].vfaces for g in ("skin", "head")]), len(positions))
-        other = {g: vertex_normals(positions, self.groups[g].vfaces, len(positions))
+            [self.groups[g].vfaces for g in ("skin", "head")])).astype(np.float32)
+        other = {g: vertex_normals(positions, self.groups[g].vfaces).astype(np.float32)
                  for g in self.groups if g not in ("skin", "head")}
         occ = None
         if occlusion is not None:

@@ -39,12 +39,13 @@ def identity_look(rng):
     return Look(*(tuple(float(v) for v in np.clip(c, 0, 1)) for c in (skin, lips, brows, hair, iris)))
 
 
-def _smoothstep(e0, e1, x):
+def smoothstep(e0, e1, x):
+    """Hermite step of ``x`` from 0 at ``e0`` to 1 at ``e1`` (either order), clamped; array like ``x``."""
     t = np.clip((x - e0) / (e1 - e0), 0.0, 1.0)
     return t * t * (3 - 2 * t)
 
 
-def _polyline_distance(p, line, reach=3.0):
+def polyline_distance(p, line, reach=3.0):
     """Distance of points p (..., 2) to a polyline (k, 2), and the arc parameter in [0, 1] of the nearest point.
 
     Only points within ``reach`` of the polyline's bounding box are computed; the others get inf.
@@ -123,7 +124,7 @@ def skin_albedo(pos, covered, lm, look, rng, size):
     grain = gaussian_noise(rng, size, 0.7)
     img *= (1 + 0.035 * grain[..., None])
     dots = gaussian_noise(rng, size, 0.9)
-    img *= (1 - 0.10 * _smoothstep(2.0, 2.8, dots)[..., None])
+    img *= (1 - 0.10 * smoothstep(2.0, 2.8, dots)[..., None])
     # A few moles.
     for _ in range(int(rng.integers(2, 6))):
         c = lm[int(rng.integers(0, 68))] + rng.normal(0, 1.5, 3)
@@ -132,10 +133,10 @@ def skin_albedo(pos, covered, lm, look, rng, size):
     front = z > lm[:, 2].min() - 1.0
     # Eyelid skin and lash line.
     for eye in (lm[36:42, :2], lm[42:48, :2]):
-        d, _ = _polyline_distance(xy, np.vstack([eye, eye[:1]]))
+        d, _ = polyline_distance(xy, np.vstack([eye, eye[:1]]))
         ez = z > eye.mean() * 0 + lm[36:48, 2].min() - 1.5
         img = _mix(img, base * np.array([0.80, 0.62, 0.60]), 0.35 * np.exp(-d / 0.6) * ez)
-        img = _mix(img, np.asarray(look.brows) * 0.6, 0.7 * _smoothstep(0.12, 0.02, d) * ez)
+        img = _mix(img, np.asarray(look.brows) * 0.6, 0.7 * smoothstep(0.12, 0.02, d) * ez)
     # Brows: a band below the iBUG brow line (its points sit on the brow's upper edge).
     for idx, inner in ((np.arange(17, 22), 21), (np.arange(22, 27), 22)):
         line = lm[idx, :2] - np.array([0.0, 0.30])
@@ -143,27 +144,27 @@ def skin_albedo(pos, covered, lm, look, rng, size):
             line = line[::-1]  # start at the inner end
         else:
             line = line[::-1]
-        d, t = _polyline_distance(xy, line)
+        d, t = polyline_distance(xy, line)
         half = 0.55 * (1 - t) + 0.22 * t
         angle = np.arctan2(*(line[-1] - line[0])[::-1])
         hairs = band_noise(rng, size, 2.2, angle + np.pi / 2 - 0.4 * (1 if inner == 21 else -1), length_ratio=3.0)
-        dens = _smoothstep(half, half * 0.45, d) * front * (0.65 + 0.35 * np.clip(hairs, -1.5, 1.5) / 1.5)
+        dens = smoothstep(half, half * 0.45, d) * front * (0.65 + 0.35 * np.clip(hairs, -1.5, 1.5) / 1.5)
         img = _mix(img, look.brows, 0.92 * np.clip(dens, 0, 1))
     # Lips: inside the outer lip contour, soft edge, fine vertical lines.
     lip_poly = lm[48:60, :2]
     inside = _inside_polygon(xy, lip_poly)
-    d, _ = _polyline_distance(xy, np.vstack([lip_poly, lip_poly[:1]]))
+    d, _ = polyline_distance(xy, np.vstack([lip_poly, lip_poly[:1]]))
     sd = np.where(inside, d, -d)
     lip_z = z > lm[48:68, 2].min() - 2.5
     lines = band_noise(rng, size, 3.0, 0.0, length_ratio=2.0)
     lip_col = np.asarray(look.lips, dtype=np.float32)
-    alpha = _smoothstep(-0.05, 0.08, sd) * lip_z
+    alpha = smoothstep(-0.05, 0.08, sd) * lip_z
     img = _mix(img, lip_col[None, None] * (1 + 0.06 * lines[..., None]), alpha)
     # Hairline and scalp: hair above a line that runs down the sides and back of the head.
     hairline_front = lm[19:25, 1].max() + 5.9 + 0.02 * xy[..., 0] ** 2
-    hl = 4.2 + (hairline_front - 4.2) * _smoothstep(-1.0, 6.0, z)
+    hl = 4.2 + (hairline_front - 4.2) * smoothstep(-1.0, 6.0, z)
     strands = band_noise(rng, size, 2.0, 0.0, length_ratio=8.0)
-    hair_a = _smoothstep(hl, hl + 0.5, xy[..., 1])
+    hair_a = smoothstep(hl, hl + 0.5, xy[..., 1])
     hair_col = np.asarray(look.hair, dtype=np.float32)[None, None] * (1 + 0.25 * strands[..., None])
     img = _mix(img, hair_col, 0.97 * hair_a)
     img[~covered] = base
@@ -186,11 +187,11 @@ def eye_albedo(angle, cos_sin, look, rng, size):
     sclera = np.array([0.90, 0.87, 0.84], dtype=np.float32)
     img = np.broadcast_to(sclera, (size, size, 3)).astype(np.float32).copy()
     # Pinker toward the back and the corners of the eye.
-    img = _mix(img, np.array([0.85, 0.62, 0.58]), 0.5 * _smoothstep(0.9, 1.6, angle))
+    img = _mix(img, np.array([0.85, 0.62, 0.58]), 0.5 * smoothstep(0.9, 1.6, angle))
     iris = np.asarray(look.iris, dtype=np.float32)
     radial = angle / r_iris
     col = iris[None, None] * (1 + 0.28 * streak[..., None]) * (0.8 + 0.5 * radial[..., None] * (1 - radial[..., None]))
-    col = _mix(col, iris * 0.35, _smoothstep(0.80, 1.0, radial))  # limbal ring
-    img = _mix(img, col, _smoothstep(r_iris + 0.02, r_iris - 0.02, angle))
-    img = _mix(img, np.array([0.015, 0.012, 0.012]), _smoothstep(r_pupil + 0.015, r_pupil - 0.015, angle))
+    col = _mix(col, iris * 0.35, smoothstep(0.80, 1.0, radial))  # limbal ring
+    img = _mix(img, col, smoothstep(r_iris + 0.02, r_iris - 0.02, angle))
+    img = _mix(img, np.array([0.015, 0.012, 0.012]), smoothstep(r_pupil + 0.015, r_pupil - 0.015, angle))
     return np.clip(img, 0, 1).astype(np.float32)

@@ -146,7 +146,7 @@ class WrinkleMaps:
 
     def _susceptibility(self):
         """Where the skin creases when compressed, (s, s) float32 in [0, 1] at the low resolution."""
-        from .textures import _polyline_distance, _smoothstep
+        from .textures import polyline_distance, smoothstep
 
         lm = self.landmarks
         pos = self.low.interpolate(self.neutral, self.group.faces).astype(np.float64)
@@ -154,33 +154,33 @@ class WrinkleMaps:
         sus = np.full(z.shape, 0.12)
 
         def near(d, r0, r1, amount=1.0):
-            return amount * _smoothstep(r1, r0, d)
+            return amount * smoothstep(r1, r0, d)
 
         brow_top = lm[17:27, 1].max()
         x, y = xy[..., 0], xy[..., 1]
         half_w = 0.5 * (lm[26, 0] - lm[17, 0]) + 0.5
-        forehead = (_smoothstep(lm[17:27, 1].min() - 0.4, brow_top, y) * _smoothstep(brow_top + 6.5, brow_top + 5.0, y)
-                    * _smoothstep(half_w + 0.8, half_w - 0.8, np.abs(x)))
-        glabella = (_smoothstep(1.9, 1.0, np.abs(x)) * _smoothstep(lm[27, 1] - 0.8, lm[27, 1], y)
-                    * _smoothstep(brow_top + 1.0, brow_top, y))
+        forehead = (smoothstep(lm[17:27, 1].min() - 0.4, brow_top, y) * smoothstep(brow_top + 6.5, brow_top + 5.0, y)
+                    * smoothstep(half_w + 0.8, half_w - 0.8, np.abs(x)))
+        glabella = (smoothstep(1.9, 1.0, np.abs(x)) * smoothstep(lm[27, 1] - 0.8, lm[27, 1], y)
+                    * smoothstep(brow_top + 1.0, brow_top, y))
         sus = np.maximum(sus, np.maximum(forehead, glabella))
         for corner, side in ((lm[36], -1.0), (lm[45], 1.0)):
             d = np.linalg.norm(xy - (corner[:2] + np.array([side * 1.1, -0.1])), axis=-1)
             sus = np.maximum(sus, near(d, 0.9, 1.8))
         for lid in (lm[[36, 41, 40, 39], :2], lm[[42, 47, 46, 45], :2]):
-            d, _ = _polyline_distance(xy, lid - np.array([0.0, 0.55]))
+            d, _ = polyline_distance(xy, lid - np.array([0.0, 0.55]))
             sus = np.maximum(sus, near(d, 0.25, 0.6, 0.75))
         for wing, corner, side in ((lm[31], lm[48], -1.0), (lm[35], lm[54], 1.0)):
             line = np.array([wing[:2] + [side * 0.7, 0.4], corner[:2] + [side * 0.5, -0.1],
                              corner[:2] + [side * 0.3, -1.2]])
-            d, _ = _polyline_distance(xy, line)
+            d, _ = polyline_distance(xy, line)
             sus = np.maximum(sus, near(d, 0.35, 0.9))
         lip = lm[48:60, :2]
-        d, _ = _polyline_distance(xy, np.vstack([lip, lip[:1]]))
+        d, _ = polyline_distance(xy, np.vstack([lip, lip[:1]]))
         sus = np.maximum(sus, near(d, 0.5, 1.0, 0.8))
         chin = np.linalg.norm((xy - (lm[8, :2] + [0.0, 1.6])) / [2.0, 1.3], axis=-1)
         sus = np.maximum(sus, near(chin, 0.6, 1.0, 0.85))
-        front = _smoothstep(lm[:, 2].min() - 3.0, lm[:, 2].min() - 1.0, z)
+        front = smoothstep(lm[:, 2].min() - 3.0, lm[:, 2].min() - 1.0, z)
         return (sus * front).astype(np.float32)
 
     def for_identity(self, neutral, landmarks):

@@ -6,30 +6,43 @@ Phases (each timed, each a plain library call):
 
 1. sample: the rendered sample subject and performer (`usdexpr sample`),
    generated into OUT/sample, reused when its configuration matches;
-2. build: the subject asset OUT/subject/subject.usda, with its meshes;
+2. build: the subject asset OUT/subject/subject.usda, with its meshes
+   (:func:`usdexpr.pipeline.build.build_subject`);
 3. import: the performer's noisy 40-point track -> OUT/driver.usda;
 4. pose: the performer's 3D head pose per frame from the 2D track and the
    generic ICT face model (sec. 12.1), checked against the true pose;
 5. map: motion compensation, expression mapping, motion propagation from 40
-   to 134 points, synthesis, 3D head motion and per-frame face mesh -> OUT/shot.usda;
+   to 134 points, synthesis, 3D head motion and per-frame face mesh -> OUT/shot.usda
+   (:func:`usdexpr.pipeline.map.map_shot`);
 6. render: OUT/frames/shot.####.png and OUT/shot.mp4 (pyrender, headless),
    OUT/side_by_side.mp4 (performer | result);
-7. eval: 2D synthesis on the held-out photos (usdexpr vs warp_only vs global)
-   and 3D mesh synthesis on the held-out meshes (usdexpr vs one global convex
-   combination vs the neutral mesh);
+7. eval: 2D synthesis on the held-out photos (usdexpr vs warp_only vs global,
+   :func:`usdexpr.pipeline.evaluate.evaluate_synthesis`) and 3D mesh synthesis
+   on the held-out meshes (usdexpr vs one global convex combination vs the
+   neutral mesh);
 8. report: OUT/report.html, OUT/report.json, OUT/report.png.
 
 :meth:`DemoConfig.quick` is a small sample (240x320, 24 performer frames) for
-a first look in about 25 s; the default (360x480, 72 frames) takes about 90 s.
+a first look; the default is 360x480, 72 frames.
 """
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from ..sample.generate import SampleConfig
+
+__all__ = ["DEMO_SAMPLE", "QUICK_SAMPLE", "DemoConfig", "head_size_cm", "pose_errors", "mesh_evaluation",
+           "sample_mesh_evaluation", "read_true_poses", "sample_pose_evaluation", "write_side_by_side", "run_demo"]
+
+#: The sample the demo generates: smaller than ``usdexpr sample``'s default, no recombined expressions.
+DEMO_SAMPLE = SampleConfig(width=360, height=480, training=200, heldout=12, novel=0, performer_frames=72)
+
+#: The sample of :meth:`DemoConfig.quick`.
+QUICK_SAMPLE = replace(DEMO_SAMPLE, width=240, height=320, performer_frames=24, training=100, heldout=6)
 
 
 @dataclass
@@ -38,50 +51,43 @@ class DemoConfig:
 
     Attributes
     ----------
-    width, height : int
-        Sample image size.
-    performer_frames : int
-        Frames of the performer's track (24 fps).
-    examples, teeth, training, heldout : int
-        Sample set sizes (see ``usdexpr sample``).
+    sample : SampleConfig
+        The sample generated into OUT/sample (``usdexpr sample``'s arguments).
     smooth : float
         Gaussian sigma (frames) for the track (sec. 14.1) and the head poses.
     mesh : bool
         Time-sample the face mesh (3D synthesis from each frame's weights).
-    seed : int
     """
 
-    width: int = 360
-    height: int = 480
-    performer_frames: int = 72
-    examples: int = 15
-    teeth: int = 5
-    training: int = 200
-    heldout: int = 12
+    sample: SampleConfig = field(default_factory=lambda: replace(DEMO_SAMPLE))
     smooth: float = 1.5
     mesh: bool = True
-    seed: int = 0
 
     @classmethod
     def quick(cls):
-        return cls(width=240, height=320, performer_frames=24, training=100, heldout=6)
+        """The small, fast configuration (:data:`QUICK_SAMPLE`)."""
+        return cls(sample=replace(QUICK_SAMPLE))
 
-    def sample_config(self):
-        from .sample.generate import SampleConfig
+    def with_sample(self, **changes):
+        """A copy whose sample has ``changes`` (``width``, ``performer_frames``, ...)."""
+        return replace(self, sample=replace(self.sample, **changes))
 
-        return SampleConfig(width=self.width, height=self.height, seed=self.seed, examples=self.examples,
-                            teeth=self.teeth, training=self.training, heldout=self.heldout, novel=0,
-                            performer_frames=self.performer_frames)
+    def to_dict(self):
+        """The configuration as the report records it (``report.json``'s ``config``)."""
+        s = self.sample
+        return {"width": s.width, "height": s.height, "performer_frames": s.performer_frames, "examples": s.examples,
+                "teeth": s.teeth, "training": s.training, "heldout": s.heldout, "smooth": self.smooth,
+                "mesh": self.mesh, "seed": s.seed}
 
 
 def _phase_sample(out, cfg, log):
     """Generate OUT/sample unless a sample of the same configuration is there."""
-    from .io.atomic import write_text
-    from .sample.generate import generate_sample
+    from ..io.atomic import write_text
+    from ..sample.generate import generate_sample
 
     folder = out / "sample"
     stamp = out / "sample.config.json"
-    want = asdict(cfg.sample_config())
+    want = asdict(cfg.sample)
     if stamp.is_file() and (folder / "manifest.json").is_file():
         try:
             if json.loads(stamp.read_text()) == want:
@@ -89,25 +95,20 @@ def _phase_sample(out, cfg, log):
                 return folder
         except json.JSONDecodeError:
             pass
-    log(f"demo: generating the sample subject into {folder} ({cfg.width}x{cfg.height}, "
-        f"{cfg.performer_frames} performer frames)")
+    log(f"demo: generating the sample subject into {folder} ({cfg.sample.width}x{cfg.sample.height}, "
+        f"{cfg.sample.performer_frames} performer frames)")
     if stamp.exists():
         stamp.unlink()
-    generate_sample(folder, cfg.sample_config())
+    generate_sample(folder, cfg.sample)
     write_text(stamp, json.dumps(want, indent=1) + "\n")
     return folder
 
 
-def _read_usd_mesh(path):
-    from pxr import Usd, UsdGeom
+def _mesh_points(path):
+    """The vertices (V, 3) float64 of a mesh stage's ``/Face`` (:func:`usdexpr.io.subject.read_mesh`)."""
+    from ..io.subject import read_mesh
 
-    from .errors import StageError
-
-    stage = Usd.Stage.Open(str(path))
-    prim = stage.GetPrimAtPath("/Face") if stage else None
-    if not prim or not prim.IsA(UsdGeom.Mesh):
-        raise StageError(f"{path}: no Mesh prim /Face")
-    return np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get(), dtype=np.float64)
+    return read_mesh(path)[0].astype(np.float64)
 
 
 def head_size_cm(model3d):
@@ -136,7 +137,7 @@ def pose_errors(estimated, truth, reference, head_size):
         of head size), absolute and of the motion relative to ``reference``;
         and the true motion's largest rotation.
     """
-    from .core.pose import relative_head_motion, rotation_error_deg
+    from ..core.pose import relative_head_motion, rotation_error_deg
 
     def stats(a, b):
         rot = np.array([rotation_error_deg(x[:3, :3], y[:3, :3]) for x, y in zip(a, b)])
@@ -159,7 +160,7 @@ def mesh_evaluation(subject, sample_dir):
         Mean vertex error (cm) over the face-part vertices (ICT ids < 9409 that
         polygons use) and over every used vertex, per method; frames; ms per frame.
     """
-    from .core.mesh_synthesis import global_mesh, subject_mesh_synthesizer
+    from ..core.mesh_synthesis import global_mesh, subject_mesh_synthesizer
 
     synth = subject_mesh_synthesizer(subject)
     vids = np.asarray(subject.layout.vertex_ids, dtype=np.int64)
@@ -172,7 +173,7 @@ def mesh_evaluation(subject, sample_dir):
     errs_all = {k: [] for k in errs}
     times = []
     for n in names:
-        truth = _read_usd_mesh(sample_dir / "meshes" / f"{n}.usdc")
+        truth = _mesh_points(sample_dir / "meshes" / f"{n}.usdc")
         t0 = time.perf_counter()
         ours = synth(truth[vids])[0]
         times.append(time.perf_counter() - t0)
@@ -195,10 +196,9 @@ def sample_mesh_evaluation(sample_dir):
     """
     from types import SimpleNamespace
 
-    from pxr import Usd, UsdGeom
-
-    from .core.model import Example
-    from .io.layouts import load_layout
+    from ..core.model import Example
+    from ..io.layouts import load_layout
+    from ..io.subject import read_mesh
 
     sample_dir = Path(sample_dir)
 
@@ -207,11 +207,9 @@ def sample_mesh_evaluation(sample_dir):
 
     examples = [Example(n, "face", None) for n in names("examples")] + \
         [Example(n, "teeth", None) for n in names("teeth")]
-    stage = Usd.Stage.Open(str(sample_dir / "meshes" / "neutral.usdc"))
-    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Face"))
-    meshes = {"points": {e.name: _read_usd_mesh(sample_dir / "meshes" / f"{e.name}.usdc") for e in examples},
-              "face_vertex_counts": np.asarray(mesh.GetFaceVertexCountsAttr().Get()),
-              "face_vertex_indices": np.asarray(mesh.GetFaceVertexIndicesAttr().Get())}
+    _, counts, indices = read_mesh(sample_dir / "meshes" / "neutral.usdc")
+    meshes = {"points": {e.name: _mesh_points(sample_dir / "meshes" / f"{e.name}.usdc") for e in examples},
+              "face_vertex_counts": counts, "face_vertex_indices": indices}
     subject = SimpleNamespace(layout=load_layout("ict134"), examples=examples, meshes=meshes, neutral="neutral",
                               example=lambda n: next(e for e in examples if e.name == n),
                               teeth_examples=lambda: [e for e in examples if e.role == "teeth"])
@@ -235,10 +233,10 @@ def read_true_poses(sample_dir):
 
 def sample_pose_evaluation(sample_dir, track="tracked40", smooth=1.5):
     """:func:`pose_errors` of the performer's head pose from its track (``tracked40`` or ``points``)."""
-    from .core.pose import estimate_head_poses, smooth_poses
-    from .io.headmodel import generic_model_points
-    from .io.layouts import load_layout
-    from .io.points import read_sequence
+    from ..core.pose import estimate_head_poses, smooth_poses
+    from ..io.headmodel import generic_model_points
+    from ..io.layouts import load_layout
+    from ..io.points import read_sequence
 
     sample_dir = Path(sample_dir)
     layout = load_layout("ict134")
@@ -254,92 +252,16 @@ def sample_pose_evaluation(sample_dir, track="tracked40", smooth=1.5):
     return res
 
 
-def mesh_layer_path(shot_path):
-    """``shot.usda`` -> ``shot.mesh.usdc``: the binary layer holding the face mesh's time samples."""
-    shot_path = Path(shot_path)
-    return shot_path.with_name(f"{shot_path.stem}.mesh.usdc")
-
-
-def split_mesh_layer(shot_path, camera):
-    """Move the face mesh's time samples into a binary sublayer, with texture coordinates that follow them.
-
-    ``usdexpr map`` with per-frame meshes writes every frame's points (and
-    normals) of a 24k-vertex mesh into the text stage (about 2.4 MB a frame).
-    This moves them into ``shot.mesh.usdc`` (sublayered by the shot), drops
-    the normals (renderers compute them from the points) and time-samples
-    ``primvars:st`` with each frame's vertices projected through the
-    subject's camera into that frame's synthesized image (a deforming face
-    needs texture coordinates that follow it). Both files are written
-    atomically, the binary layer first.
-
-    Returns
-    -------
-    int : the number of frames moved (0 when the mesh is not time-sampled).
-    """
-    from pxr import Sdf, Vt
-
-    from .io.atomic import atomic_path
-    from .io.shot import project
-
-    shot_path = Path(shot_path)
-    layer = Sdf.Layer.FindOrOpen(str(shot_path))
-    face = Sdf.Path("/Shot/Head/Face")
-    pts_path, st_path, nrm_path = (face.AppendProperty(n) for n in ("points", "primvars:st", "normals"))
-    times = layer.ListTimeSamplesForPath(pts_path)
-    if not times:
-        return 0
-    w, h = float(camera["width"]), float(camera["height"])
-    mesh = Sdf.Layer.CreateAnonymous(".usdc")
-    spec = Sdf.CreatePrimInLayer(mesh, face)
-    spec.specifier = Sdf.SpecifierOver
-    Sdf.AttributeSpec(spec, "points", Sdf.ValueTypeNames.Point3fArray)
-    Sdf.AttributeSpec(spec, "primvars:st", Sdf.ValueTypeNames.TexCoord2fArray)
-    for t in times:
-        p = np.asarray(layer.QueryTimeSample(pts_path, t), dtype=np.float64)
-        uv = project(camera, p)
-        st = np.stack([uv[:, 0] / w, 1.0 - uv[:, 1] / h], axis=1).astype(np.float32)
-        mesh.SetTimeSample(pts_path, t, Vt.Vec3fArray.FromNumpy(p.astype(np.float32)))
-        mesh.SetTimeSample(st_path, t, Vt.Vec2fArray.FromNumpy(st))
-        layer.EraseTimeSample(pts_path, t)
-    # the root layer is stronger than its sublayers: its defaults must go for the samples to show
-    for path in (pts_path, st_path):
-        attr = layer.GetAttributeAtPath(path)
-        if attr is not None:
-            attr.ClearDefaultValue()
-    prim = layer.GetPrimAtPath(face)
-    if nrm_path.name in prim.properties:
-        prim.RemoveProperty(prim.properties[nrm_path.name])
-    sub = mesh_layer_path(shot_path)
-    with atomic_path(sub) as tmp:
-        mesh.Export(str(tmp))
-    if sub.name not in list(layer.subLayerPaths):
-        layer.subLayerPaths.insert(0, sub.name)
-    with atomic_path(shot_path) as tmp:
-        layer.Export(str(tmp))
-    layer.Reload()
-    return len(times)
-
-
-def _fit_height(img, height):
-    from PIL import Image
-
-    from .io.report import _from_pil, _to_pil
-
-    if img.shape[0] == height:
-        return img
-    w = max(1, int(round(img.shape[1] * height / img.shape[0])))
-    return _from_pil(_to_pil(img).resize((w, height), Image.BILINEAR))
-
-
 def write_side_by_side(performer_frames, rendered_frames, path, fps):
     """performer | result movie (both at the rendered height, a 4-pixel gap)."""
-    from .io.images import read_image
-    from .io.movie import MovieWriter
+    from ..io.images import read_image
+    from ..io.movie import MovieWriter
+    from ..io.report import fit_height
 
     with MovieWriter(path, fps) as mw:
         for a, b in zip(performer_frames, rendered_frames):
             rb = read_image(b)
-            ra = _fit_height(read_image(a), rb.shape[0])
+            ra = fit_height(read_image(a), rb.shape[0])
             gap = np.full((rb.shape[0], 4, 3), 0.1, np.float32)
             mw.append(np.clip(np.rint(np.concatenate([ra, gap, rb], axis=1) * 255), 0, 255).astype(np.uint8))
 
@@ -415,16 +337,20 @@ def run_demo(out, cfg=None, progress=None, log=None):
         ``out``, ``config``, ``timings`` (seconds per phase and ``total``),
         ``pose``, ``map``, ``eval_2d``, ``eval_3d``, ``files``.
     """
-    from .core.evaluation import evaluate
-    from .io.atomic import write_text
-    from .io.driver import import_curves, read_driver
-    from .io.headmodel import generic_model_points, map_frame_hook
-    from .io.images import read_image
-    from .io.layouts import load_layout
-    from .io.report import write_contact_sheet, write_json
-    from .io.shot import map_shot
-    from .io.subject import build_subject, read_heldout, write_subject
-    from .render.shot import render_shot
+    from ..io.atomic import write_text
+    from ..io.driver import import_curves, read_driver
+    from ..io.examples import read_heldout
+    from ..io.headmodel import generic_model_points
+    from ..io.images import read_image
+    from ..io.layouts import load_layout
+    from ..io.meshlayer import split_mesh_layer
+    from ..io.report import fit_height, write_contact_sheet, write_json
+    from ..io.subject import write_subject
+    from ..render.shot import render_shot
+    from .build import build_subject
+    from .evaluate import evaluate_synthesis
+    from .headpose import map_frame_hook
+    from .map import map_shot
 
     cfg = cfg or DemoConfig()
     out = Path(out)
@@ -481,7 +407,7 @@ def run_demo(out, cfg=None, progress=None, log=None):
     done("render")
 
     phase("eval")
-    ev2, _ = evaluate(subject, read_heldout(sample / "heldout", layout, subject.size))
+    ev2, _ = evaluate_synthesis(subject, read_heldout(sample / "heldout", layout, subject.size))
     for m in ev2["methods"].values():
         m.pop("per_frame", None)
     ev3 = mesh_evaluation(subject, sample) if subject.meshes else None
@@ -492,15 +418,15 @@ def run_demo(out, cfg=None, progress=None, log=None):
     rows = []
     for k in pick:
         ren = read_image(frames[k])
-        per = _fit_height(read_image(performer[k]), ren.shape[0])
-        tex = _fit_height(read_image(out / "textures" / f"face.{int(nums[k]):04d}.png"), ren.shape[0])
+        per = fit_height(read_image(performer[k]), ren.shape[0])
+        tex = fit_height(read_image(out / "textures" / f"face.{int(nums[k]):04d}.png"), ren.shape[0])
         w = max(x.shape[1] for x in (per, tex, ren))
         rows.append([np.pad(x, ((0, 0), (0, w - x.shape[1]), (0, 0))) for x in (per, tex, ren)])
     write_contact_sheet(out / "report.png", rows, ["performer", "synthesized texture", "rendered shot"],
                         [f"frame {int(nums[k])}" for k in pick], scale=1.0)
     done("report")
     timings["total"] = time.perf_counter() - t_all
-    res = {"out": str(out), "config": asdict(cfg), "timings": timings, "pose": pose,
+    res = {"out": str(out), "config": cfg.to_dict(), "timings": timings, "pose": pose,
            "map": {k: (str(v) if isinstance(v, Path) else v) for k, v in mres.items()},
            "eval_2d": ev2, "eval_3d": ev3,
            "files": ["shot.usda", "shot.mp4", "side_by_side.mp4", "report.html", "report.json", "report.png"]}

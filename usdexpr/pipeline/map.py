@@ -1,0 +1,334 @@
+"""Map a performer's driver onto a subject, frame by frame: the shot stage (paper secs. 10-12, 14.1).
+
+The steps of :func:`map_shot`:
+
+1. :func:`prepare_mapping`: motion compensation and expression mapping
+   (:func:`usdexpr.core.mapping.map_expression`) for the whole driver, so
+   smoothing and the results do not depend on chunking, and the
+   performer-to-subject similarity that carries the head motion into the
+   subject's image;
+2. per frame, :func:`complete_frame`: the tracked points' mapped positions,
+   the rest completed (:class:`usdexpr.pipeline.complete.Completer`) when the
+   driver tracks a subset;
+3. :func:`repair_folds`: triangles the mapped geometry folds are relaxed
+   (:func:`usdexpr.core.mapping.unfold`);
+4. synthesis (:meth:`usdexpr.core.synthesis.Synthesizer.synthesize`), then the
+   frame's texture and time samples (:class:`usdexpr.io.shot.ShotWriter`).
+
+The 3D head pose is a ``frame_hook`` (:func:`head_pose_hook`) with the
+performer camera of :func:`performer_camera`.
+"""
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..core.mapping import map_expression, unfold
+from ..core.similarity import compose_similarity, invert_similarity, similarity
+from ..core.warp import folded_triangles
+from ..errors import InputError, LayoutError, StageError
+from ..io.shot import ShotWriter, chunk_path
+from .complete import Completer, is_full_set
+from .settings import DEFAULTS
+
+__all__ = ["check_compatible", "frame_selection", "subject_mesh", "performer_camera", "head_pose_hook",
+           "ShotMapping", "prepare_mapping", "complete_frame", "repair_folds", "map_shot"]
+
+#: The intrinsics a camera.json must give (pixels).
+CAMERA_KEYS = ("width", "height", "fx", "fy", "cx", "cy")
+
+
+def check_compatible(subject, track):
+    """Raise :class:`LayoutError` unless the driver's layout and indices fit the subject.
+
+    Raises
+    ------
+    LayoutError
+        The driver drives another layout, or an index is outside the subject's.
+    StageError
+        The driver has no performer neutral.
+    """
+    lay = subject.layout
+    if track.layout and track.layout != lay.name:
+        raise LayoutError(f"{track.source}: the driver drives layout {track.layout!r} but the subject's layout is "
+                          f"{lay.name!r}; re-import the track with `usdexpr import-curves SOURCE --layout {lay.name}`")
+    if len(track.indices) and (track.indices.min() < 0 or track.indices.max() >= lay.n):
+        raise LayoutError(f"{track.source}: driver point index {int(track.indices.max())} is outside layout "
+                          f"{lay.name!r} (valid: 0..{lay.n - 1})")
+    if track.neutral_points is None:
+        raise StageError(f"{track.source}: the driver has no performer neutral; re-import it with --neutral-frame K")
+
+
+def frame_selection(track, frames):
+    """0-based indices (k,) int64 of the driver frames in ``frames`` = (A, B) (all when None); errors when empty."""
+    nums = np.asarray(track.frame_numbers, dtype=np.int64)
+    if frames is None:
+        return np.arange(len(nums))
+    a, b = frames
+    if b < a:
+        raise InputError(f"--frames {a}-{b} is an empty frame range")
+    sel = np.flatnonzero((nums >= a) & (nums <= b))
+    if len(sel) == 0:
+        raise InputError(f"--frames {a}-{b} selects no frame of the driver; valid: {int(nums[0])}-{int(nums[-1])}")
+    if a < nums[0] or b > nums[-1]:
+        raise InputError(f"--frames {a}-{b} reaches outside the driver's frames; valid: "
+                         f"{int(nums[0])}-{int(nums[-1])}")
+    return sel
+
+
+def subject_mesh(subject):
+    """The subject's neutral face mesh and camera for the shot, or (None, None) for a card.
+
+    Returns
+    -------
+    mesh : dict or None
+        ``points`` (V, 3) cm, ``face_vertex_counts``, ``face_vertex_indices``.
+    camera : dict or None
+        OpenCV-convention camera (``meshes/camera.json``) when the subject records one.
+    """
+    meshes = subject.meshes
+    camera = getattr(subject, "camera", None) or (meshes or {}).get("camera")
+    if not meshes:
+        return None, None
+    pts = meshes.get("points", {}).get(subject.neutral)
+    if pts is None or camera is None or "face_vertex_counts" not in meshes:
+        return None, None
+    return ({"points": np.asarray(pts, dtype=np.float64), "face_vertex_counts": meshes["face_vertex_counts"],
+             "face_vertex_indices": meshes["face_vertex_indices"]}, camera)
+
+
+def performer_camera(subject, camera=None, subject_path=None):
+    """The performer camera's intrinsics for the 3D head pose: a camera.json, else the subject's camera.
+
+    Parameters
+    ----------
+    subject : Subject
+    camera : str or Path or None
+        A camera.json with ``width``, ``height``, ``fx``, ``fy``, ``cx``, ``cy``.
+    subject_path : str or Path or None
+        Names the subject in errors.
+
+    Returns
+    -------
+    dict
+        The six intrinsics as floats (from ``camera``), or the subject's camera dict.
+
+    Raises
+    ------
+    InputError
+        ``camera`` is not such a file, or neither it nor the subject's camera is there.
+    """
+    if camera is not None:
+        try:
+            doc = json.loads(Path(camera).read_text())
+            return {k: float(doc[k]) for k in CAMERA_KEYS}
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise InputError(f"{camera}: not a camera.json with width, height, fx, fy, cx, cy ({exc})") from None
+    if subject.camera is not None:
+        return subject.camera
+    raise InputError(f"{subject_path}: has no camera and no --camera was given; 3D head pose needs the "
+                     "performer camera's intrinsics (give --camera FILE.json, or use --head-pose 2d)")
+
+
+def head_pose_hook(subject, track, camera=None, subject_path=None, smooth=0.0):
+    """The 3D head pose ``frame_hook`` of :func:`map_shot`, with the camera of :func:`performer_camera`.
+
+    See :func:`usdexpr.pipeline.headpose.map_frame_hook`; ``smooth`` (sigma in
+    frames) smooths the poses as :func:`map_shot` smooths the points.
+    """
+    from .headpose import map_frame_hook
+
+    intrinsics = performer_camera(subject, camera, subject_path)
+    hook, _ = map_frame_hook(subject, track, intrinsics=intrinsics, smooth=smooth)
+    return hook
+
+
+@dataclass
+class ShotMapping:
+    """The whole driver mapped into the subject (before completion and synthesis).
+
+    Attributes
+    ----------
+    neutral : (n, 2) float64
+        The subject's neutral points.
+    result : usdexpr.core.mapping.MappingResult
+        Per-frame mapped points and displacements of the tracked rows, head similarities, scale, rotation.
+    to_subject : (4,) float64
+        The performer -> subject similarity on the rows used (``result.rows``).
+    from_subject : (4,) float64
+        Its inverse.
+    full_set : bool
+        Whether the driver tracks every point of the layout.
+    """
+
+    neutral: np.ndarray
+    result: object
+    to_subject: np.ndarray
+    from_subject: np.ndarray
+    full_set: bool
+
+    def subject_similarity(self, row):
+        """The head motion of driver row ``row`` moved into the subject's image: (4,) float64."""
+        return compose_similarity(compose_similarity(self.from_subject, self.result.similarity[row]),
+                                  self.to_subject)
+
+
+def prepare_mapping(subject, track, smooth=0.0):
+    """Motion compensation and expression mapping of every driver frame (secs. 11, 12, 14.1).
+
+    Parameters
+    ----------
+    subject : Subject
+    track : usdexpr.io.trackers.Track
+        With ``neutral_points``.
+    smooth : float
+        Gaussian sigma in frames; 0 = none.
+
+    Returns
+    -------
+    ShotMapping
+    """
+    lay = subject.layout
+    neutral = np.asarray(subject.example(subject.neutral).points, dtype=np.float64)
+    res = map_expression(track.frames, track.indices, track.neutral_points, neutral, lay.stable, smooth)
+    A = similarity(np.asarray(track.neutral_points)[res.rows, :2], neutral[track.indices[res.rows]])
+    return ShotMapping(neutral=neutral, result=res, to_subject=A, from_subject=invert_similarity(A),
+                       full_set=is_full_set(lay, track.indices))
+
+
+def complete_frame(mapping, idx, row, completer):
+    """All points of driver row ``row``: the tracked ones as mapped, the rest completed.
+
+    Parameters
+    ----------
+    mapping : ShotMapping
+    idx : (k,) int64
+        The driver's layout indices.
+    row : int
+    completer : Completer or None
+        Completes the untracked points' displacements (unused for a full set).
+
+    Returns
+    -------
+    (n, 2) float64
+    """
+    res = mapping.result
+    if mapping.full_set:
+        pts = mapping.neutral.copy()
+    else:
+        pts = mapping.neutral + completer.displacements(idx, res.displacements[row])
+    pts[idx] = res.points[row]
+    return pts
+
+
+def repair_folds(pts, neutral, layout, reference, collapsible, repair=True):
+    """Relax the displacement of triangles ``pts`` folds (other than the collapsible ones).
+
+    Parameters
+    ----------
+    pts, neutral : (n, 2) float64
+    layout : Layout
+    reference : (n + margin, 2) float64
+        The standard shape with its margin, whose orientation defines a fold.
+    collapsible : set of int
+        Triangles allowed to fold (they may collapse).
+    repair : bool
+        False reports folds and keeps ``pts``.
+
+    Returns
+    -------
+    pts : (n, 2) float64
+    folded : bool
+        Whether the geometry folded as mapped.
+    left_folded : bool
+        Whether it still folds as returned.
+    """
+    folded = set(folded_triangles(layout.with_margin(pts), layout.triangles, reference).tolist()) - collapsible
+    was_folded = bool(folded)
+    if folded and repair:
+        pts, _ = unfold(pts, neutral, layout, reference)
+        folded = set(folded_triangles(layout.with_margin(pts), layout.triangles, reference).tolist()) - collapsible
+    return pts, was_folded, bool(folded)
+
+
+def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, texture_dir=None, subject_path=None,
+             driver_path=None, progress=None, frame_hook=None, repair=True):
+    """Map a driver onto a subject and write the shot stage (or one chunk of it).
+
+    Only one frame's image is held at a time.
+
+    Parameters
+    ----------
+    subject : Subject
+        With textures.
+    track : usdexpr.io.trackers.Track
+        From :func:`usdexpr.io.driver.read_driver`.
+    out : str or Path
+        The shot stage; with ``frames`` the chunk :func:`usdexpr.io.shot.chunk_path` ``(out, A, B)``.
+    settings : SynthesisSettings
+        The synthesis method, locality, interpolation, and how a tracked
+        subset is completed (inference, prior_noise, iterations, tolerance).
+    frames : (int, int) or None
+    smooth : float
+        Gaussian sigma in frames (sec. 14.1); 0 = none.
+    texture_dir : str or Path or None
+    subject_path, driver_path : str or Path or None
+        Recorded in the stage; ``subject_path`` also names the subject in errors.
+    progress : callable or None
+        Wraps the frame iterator (e.g. ``lambda it, n: tqdm(it, total=n)``).
+    frame_hook : callable or None
+        ``frame_hook(frame_number, points, synthesis_result, mapping_row) -> dict`` with any
+        of ``head_xform`` (4, 4), ``mesh_points`` (V, 3), ``mesh_normals`` (V, 3)
+        passed to :meth:`usdexpr.io.shot.ShotWriter.write_frame` (e.g. :func:`head_pose_hook`).
+    repair : bool
+        Repair folded triangles of the mapped geometry (:func:`repair_folds`).
+
+    Returns
+    -------
+    dict
+        ``path``, ``frames`` (count), ``first``, ``last``, ``folded_frames``
+        (frames whose mapped geometry had a folded non-collapsible triangle,
+        before repair), ``left_folded`` (frames still folded as written),
+        ``scale``, ``rotation_deg``, ``propagated`` (bool), ``seconds``.
+    """
+    t0 = time.perf_counter()
+    check_compatible(subject, track)
+    sel = frame_selection(track, frames)
+    lay = subject.layout
+    nums = np.asarray(track.frame_numbers, dtype=np.int64)
+    first, last = int(nums[sel[0]]), int(nums[sel[-1]])
+    path = chunk_path(out, first, last) if frames is not None else Path(out)
+    mapping = prepare_mapping(subject, track, smooth)
+    completer = None
+    if not mapping.full_set:
+        completer = Completer(subject, settings, source=subject_path or "the subject")
+        completer.prepare()
+    syn = settings.synthesizer(subject)
+    mesh, camera = subject_mesh(subject)
+    ref = lay.with_margin(np.asarray(subject.standard, dtype=np.float64))
+    collapsible = set(np.asarray(lay.collapsible, dtype=np.int64).tolist())
+    folded_frames = left_folded = 0
+    writer = ShotWriter(path, subject.size, track.fps, (first, last), [r.name for r in lay.regions],
+                        syn.example_names, texture_dir=texture_dir, camera=camera, mesh=mesh,
+                        subject=subject_path, driver=driver_path,
+                        chunk=(first, last) if frames is not None else None)
+    it = progress(sel, len(sel)) if progress is not None else sel
+    res = mapping.result
+    for f in it:
+        pts = complete_frame(mapping, track.indices, f, completer)
+        pts, folded, still = repair_folds(pts, mapping.neutral, lay, ref, collapsible, repair)
+        folded_frames += folded
+        left_folded += still
+        out_res = syn.synthesize(pts, method=settings.method)
+        extra = frame_hook(int(nums[f]), pts, out_res, f) if frame_hook is not None else None
+        writer.write_frame(int(nums[f]), out_res.image, pts, out_res.weights, res.similarity[f],
+                           subject_similarity=mapping.subject_similarity(f), **(extra or {}))
+        del out_res
+    writer.close()
+    return {"path": path, "frames": len(sel), "first": first, "last": last, "folded_frames": folded_frames,
+            "left_folded": left_folded,
+            "scale": res.scale, "rotation_deg": float(np.degrees(res.rotation)), "propagated": not mapping.full_set,
+            "seconds": time.perf_counter() - t0}

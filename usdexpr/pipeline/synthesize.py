@@ -1,0 +1,90 @@
+"""One expression from its feature points: complete them, synthesize the image or the mesh (secs. 6-9)."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .complete import Completer
+from .settings import DEFAULTS
+
+__all__ = ["Synthesis", "synthesize_points", "weights_record", "synthesize_mesh"]
+
+
+@dataclass
+class Synthesis:
+    """An expression synthesized from (possibly partial) points.
+
+    Attributes
+    ----------
+    result : usdexpr.core.synthesis.SynthesisResult
+        The image, the per-region weights, the similarity, timings.
+    points : (n, 2) float64
+        The complete geometry it was synthesized at.
+    completion : usdexpr.core.propagation.PropagationResult or None
+        How the missing points were inferred; None when all were given.
+    known : int
+        How many points were given.
+    settings : SynthesisSettings
+    """
+
+    result: object
+    points: np.ndarray
+    completion: object
+    known: int
+    settings: object
+
+
+def synthesize_points(subject, idx, pts, settings=DEFAULTS, source="points", subject_source="the subject"):
+    """Complete known points ``(idx (k,) int64, pts (k, 2) float64)`` and synthesize the subject's image there."""
+    full, completion = Completer(subject, settings, source=subject_source).points(idx, pts, source=source)
+    result = settings.synthesizer(subject).synthesize(full, method=settings.method)
+    return Synthesis(result=result, points=full, completion=completion, known=int(len(idx)), settings=settings)
+
+
+def weights_record(synthesis, subject_path, points_path):
+    """The JSON record of a synthesis' weights (``usdexpr synth --weights-out``)."""
+    out, s = synthesis.result, synthesis.settings
+    propagated = synthesis.completion is not None
+    return {
+        "subject": str(subject_path),
+        "points": str(points_path),
+        "method": s.method,
+        "locality": float(s.locality),
+        "interpolation": s.interpolation,
+        "examples": out.example_names,
+        "weights": {k: [round(float(v), 9) for v in w] for k, w in out.weights.items()},
+        "similarity": [float(v) for v in out.similarity],
+        "propagated": propagated,
+        "inference": s.inference if propagated else None,
+        "known": synthesis.known,
+    }
+
+
+def synthesize_mesh(subject, points3d):
+    """The subject's face mesh at 3D feature points (sec. 9).
+
+    Parameters
+    ----------
+    subject : usdexpr.core.model.Subject
+        Built with meshes.
+    points3d : (n, 3) float64
+        Feature points in the subject's mesh units.
+
+    Returns
+    -------
+    points : (V, 3) float64
+    normals : (V, 3) float64
+    weights : dict str -> list of float
+        Per region, the weight of every example (order ``example_names``).
+    example_names : list of str
+    """
+    from ..core.mesh_synthesis import subject_mesh_synthesizer
+
+    synth = subject_mesh_synthesizer(subject)
+    points, normals = synth(points3d)
+    weights = {}
+    for reg, ex, w in zip(synth.regions, synth.region_examples, synth.weights(points3d)):
+        row = np.zeros(len(synth.example_names))
+        row[ex] = w
+        weights[reg.name] = [round(float(v), 9) for v in row]
+    return points, normals, weights, list(synth.example_names)
