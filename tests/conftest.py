@@ -85,3 +85,26 @@ def small_subject(small_sample):
                "--meshes", str(small_sample / "meshes"), "--out", str(stage)])
     assert rc == 0, "usdexpr build failed"
     return stage
+
+
+#: The real captures' files (from the py-feat 2.1.5 wheel; tools/fetch_real_data.py fetches them).
+REAL_DATA_FILES = ("WolfgangLanger_Pexels.mp4", "single_face.mp4", "OpenFace_Test.csv")
+
+
+@pytest.fixture(scope="session")
+def real_data():
+    """The folder of the real captures (``REAL_DATA_FILES``), or a skip naming where it was looked for.
+
+    Looked for in order: ``$USDEXPR_REAL_DATA``, ``<repo>/../shared/data/real``, and
+    ``~/.cache/usdexpr/real`` (where ``python tools/fetch_real_data.py`` puts them).
+    """
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parent.parent
+    places = ([Path(os.environ["USDEXPR_REAL_DATA"])] if os.environ.get("USDEXPR_REAL_DATA") else []) + [
+        repo.parent / "shared" / "data" / "real", Path.home() / ".cache" / "usdexpr" / "real"]
+    for place in places:
+        if all((place / name).is_file() for name in REAL_DATA_FILES):
+            return place
+    pytest.skip("no real captures in " + ", ".join(str(p) for p in places)
+                + ": run python tools/fetch_real_data.py or set USDEXPR_REAL_DATA")

@@ -22,6 +22,11 @@ class ImageReadError(InputError):
     """An image cannot be read, or images that must match in size do not."""
 
 
+class OutputError(UsdExprError):
+    """An output file cannot be written (no space left, a folder that is a file, no permission);
+    the file that was there before is left as it was."""
+
+
 class LayoutError(UsdExprError):
     """An unknown layout name or an inconsistent layout definition."""
 
@@ -40,3 +45,7 @@ class RenderError(UsdExprError):
 
 class SolverError(UsdExprError):
     """A numerical solve failed or a known-point set is unusable."""
+
+
+class DependencyError(UsdExprError):
+    """An optional package a command needs is not installed (the message names the pip extra)."""
