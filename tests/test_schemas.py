@@ -75,7 +75,56 @@ def test_generated_files_not_stale(tmp_path):
 
 
 def test_schema_dir_is_the_repository_plugin():
-    assert SCHEMA_DIR == SCHEMAS
+    """In the source tree the package's plugin folder is the repository's ``schemas/``."""
+    assert SCHEMA_DIR.resolve() == SCHEMAS.resolve()
+    assert SCHEMA_DIR.parent == ROOT / "usdexpr"
+
+
+def test_plugin_path_route_without_usdexpr():
+    """``PXR_PLUGINPATH_NAME=<schemas>`` lets a plain usd-core process (no usdexpr import) find the schemas."""
+    import os
+
+    env = dict(os.environ, PXR_PLUGINPATH_NAME=str(SCHEMAS))
+    r = subprocess.run([sys.executable, "-c", textwrap.dedent("""
+        import sys
+        from pxr import Usd
+        assert "usdexpr" not in sys.modules
+        assert Usd.SchemaRegistry().FindAppliedAPIPrimDefinition("ExprSubjectAPI") is not None
+    """)], capture_output=True, text=True, cwd="/", env=env)
+    assert r.returncode == 0, r.stderr
+
+
+@pytest.mark.slow
+def test_wheel_ships_and_registers_the_schemas(tmp_path, small_subject):
+    """A wheel built from the source carries the plugin: installed into a fresh venv (its dependencies
+    taken from this environment), outside the source tree, it registers the schemas and a subject
+    opens with its applied schemas."""
+    import venv
+
+    wheels = tmp_path / "wheels"
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wheels), str(ROOT)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    wheel = next(wheels.glob("usdexpr-*.whl"))
+    env_dir = tmp_path / "venv"
+    venv.EnvBuilder(system_site_packages=True, with_pip=False).create(env_dir)
+    py = env_dir / "bin" / "python"
+    r = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q", "--no-deps",
+                        str(wheel)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([str(py), "-c", textwrap.dedent(f"""
+        import usdexpr.io
+        from usdexpr.io.stages import SCHEMA_DIR
+        from pxr import Usd
+        assert "{env_dir}" in usdexpr.io.__file__, usdexpr.io.__file__
+        assert SCHEMA_DIR.is_dir() and not SCHEMA_DIR.is_symlink(), SCHEMA_DIR
+        assert Usd.SchemaRegistry().FindAppliedAPIPrimDefinition("ExprSubjectAPI") is not None
+        stage = Usd.Stage.Open("{small_subject}")
+        prim = stage.GetDefaultPrim()
+        assert prim.HasAPI("ExprSubjectAPI"), prim.GetAppliedSchemas()
+        assert prim.GetAttribute("expr:layoutName").IsDefined()
+    """)], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
 
 
 def _run(code):
