@@ -94,3 +94,29 @@ def test_every_cli_module_is_a_command():
         mod = importlib.import_module(f"usdexpr.cli.{name}")
         missing = [a for a in ("NAME", "HELP", "add_arguments", "main") if not hasattr(mod, a)]
         assert not missing, f"usdexpr.cli.{name} lacks {missing}"
+
+
+def test_every_command_that_writes_has_json_and_progress_where_it_loops():
+    """--json on every command that produces something; --progress on the per-frame loops."""
+    import argparse
+
+    for name in ("build", "map", "stitch", "render", "job", "validate", "inspect", "compare", "render-test"):
+        parser = cli_main.build_parser(only=name)
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[name]
+        opts = {o for a in sub._actions for o in a.option_strings}
+        assert "--json" in opts, name
+        if name in ("map", "render"):
+            assert "--progress" in opts, name
+
+
+def test_parser_for_one_command_equals_the_full_one():
+    """Running one command builds that command's parser alone, with the same options."""
+    import argparse
+
+    full = cli_main.build_parser()
+    choices = next(a for a in full._actions if isinstance(a, argparse._SubParsersAction)).choices
+    for name in ("compare", "map", "render-test"):
+        alone = next(a for a in cli_main.build_parser(only=name)._actions
+                     if isinstance(a, argparse._SubParsersAction)).choices
+        assert list(alone) == [name]
+        assert [a.option_strings for a in alone[name]._actions] == [a.option_strings for a in choices[name]._actions]

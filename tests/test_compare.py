@@ -265,8 +265,8 @@ def _frames(tmp_path):
 def test_cli_folders_missing_extra_and_diffs(tmp_path, capsys):
     res, ref = _frames(tmp_path)
     diffs = tmp_path / "diffs"
-    code, out, err = _cli([res, ref, "--diff-out", diffs], capsys)
-    assert code == 1, err
+    code, out, err = _cli([res, ref, "--diff-out", diffs, "-scale", str(1 / 0.012)], capsys)
+    assert code == 2, err  # idiff's "failed"
     lines = out.strip().splitlines()
     assert len(lines) == 6
     assert lines[0].startswith("PASS") and "frame.0001" in lines[0]
@@ -276,7 +276,18 @@ def test_cli_folders_missing_extra_and_diffs(tmp_path, capsys):
     assert lines[-1] == "FAILED: 3 of 5 frames failed (1 missing, 1 extra, 1 over thresholds)"
     assert sorted(p.name for p in diffs.iterdir()) == ["frame.0002.diff.png"]  # failing frames only
     d = read_image(diffs / "frame.0002.diff.png")
-    assert d.shape == (H, W, 3) and np.allclose(d[30, 41], 1.0, atol=1 / 255)
+    # the heat map, then the legend strip: black (error 0) on the left to white (1/scale) on the right
+    assert d.shape == (H + imagediff.LEGEND_HEIGHT, W, 3) and np.allclose(d[30, 41], 1.0, atol=1 / 255)
+    strip = d[H:]
+    assert np.allclose(strip[1, 0], 0.0, atol=1 / 255) and np.allclose(strip[1, -1], 1.0, atol=1 / 255)
+    assert np.allclose(strip[1, W // 2], imagediff.heat_colors(np.array([[(W // 2) / (W - 1)]]))[0, 0],
+                       atol=1 / 255)
+    # -scale F makes white an error of 1/F (idiff's -scale 1: white at an error of 1)
+    _cli([res, ref, "--diff-out", tmp_path / "d1", "-scale", "1"], capsys)
+    d1 = read_image(tmp_path / "d1" / "frame.0002.diff.png")
+    want = imagediff.diff_image(read_image(res / "frame.0002.png"), read_image(ref / "frame.0002.png"), 1.0)
+    np.testing.assert_allclose(d1[:H], want, atol=0.5 / 255 + 1e-6)
+    assert d1[30, 41].min() < 0.9
 
 
 def test_cli_pass_and_json(tmp_path, capsys):
@@ -290,7 +301,7 @@ def test_cli_pass_and_json(tmp_path, capsys):
     code, out, _ = _cli([res, ref, "--json", "--diff-out", tmp_path / "d"], capsys)
     assert code == 0
     obj = json.loads(out)
-    assert set(obj) == {"passed", "result", "reference", "thresholds", "frames", "summary"}
+    assert set(obj) == {"passed", "exit_status", "result", "reference", "thresholds", "frames", "summary"}
     assert obj["passed"] is True and obj["summary"]["frames"] == 2
     assert obj["thresholds"]["fail"] == 0.004 and obj["thresholds"]["hardfail"] == 0.012
     f1 = obj["frames"][0]
@@ -303,7 +314,7 @@ def test_cli_json_failure_lists_missing(tmp_path, capsys):
     res, ref = _frames(tmp_path)
     code, out, _ = _cli([res, ref, "--json"], capsys)
     obj = json.loads(out)
-    assert code == 1 and obj["passed"] is False
+    assert code == 2 and obj["passed"] is False and obj["exit_status"] == 2
     assert obj["summary"]["missing"] == ["frame.0004"] and obj["summary"]["extra"] == ["frame.0005"]
     assert [f["status"] for f in obj["frames"]] == ["pass", "fail", "pass", "missing", "extra"]
 
@@ -311,28 +322,33 @@ def test_cli_json_failure_lists_missing(tmp_path, capsys):
 def test_cli_single_images_and_image_into_folder(tmp_path, capsys):
     res, ref = _frames(tmp_path)
     assert _cli([res / "frame.0001.png", ref / "frame.0001.png"], capsys)[0] == 0
-    assert _cli([res / "frame.0002.png", ref], capsys)[0] == 1  # compares with ref/frame.0002.png
-    assert _cli([res / "frame.0002.png", ref, "--hardfail", "inf"], capsys)[0] == 0  # 1 px < 2%: warn
-    code, out, _ = _cli([res / "frame.0002.png", ref, "--hardfail", "inf"], capsys)
-    assert out.startswith("WARN") and "with warnings" in out
+    assert _cli([res / "frame.0002.png", ref], capsys)[0] == 2  # compares with ref/frame.0002.png
+    code, out, _ = _cli([res / "frame.0002.png", ref, "--hardfail", "inf"], capsys)  # 1 px < 2%: warn
+    assert code == 1 and out.startswith("WARN") and "with warnings" in out
+    # idiff's single-dash flags are the same options
+    assert _cli([res / "frame.0002.png", ref, "-hardfail", "inf"], capsys)[0] == 1
+    assert _cli([res / "frame.0002.png", ref, "-hardfail", "inf", "-failpercent", "0"], capsys)[0] == 2
+    assert _cli([res / "frame.0002.png", ref, "-hardfail", "inf", "-allowfailures", "1"], capsys)[0] == 0
 
 
-def test_cli_usage_and_unreadable_exit_2(tmp_path, capsys):
+def test_cli_unreadable_exit_4_and_usage_exit_64(tmp_path, capsys):
+    """idiff's file error is 4; a usage error is 64 (idiff's own exits 1, its warning), apart from every verdict."""
     res, ref = _frames(tmp_path)
     bad = tmp_path / "bad.png"
     bad.write_bytes(b"not a png")
     code, _, err = _cli([bad, ref / "frame.0001.png"], capsys)
-    assert code == 2 and "bad.png" in err
+    assert code == 4 and "bad.png" in err
     code, _, err = _cli([tmp_path / "nope.png", ref / "frame.0001.png"], capsys)
-    assert code == 2 and "does not exist" in err
+    assert code == 4 and "does not exist" in err
     code, _, err = _cli([res, ref / "frame.0001.png"], capsys)
-    assert code == 2 and "must be a folder" in err
+    assert code == 4 and "must be a folder" in err
+    for argv in (["--fail", "-1"], ["--threshold", "3"], ["-nosuchflag"], ["-scale", "0"]):
+        with pytest.raises(SystemExit) as exc:
+            cli_main.main(["compare", str(res), str(ref), *argv])
+        assert exc.value.code == 64, argv
     with pytest.raises(SystemExit) as exc:
-        cli_main.main(["compare", str(res), str(ref), "--fail", "-1"])
-    assert exc.value.code == 2
-    with pytest.raises(SystemExit) as exc:
-        cli_main.main(["compare", str(res), str(ref), "--threshold", "3"])  # --threshold needs a metric
-    assert exc.value.code == 2
+        cli_main.main(["compare", "-", str(ref)])
+    assert exc.value.code == 64 and "standard input" in capsys.readouterr().err
 
 
 def test_cli_size_mismatch_fails(tmp_path, capsys):
@@ -341,7 +357,7 @@ def test_cli_size_mismatch_fails(tmp_path, capsys):
     write_image(a, np.zeros((10, 12, 3)))
     write_image(b, np.zeros((12, 10, 3)))
     code, out, _ = _cli([a, b], capsys)
-    assert code == 1 and out.startswith("SIZE") and "12x10" in out
+    assert code == 3 and out.startswith("SIZE") and "12x10" in out  # idiff's "different size"
 
 
 def test_cli_subprocess_exit_codes(tmp_path):
@@ -351,7 +367,10 @@ def test_cli_subprocess_exit_codes(tmp_path):
                        text=True)
     assert r.returncode == 0 and r.stdout.strip().endswith("PASSED: 1 frame")
     r = subprocess.run(exe + [str(res), str(ref)], capture_output=True, text=True)
-    assert r.returncode == 1 and r.stdout.strip().splitlines()[-1].startswith("FAILED")
+    assert r.returncode == 2 and r.stdout.strip().splitlines()[-1].startswith("FAILED")
+    r = subprocess.run(exe + [str(res / "frame.0002.png"), str(ref / "frame.0002.png"), "-hardfail", "inf"],
+                       capture_output=True, text=True)
+    assert r.returncode == 1 and r.stdout.startswith("WARN")
 
 
 # ---------------------------------------------------------------- the project's own references (tests/ref)

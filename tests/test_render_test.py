@@ -65,7 +65,7 @@ def _cli(argv, capsys):
 def test_update_then_pass_then_fail_with_report(tmp_path, capsys):
     m = _manifest(tmp_path / "m", [_case("gen", n=3)])
     code, out, _ = _cli([m], capsys)
-    assert code == 1 and "no reference folder" in out and out.count("EXTRA") == 3
+    assert code == 2 and "no reference folder" in out and out.count("EXTRA") == 3
     code, out, _ = _cli([m, "--update"], capsys)
     assert code == 0 and "references updated: 3 written, 0 removed" in out
     ref = m / "ref" / "gen"
@@ -76,7 +76,7 @@ def test_update_then_pass_then_fail_with_report(tmp_path, capsys):
     _manifest(m, [_case("gen", n=3, delta=0.5)])
     report = tmp_path / "report"
     code, out, _ = _cli([m, "--report", report], capsys)
-    assert code == 1
+    assert code == 2  # idiff's "failed"
     assert re.search(r"gen: FAIL +frame\.0003 .*@ \(9, 4, ", out), out
     assert "gen: PASS    frame.0001" in out
     html = (report / "index.html").read_text()
@@ -111,14 +111,15 @@ def test_missing_frames_and_thresholds_override(tmp_path, capsys):
     _cli([m, "--update"], capsys)
     _manifest(m, [_case("gen", n=2)])  # frame 3 no longer produced
     code, out, _ = _cli([m], capsys)
-    assert code == 1 and "gen: MISSING frame.0003" in out and "1 missing" in out
+    assert code == 2 and "gen: MISSING frame.0003" in out and "1 missing" in out
     # a hot pixel of 0.5 passes when the case allows it (hardfail off, 1 pixel < 2%)
     _manifest(m, [_case("gen", n=3, delta=0.5, thresholds={"hardfail": "inf"})])
     code, out, _ = _cli([m], capsys)
-    assert code == 0 and "WARN    frame.0003" in out
+    assert code == 1 and "WARN    frame.0003" in out  # idiff's "warning": the case passes with a note
+    assert json.loads(_cli([m, "--json"], capsys)[1])["exit_status"] == 1
     # and fails again under manifest-wide strict thresholds overridden by nothing
     _manifest(m, [_case("gen", n=3, delta=0.5)], thresholds={"hardfail": "inf", "failpercent": 0})
-    assert _cli([m], capsys)[0] == 1
+    assert _cli([m], capsys)[0] == 2
 
 
 def test_toml_manifest_and_reference_key(tmp_path, capsys):
@@ -136,14 +137,14 @@ def test_renderer_variants(tmp_path, capsys):
     ref = m / "ref" / "gen"
     # this "renderer" puts a hot pixel in frame 2: give it its own variant of that frame only
     _manifest(m, [_case("gen", n=2, delta=0.4)])
-    assert _cli([m, "--renderer-key", "none"], capsys)[0] == 1
+    assert _cli([m, "--renderer-key", "none"], capsys)[0] == 2
     (ref / "mesa-gpu").mkdir()
     assert _cli([m, "--renderer-key", "Mesa GPU (LLVM 15)", "--update"], capsys)[0] == 0
     assert sorted(p.name for p in (ref / "mesa-gpu").iterdir()) == ["frame.0001.png", "frame.0002.png"]
     (ref / "mesa-gpu" / "frame.0001.png").unlink()  # a variant may hold only the frames that differ
     code, out, _ = _cli([m, "--renderer-key", "mesa-gpu"], capsys)
     assert code == 0, out
-    assert _cli([m, "--renderer-key", "llvmpipe"], capsys)[0] == 1  # no variant for that key: defaults
+    assert _cli([m, "--renderer-key", "llvmpipe"], capsys)[0] == 2  # no variant for that key: defaults
     refs = reference_files(ref, "mesa-gpu")
     assert refs["frame.0001"] == ref / "frame.0001.png" and refs["frame.0002"] == ref / "mesa-gpu/frame.0002.png"
 
@@ -163,7 +164,7 @@ def test_command_failure_and_no_images(tmp_path, capsys):
     ])
     code, out, _ = _cli([m, "--json"], capsys)
     obj = json.loads(out)
-    assert code == 1 and obj["passed"] is False
+    assert code == 2 and obj["passed"] is False
     crash, empty = obj["cases"]
     assert crash["status"] == "error" and crash["returncode"] == 3 and "status 3" in crash["message"]
     assert empty["status"] == "error" and "no images" in empty["message"]
@@ -182,8 +183,8 @@ def test_usdexpr_command_runs_through_this_interpreter(tmp_path, capsys):
         {"name": "diff", "command": ["usdexpr", "compare", "a.png", "b.png", "--diff-out", "{out}"]}]}))
     code, out, _ = _cli([m, "--json"], capsys)
     case = json.loads(out)["cases"][0]
-    # compare exits 1 (images differ): the case is an error, and its command was python -m usdexpr
-    assert case["command"][:3] == [sys.executable, "-m", "usdexpr"] and case["returncode"] == 1
+    # compare exits 2 (images differ: idiff's "failed"): the case is an error, its command python -m usdexpr
+    assert case["command"][:3] == [sys.executable, "-m", "usdexpr"] and case["returncode"] == 2
 
 
 @pytest.mark.parametrize("data, match", [
@@ -197,24 +198,28 @@ def test_usdexpr_command_runs_through_this_interpreter(tmp_path, capsys):
     ({"cases": [{"name": "a", "command": ["x"], "thresholds": {"fail": -1}}]}, "fail = -1"),
     ({"cases": [{"name": "a", "command": ["x"], "frames": "1-2"}]}, "stage cases only"),
 ])
-def test_bad_manifests_exit_2(tmp_path, capsys, data, match):
+def test_bad_manifests_exit_4(tmp_path, capsys, data, match):
+    """An unusable manifest is idiff's file error, 4."""
     (tmp_path / "rendertest.json").write_text(json.dumps(data))
     code, _, err = _cli([tmp_path], capsys)
-    assert code == 2 and match in err and "rendertest.json" in err
+    assert code == 4 and match in err and "rendertest.json" in err
 
 
-def test_missing_or_ambiguous_manifest_exit_2(tmp_path, capsys):
+def test_missing_or_ambiguous_manifest_exit_4_usage_64(tmp_path, capsys):
     code, _, err = _cli([tmp_path], capsys)
-    assert code == 2 and "no render-test manifest" in err
+    assert code == 4 and "no render-test manifest" in err
     (tmp_path / "rendertest.json").write_text("{not json")
     code, _, err = _cli([tmp_path], capsys)
-    assert code == 2 and "cannot parse" in err
+    assert code == 4 and "cannot parse" in err
     (tmp_path / "rendertest.toml").write_text("")
     code, _, err = _cli([tmp_path], capsys)
-    assert code == 2 and "keep one" in err
+    assert code == 4 and "keep one" in err
     m = _manifest(tmp_path / "ok", [_case("gen")])
     code, _, err = _cli([m, "--case", "nope"], capsys)
-    assert code == 2 and "no case nope" in err
+    assert code == 4 and "no case nope" in err
+    with pytest.raises(SystemExit) as exc:  # a bad flag: apart from every verdict
+        cli_main.main(["render-test", str(m), "--no-such-flag"])
+    assert exc.value.code == 64
 
 
 def test_stage_case_command_line(tmp_path):
@@ -231,7 +236,7 @@ def test_subprocess_exit_codes(tmp_path):
     m = _manifest(tmp_path / "m", [_case("gen", n=1)])
     exe = [sys.executable, "-m", "usdexpr", "render-test", str(m)]
     env = dict(os.environ)
-    assert subprocess.run(exe, capture_output=True, env=env).returncode == 1
+    assert subprocess.run(exe, capture_output=True, env=env).returncode == 2  # no references yet: every frame extra
     assert subprocess.run(exe + ["--update"], capture_output=True, env=env).returncode == 0
     r = subprocess.run(exe, capture_output=True, text=True, env=env)
     assert r.returncode == 0 and "[1/1] gen: running" in r.stderr and r.stdout.strip().endswith("cases passed")
@@ -290,4 +295,4 @@ def test_stage_case_renders_updates_and_catches_a_change(tmp_path, capsys):
     assert _cli([m, "--renderer-key", "none"], capsys)[0] == 0  # same stage, same pixels
     (m / "shot.usda").write_text(SHOT.replace("COLOR", "(0.7, 0.5, 0.2)"))
     code, out, _ = _cli([m, "--renderer-key", "none"], capsys)
-    assert code == 1 and out.count("shot: FAIL") == 2, out
+    assert code == 2 and out.count("shot: FAIL") == 2, out

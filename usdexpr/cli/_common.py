@@ -132,3 +132,166 @@ def layout_from_files(folder):
         if name:
             return name
     raise LayoutError(f"{folder}: the points files do not name a layout; pass --layout NAME|FILE")
+
+
+def frames_type(text):
+    """An argparse ``type`` for ``--frames``: a farm's frame list -> sorted unique list of int.
+
+    ``A``, ``A-B``, ``A-BxN``, ``A:B`` and comma-joined mixtures
+    (:func:`usdexpr.io.shot.parse_frame_list`); anything else, an empty range
+    (``6-1``) or a step of 0 is a usage error (exit status 2) naming the valid forms.
+    """
+    import argparse
+
+    from ..errors import InputError
+    from ..io.shot import parse_frame_list
+
+    try:
+        return parse_frame_list(text)
+    except InputError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix("--frames ")) from None
+
+
+
+def refuse_stdio(args, *dests):
+    """A usage error (exit status 2) where an argument in ``dests`` is ``-``.
+
+    For commands whose output is several files (or whose input must be a file
+    on disk), ``-`` is not standard input or output; this refuses it rather
+    than reading or writing a file named ``-``.
+    """
+    for dest in dests:
+        value = getattr(args, dest, None)
+        if value is not None and str(value) == "-":
+            flag = dest if dest in {a.dest for a in args._parser._actions if not a.option_strings} \
+                else "--" + dest.replace("_", "-")
+            args._parser.error(f"{flag} -: this command reads and writes files, not standard input or output; "
+                               "valid: a file or folder name")
+
+
+#: The values of ``--progress``.
+PROGRESS_MODES = ("auto", "bar", "json", "openjd", "none")
+
+
+def add_progress_argument(parser):
+    """``--progress {auto,bar,json,openjd,none}``: how a command reports each finished item on stderr.
+
+    ``bar`` is a tqdm progress bar; ``json`` one line per finished item,
+    ``{"what", "frame", "done", "total", "seconds", "output"}``, for farm
+    engines and scripts; ``openjd`` the ``openjd_progress: P`` and
+    ``openjd_status: ...`` lines that Open Job Description runtimes (Deadline
+    Cloud's worker agent, ``openjd run``) read; ``auto`` (the default) is
+    ``bar`` on a terminal and ``json`` otherwise.
+    """
+    parser.add_argument("--progress", choices=PROGRESS_MODES, default="auto",
+                        help="progress on stderr: a bar, one JSON line per finished frame, Open Job Description "
+                             "progress lines, or none (default auto: a bar on a terminal, JSON lines otherwise)")
+
+
+def progress_for(args, what, describe=None, stream=None):
+    """The ``progress(iterable, total) -> iterable`` wrapper that ``args.progress`` asks for.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        With ``progress`` (:func:`add_progress_argument`); without it, ``auto``.
+    what : str
+        The command's name, the bar's label and the lines' ``what``.
+    describe : callable or None
+        ``describe(item) -> (frame, output)``: the frame number and the file
+        written for an item the wrapped loop yields; None reports the item itself
+        as the frame, with no output.
+    stream : file or None
+        Default ``sys.stderr``.
+
+    Returns
+    -------
+    callable
+        An item counts as finished when the loop asks for the next one (or
+        ends); its line carries the seconds since the previous one finished.
+    """
+    import json
+    import sys
+    import time
+
+    stream = stream if stream is not None else sys.stderr
+    mode = getattr(args, "progress", "auto")
+    if mode == "auto":
+        mode = "bar" if getattr(stream, "isatty", lambda: False)() else "json"
+    describe = describe or (lambda item: (item, None))
+
+    def bar(it, total):
+        from tqdm import tqdm
+
+        return tqdm(it, total=total, desc=what, unit="frame", file=stream)
+
+    def lines(it, total):
+        done = 0
+        t = time.perf_counter()
+        for item in it:
+            yield item
+            now = time.perf_counter()
+            done += 1
+            frame, output = describe(item)
+            if mode == "json":
+                rec = {"what": what, "frame": int(frame), "done": done, "total": int(total),
+                       "seconds": round(now - t, 4), "output": None if output is None else str(output)}
+                stream.write(json.dumps(rec) + "\n")
+            else:
+                stream.write(f"openjd_progress: {100.0 * done / max(int(total), 1):.1f}\n"
+                             f"openjd_status: {what} frame {int(frame)} ({done}/{int(total)})\n")
+            stream.flush()
+            t = now
+
+    if mode == "none":
+        return lambda it, total: it
+    return bar if mode == "bar" else lines
+
+
+def add_json_argument(parser, what="what was written, counts and timings"):
+    """``--json``: print one JSON object on stdout (``what``) instead of text lines."""
+    parser.add_argument("--json", action="store_true", help=f"print one JSON object on stdout: {what}")
+
+
+def print_json(obj):
+    """Print ``obj`` as one JSON object on stdout (paths become strings, keys sorted)."""
+    import json
+    from pathlib import PurePath
+
+    def default(o):
+        if isinstance(o, PurePath):
+            return str(o)
+        if hasattr(o, "tolist"):
+            return o.tolist()
+        raise TypeError(f"{type(o).__name__} is not JSON serializable")
+
+    print(json.dumps(obj, indent=1, sort_keys=True, default=default, allow_nan=False))
+
+
+def set_usage_status(parser, status):
+    """Make ``parser``'s usage errors (bad flags, ``args._parser.error``) exit with ``status`` instead of 2.
+
+    For the commands whose other exit statuses are idiff's (compare, render-test), where 2 means "failed".
+    """
+    import sys
+
+    def error(message):
+        parser.print_usage(sys.stderr)
+        parser.exit(status, f"{parser.prog}: error: {message}\n")
+
+    parse_known_args = parser.parse_known_args
+
+    def strict(args=None, namespace=None):
+        # unknown flags would otherwise reach the top-level parser, whose usage errors exit 2
+        ns, extras = parse_known_args(args, namespace)
+        if extras:
+            error(f"unrecognized arguments: {' '.join(extras)}")
+        return ns, extras
+
+    parser.error = error
+    parser.parse_known_args = strict
+
+
+#: The usage-error exit status of compare and render-test, whose 2 is idiff's "failed"
+#: (the value of usdexpr.compare.frames.EXIT_USAGE; here so no heavy import is needed to build the parser).
+EXIT_USAGE_COMPARE = 64

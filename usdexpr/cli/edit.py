@@ -69,18 +69,37 @@ def _listen(host, port):
     return sock
 
 
+def check_out_folder(folder):
+    """Refuse (exit 1) an ``--out`` that is a file, or lies under one, or cannot be written, before serving."""
+    import os
+
+    from ..errors import OutputError
+
+    out = Path(folder)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{out}: --out is a file; valid: a folder for saved expressions (made if missing)")
+    parent = out
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise OutputError(f"{out}: cannot make the --out folder: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"{out}: cannot write into {parent} (no permission); valid: a writable folder")
+
+
 def main(args):
     from werkzeug.serving import make_server
 
     from ..editor.engine import SubjectEngine
     from ..editor.server import create_app
-    from ..io.subject import read_subject
+    from ..io.checks import open_subject
     from ._common import settings_from_args
 
     if not 0 <= args.port <= 65535:
         args._parser.error(f"--port {args.port} is out of range; valid: 0..65535")
     if args.max_sessions < 1:
         args._parser.error(f"--max-sessions {args.max_sessions} must be at least 1")
+    check_out_folder(args.out)
     loopback = is_loopback(args.host)
     if not loopback:
         print(f"usdexpr edit: warning: listening on {args.host}, not loopback: anyone who can reach this "
@@ -88,7 +107,7 @@ def main(args):
     sock = _listen(args.host, args.port)
     try:
         print(f"usdexpr edit: loading {args.subject} ...", file=sys.stderr)
-        subject = read_subject(args.subject)
+        subject = open_subject(args.subject)
         engine = SubjectEngine(subject, settings_from_args(args))
         app = create_app(engine, Path(args.out), max_sessions=args.max_sessions, loopback_only=loopback,
                          subject_name=Path(args.subject).stem)

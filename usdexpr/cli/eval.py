@@ -46,13 +46,13 @@ def main(args):
 
     from ..io.examples import read_heldout
     from ..io.report import json_ready
-    from ..io.subject import read_subject
+    from ..io.checks import open_subject
     from ..pipeline.evaluate import evaluate_synthesis, synthesis_table, write_synthesis_report
 
     if args.sheet_frames < 0:
         args._parser.error("--sheet-frames must be >= 0")
     settings = settings_from_args(args)
-    subject = read_subject(args.subject)
+    subject = open_subject(args.subject)
     frames = read_heldout(args.heldout, subject.layout, subject.size)
     with tqdm(total=len(frames), desc="eval", unit="frame", file=sys.stderr, disable=None) as bar:
         summary, sheet = evaluate_synthesis(subject, frames, settings, args.sheet_frames if args.report else 0,

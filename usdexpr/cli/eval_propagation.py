@@ -58,13 +58,13 @@ def main(args):
     from ..errors import InputError
     from ..io.layouts import subset_indices
     from ..io.report import json_ready
-    from ..io.subject import read_subject
+    from ..io.checks import open_subject
     from ..pipeline.evaluate import evaluate_propagation, read_propagation_frames, write_propagation_report
 
     if args.iterations < 2:
         args._parser.error("--iterations must be at least 2")
     settings = settings_from_args(args)
-    subject = read_subject(args.subject, load_textures=not args.no_synthesis)
+    subject = open_subject(args.subject, load_textures=not args.no_synthesis)
     if not subject.bases:
         raise InputError(f"{args.subject}: the subject has no PCA bases; build it with --training")
     known = subset_indices(subject.layout, args.known)

@@ -51,11 +51,13 @@ def add_arguments(parser):
 def main(args):
     from ..io.layouts import subset_indices
     from ..io.points import read_known_points, write_points
-    from ..io.subject import read_subject
+    from ..io.atomic import check_output_path
+    from ..io.checks import open_subject
     from ..pipeline.complete import Completer
 
     settings = settings_from_args(args)
-    subject = read_subject(args.subject, load_textures=False)
+    check_output_path(args.out, (".json",), "--out points file")
+    subject = open_subject(args.subject, load_textures=False)
     known = subset_indices(subject.layout, args.known) if args.known else None
     idx, pts = read_known_points(args.points, subject.layout, known)
     full, res = Completer(subject, settings, source=args.subject).points(idx, pts, source=args.points)

@@ -3,10 +3,18 @@
 With --json, prints one JSON object; for a subject:
 {"kind": "subject", "layout": NAME, "points": n, "size": [w, h], "neutral": NAME,
 "examples": N, "face_examples": F, "teeth_examples": T, "regions": R, "region_names": [...],
-"layers": {REGION: {"anchors": [...], "lower_anchors": [...], "split": [...]}}, "feature_sets": 21, "components": {SET: c}, "training_neutral": bool, "meshes": M, "camera": bool}.
+"layers": {REGION: {"anchors": [...], "lower_anchors": [...], "split": [...]}}, "feature_sets": 21, "components": {SET: c}, "training_neutral": bool, "meshes": M, "camera": bool};
+for a driver: {"kind": "driver", "layout", "source_layout", "tracked_points", "indices", "frames",
+"frame_range", "fps", "dimension", "lost_frames", "lost_points", "neutral_frame", "neutral_choice"};
+for a shot (or a chunk): {"kind": "shot", "frames", "frame_range", "fps", "sampled", "regions",
+"region_names", "examples", "example_names", "points", "textures", "head_scale",
+"head_rotation_deg", "clips", "chunk"}. Every kind also has "stage": the USD
+structure, {"path", "default_prim", "time": {"start", "end", "fps"}, "layers":
+[{"path", "role"}], "prims": [{"path", "type", "schemas", "kind", "attributes":
+[{"name", "type", "time_samples", "value"}]}], "assets": {"count", "missing",
+"first", "last"}}.
 """
 
-import json
 import sys
 
 NAME = "inspect"
@@ -26,9 +34,9 @@ def add_arguments(p):
 
 def subject_summary(path):
     """The JSON summary of a subject stage (dict)."""
-    from ..io.subject import read_subject
+    from ..io.checks import open_subject
 
-    s = read_subject(path, load_textures=False)
+    s = open_subject(path, load_textures=False)
     return {
         "kind": "subject",
         "layout": s.layout.name,
@@ -57,15 +65,42 @@ def subject_summary(path):
     }
 
 
-def main(args):
-    from ..io.subject import stage_kind
+def driver_summary(path):
+    """The JSON summary of a driver stage (dict)."""
+    from ..io.driver import read_driver
 
+    t = read_driver(path, require_neutral=False)
+    return {"kind": "driver", "layout": t.layout, "source_layout": t.source_layout or t.layout,
+            "tracked_points": int(len(t.indices)), "indices": [int(i) for i in t.indices],
+            "frames": int(t.n_frames), "frame_range": [int(t.frame_numbers[0]), int(t.frame_numbers[-1])],
+            "fps": float(t.fps), "dimension": int(t.frames.shape[2]), "lost_frames": int(t.lost_frames),
+            "lost_points": int(t.lost_points),
+            "neutral_frame": None if t.neutral_points is None else int(t.neutral_frame),
+            "neutral_choice": None if t.neutral_points is None else (t.extra.get("neutral_choice") or "given")}
+
+
+def main(args):
+    from ..io.stageinfo import stage_structure
+    from ..io.subject import stage_kind
+    from ._common import print_json, refuse_stdio
+
+    refuse_stdio(args, "stage")
     kind = stage_kind(args.stage)
+    if args.json:
+        if kind == "subject":
+            info = subject_summary(args.stage)
+        elif kind == "driver":
+            info = driver_summary(args.stage)
+        elif kind == "shot":
+            from ..io.shot import shot_summary
+
+            info = {"kind": "shot", **shot_summary(args.stage)}
+        else:
+            info = {"kind": kind}
+        print_json({**info, "stage": stage_structure(args.stage)})
+        return 0
     if kind == "subject":
         info = subject_summary(args.stage)
-        if args.json:
-            print(json.dumps(info, indent=1))
-            return 0
         print(f"subject stage {args.stage}")
         print(f"  layout: {info['layout']} ({info['points']} points, {info['triangles']} triangles, "
               f"{info['contour_points']} contour points)")
@@ -99,10 +134,8 @@ def main(args):
     else:
         from ..errors import StageError
 
-        raise StageError(f"{args.stage}: not a usdexpr stage (no subject, driver or shot default prim)")
-    if args.json:
-        print(json.dumps({"kind": kind, "lines": lines}, indent=1))
-    else:
-        print("\n".join(lines))
+        raise StageError(f"{args.stage}: not a usdexpr stage (no subject, driver or shot default prim); "
+                         "--json describes its USD structure all the same")
+    print("\n".join(lines))
     sys.stdout.flush()
     return 0

@@ -6,6 +6,7 @@ Exit status: 0 success, 1 failure (bad input, invalid stage), 2 usage error.
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
@@ -13,7 +14,14 @@ from .. import cli as _cli_pkg
 from ..errors import UsdExprError
 
 
-def _commands():
+def _commands(only=None):
+    """The command modules, by ORDER; with ``only`` (a command name) just that one when its module is
+    ``only`` with ``_`` for ``-`` (importing every module costs the set-up of all of them)."""
+    names = [i.name for i in pkgutil.iter_modules(_cli_pkg.__path__)]
+    if only is not None and only.replace("-", "_") in names and not only.startswith("_") and only != "main":
+        mod = importlib.import_module(f"{_cli_pkg.__name__}.{only.replace('-', '_')}")
+        if getattr(mod, "NAME", None) == only and hasattr(mod, "main"):
+            return [mod]
     mods = []
     for info in pkgutil.iter_modules(_cli_pkg.__path__):
         if info.name.startswith("_") or info.name == "main":
@@ -24,9 +32,15 @@ def _commands():
     return sorted(mods, key=lambda m: (getattr(m, "ORDER", 100), m.NAME))
 
 
-def build_parser():
-    """The top-level parser with every subcommand registered."""
-    mods = _commands()
+def build_parser(only=None):
+    """The top-level parser with every subcommand registered.
+
+    ``only``: a command name; when its module is found, the parser has that
+    command alone (every other command's module and argument set-up, which
+    may import heavy modules, is left out), so running one command costs only
+    its own set-up.
+    """
+    mods = _commands(only)
     examples = "\n".join(f"  {ex}" for m in mods for ex in getattr(m, "EXAMPLES", ())[:1])
     parser = argparse.ArgumentParser(
         prog="usdexpr",
@@ -50,7 +64,8 @@ def build_parser():
 
 def main(argv=None):
     """Parse ``argv`` and run the subcommand; return the exit status."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(only=argv[0] if argv and not argv[0].startswith("-") else None)
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help(sys.stderr)
@@ -58,11 +73,42 @@ def main(argv=None):
     try:
         return int(args._main(args) or 0)
     except UsdExprError as exc:
-        print(f"usdexpr {args.command}: error: {exc}", file=sys.stderr)
+        _say(args.command, f"error: {exc}")
         return 1
     except KeyboardInterrupt:
-        print(f"usdexpr {args.command}: interrupted", file=sys.stderr)
+        _say(args.command, "interrupted")
         return 130
+    except MemoryError:
+        _say(args.command, "error: out of memory (an input asks for more than this machine has); "
+                           "use smaller inputs or sizes")
+        return 1
+    except OSError as exc:  # a file the command could not read or write, outside usdexpr's own checks
+        where = f"{exc.filename}: " if exc.filename else ""
+        _say(args.command, f"error: {where}{(exc.strerror or str(exc)).lower()}")
+        return 1
+    except RecursionError:
+        _say(args.command, "error: an input nests too deep to read")
+        return 1
+    except Exception as exc:
+        if os.environ.get(TRACEBACK_ENV):
+            raise
+        _say(args.command, f"internal error: {type(exc).__name__}: {exc} (a bug in usdexpr, not in your input "
+                           f"as far as its checks know; {TRACEBACK_ENV}=1 shows where; please report it with the "
+                           "command line)")
+        return INTERNAL_ERROR
+
+
+#: Environment variable that makes an unexpected exception show its Python traceback.
+TRACEBACK_ENV = "USDEXPR_TRACEBACK"
+
+#: Exit status of an unexpected exception (a bug): 1 like every failure the user sees, with the message
+#: saying "internal error".
+INTERNAL_ERROR = 1
+
+
+def _say(command, text):
+    """Print ``usdexpr COMMAND: TEXT`` on stderr as one line."""
+    print(f"usdexpr {command}: {' '.join(str(text).split())}", file=sys.stderr)
 
 
 def run():

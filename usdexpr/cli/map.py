@@ -19,12 +19,20 @@ camera's intrinsics come from --camera (a camera.json: width, height, fx, fy,
 cx, cy), else the subject's camera, else --head-pose 2d is the only choice,
 which lifts the 2D similarity to xformOps instead.
 
---frames A-B writes the chunk OUT.A-B.usda instead, for farms; assemble the
-chunks with `usdexpr stitch OUT`. --smooth SIGMA smooths every trajectory
-with a Gaussian of SIGMA frames before mapping (sec. 14.1).
-"""
+--frames SPEC writes a chunk instead, for farms: a frame list as farms write
+them (1-48, 1-48x2 every other frame, 1:48, 1,5,10, or mixtures such as
+1-24,30-48x2). The chunk is OUT.A-B.usda, A and B the first and last frame
+listed, and holds exactly the listed frames (1-48x2 gives OUT.1-47.usda with
+24 frames); assemble the chunks with `usdexpr stitch OUT`. Smoothing and the
+neutral use the whole driver, so chunks equal the same frames of one map.
+--smooth SIGMA smooths every trajectory with a Gaussian of SIGMA frames
+before mapping (sec. 14.1).
 
-import sys
+Progress: --progress (default: a bar on a terminal, else one JSON line per
+finished frame on stderr: {"what", "frame", "done", "total", "seconds",
+"output"}). --json prints one object on stdout: the stage written, the
+frames, the texture folder, counts and seconds.
+"""
 
 NAME = "map"
 HELP = "driver + subject -> shot stage (time-sampled textures, weights, points, head motion)"
@@ -33,18 +41,23 @@ EXAMPLES = (
     "usdexpr map --subject subject/subject.usda --driver driver.usda --out shot/shot.usda",
     "usdexpr map --subject subject/subject.usda --driver driver.usda --out shot/shot.usda --smooth 1.5",
     "usdexpr map --subject subject/subject.usda --driver driver.usda --out shot/shot.usda --frames 1-48",
+    "usdexpr map --subject subject/subject.usda --driver driver.usda --out shot/shot.usda --frames 1-48x2 "
+    "--progress json --json",
 )
 
 
 def add_arguments(p):
     from ..core.synthesis import METHODS
     from ..pipeline.settings import DEFAULTS
-    from ._common import add_inference_arguments, add_synthesis_arguments
+    from ._common import (add_inference_arguments, add_json_argument, add_progress_argument, add_synthesis_arguments,
+                          frames_type)
 
     p.add_argument("--subject", required=True, help="subject asset (usdexpr build)")
     p.add_argument("--driver", required=True, help="driver stage (usdexpr import-curves)")
     p.add_argument("--out", required=True, help="shot stage to write (.usda); with --frames, OUT.A-B.usda")
-    p.add_argument("--frames", default=None, metavar="A-B", help="only frames A..B, into a chunk layer")
+    p.add_argument("--frames", type=frames_type, default=None, metavar="SPEC",
+                   help="only these frames, into the chunk OUT.FIRST-LAST.usda: A-B, A-BxN (every Nth), A:B, "
+                        "A,B,C or mixtures (1-24,30-48x2)")
     p.add_argument("--smooth", type=float, default=0.0, metavar="SIGMA",
                    help="Gaussian smoothing of trajectories, sigma in frames (default 0: none)")
     p.add_argument("--textures", default=None, metavar="DIR",
@@ -60,40 +73,53 @@ def add_arguments(p):
                    help="performer camera intrinsics (camera.json); default: the subject's camera")
     add_inference_arguments(p)
     add_synthesis_arguments(p)
+    add_progress_argument(p)
+    add_json_argument(p, "the stage written, its frames, the texture folder, counts and seconds")
 
 
 def main(args):
-    from tqdm import tqdm
+    from pathlib import Path
 
     from ..io.driver import read_driver
-    from ..io.shot import parse_frames
-    from ..io.subject import read_subject
+    from ..io.shot import TEXTURE_PATTERN
+    from ..io.checks import open_subject
     from ..pipeline.map import check_compatible, head_pose_hook, map_shot
-    from ._common import require_usd_out, settings_from_args
+    from ._common import print_json, progress_for, refuse_stdio, require_usd_out, settings_from_args
 
     if args.smooth < 0:
         args._parser.error(f"--smooth must be >= 0, got {args.smooth}")
+    refuse_stdio(args, "subject", "driver", "out", "textures", "camera")
     require_usd_out(args)
     settings = settings_from_args(args)
-    frames = parse_frames(args.frames) if args.frames is not None else None
     track = read_driver(args.driver)
-    subject = read_subject(args.subject)
+    subject = open_subject(args.subject)
+    nums = track.frame_numbers
+    textures = Path(args.textures) if args.textures is not None else Path(args.out).parent / "textures"
 
-    def progress(it, n):
-        return tqdm(it, total=n, desc="map", unit="frame", file=sys.stderr, disable=None)
+    def describe(row):
+        frame = int(nums[row])
+        return frame, textures / TEXTURE_PATTERN.format(frame=frame)
 
     check_compatible(subject, track)
     hook = None
     if args.head_pose == "3d":
         hook = head_pose_hook(subject, track, camera=args.camera, subject_path=args.subject, smooth=args.smooth)
-    r = map_shot(subject, track, args.out, settings, frames=frames, smooth=args.smooth, texture_dir=args.textures,
-                 subject_path=args.subject, driver_path=args.driver, progress=progress,
-                 repair=not args.no_unfold, frame_hook=hook)
+    r = map_shot(subject, track, args.out, settings, frames=args.frames, smooth=args.smooth,
+                 texture_dir=args.textures, subject_path=args.subject, driver_path=args.driver,
+                 progress=progress_for(args, "map", describe), repair=not args.no_unfold, frame_hook=hook)
+    if args.json:
+        print_json({"command": "map", "stage": r["path"], "chunk": args.frames is not None,
+                    "frames": r["frames"], "first": r["first"], "last": r["last"],
+                    "frame_list": args.frames if args.frames is not None else None, "textures": textures,
+                    "folded_frames": r["folded_frames"], "left_folded": r["left_folded"],
+                    "propagated": r["propagated"], "tracked_points": len(track.indices),
+                    "scale": r["scale"], "rotation_deg": r["rotation_deg"], "seconds": round(r["seconds"], 3)})
+        return 0
     print(f"{r['path']}: {r['frames']} frames ({r['first']}-{r['last']}) in {r['seconds']:.1f} s; "
           f"face scale {r['scale']:.3f}, rotation {r['rotation_deg']:.1f} deg; "
           f"{'propagated from ' + str(len(track.indices)) + ' points' if r['propagated'] else 'all points tracked'}; "
           f"{r['folded_frames']} frames had folded triangles"
           + (f", {r['left_folded']} still folded" if r['left_folded'] else (", repaired" if r['folded_frames'] else "")))
-    if frames is not None:
+    if args.frames is not None:
         print(f"assemble the chunks with: usdexpr stitch {args.out}")
     return 0

@@ -10,18 +10,20 @@ per-renderer variant, REF/<renderer-key>/FRAME.png, preferred when present; the
 key comes from this machine's OpenGL renderer string (e.g. llvmpipe). --update
 rewrites the references (the variant folder when one exists for this renderer)
 from the results instead of comparing. --report DIR writes index.html
-(reference | result | diff for each failing frame) and report.json. Exit 0 all
-cases pass, 1 any case fails, 2 usage error or unusable manifest.
+(reference | result | diff for each failing frame, the diffs with their
+legend) and report.json.
+
+Exit status (idiff's, as `usdexpr compare`): 0 every case passes, 1 some frame
+warns and no case fails, 2 a case fails (a frame over the thresholds, missing
+or extra, of another size, unreadable, or the command failed or wrote no
+images), 4 the manifest is missing or unusable; 64 a usage error (bad flags).
 """
 
 import json
 import sys
 from pathlib import Path
 
-from ..compare.frames import format_frame, summarize
-from ..compare.manifest import load_manifest
-from ..compare.rendertest import choose_variant, run_manifest
-from ..errors import InputError
+from ._common import set_usage_status
 
 NAME = "render-test"
 HELP = "render the cases of a test manifest and compare them with reference images"
@@ -34,6 +36,9 @@ EXAMPLES = (
 
 
 def add_arguments(parser):
+    from ._common import EXIT_USAGE_COMPARE
+
+    set_usage_status(parser, EXIT_USAGE_COMPARE)
     parser.add_argument("manifest", metavar="MANIFEST", type=Path,
                         help="folder with rendertest.json or rendertest.toml, or the file")
     parser.add_argument("--update", action="store_true",
@@ -46,7 +51,23 @@ def add_arguments(parser):
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of lines")
 
 
+def case_status(result):
+    """The exit status one case contributes: 0 pass, 1 pass with a warning frame, 2 fail or error."""
+    from ..compare.frames import EXIT_FAIL, EXIT_PASS, EXIT_WARN
+
+    if not result.passed:
+        return EXIT_FAIL
+    return EXIT_WARN if any(f.status == "warn" for f in result.frames) else EXIT_PASS
+
+
 def main(args):
+    from ..compare.frames import EXIT_FILE, format_frame, summarize
+    from ..compare.manifest import load_manifest
+    from ..compare.rendertest import choose_variant, run_manifest
+    from ..errors import InputError
+    from ._common import refuse_stdio
+
+    refuse_stdio(args, "manifest", "report")
     try:
         manifest = load_manifest(args.manifest)
         if args.case:
@@ -56,16 +77,17 @@ def main(args):
                 raise InputError(f"{manifest.path}: no case {', '.join(unknown)}; valid: {', '.join(sorted(names))}")
     except InputError as exc:
         print(f"usdexpr render-test: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_FILE
     variant = choose_variant(manifest, args.renderer_key)
     results = run_manifest(manifest, args.report, args.update, variant, args.case,
                            progress=lambda line: print(line, file=sys.stderr, flush=True))
     ok = all(r.passed for r in results)
+    status = max((case_status(r) for r in results), default=0)
     if args.json:
-        print(json.dumps({"manifest": str(manifest.path), "passed": ok, "variant": variant,
+        print(json.dumps({"manifest": str(manifest.path), "passed": ok, "exit_status": status, "variant": variant,
                           "report": None if args.report is None else str(args.report / "index.html"),
                           "cases": [r.to_dict() for r in results]}, indent=1, sort_keys=True, allow_nan=False))
-        return 0 if ok else 1
+        return status
     for r in results:
         for f in r.frames:
             print(f"{r.case.name}: {format_frame(f, show_diff=False)}")
@@ -81,4 +103,4 @@ def main(args):
     if args.report is not None:
         line += f"; report {args.report / 'index.html'}"
     print(line)
-    return 0 if ok else 1
+    return status

@@ -21,8 +21,8 @@ import sys
 
 from ..core.synthesis import METHODS, TEETH_FROM
 from ..errors import InputError
-from ..io.atomic import write_text
-from ..io.images import write_image
+from ..io.atomic import check_output_path, write_text
+from ..io.images import IMAGE_EXTENSIONS, write_image
 from ..io.points import check_points, read_known_points, read_points
 from ..pipeline.settings import DEFAULTS
 from ._common import add_inference_arguments, add_synthesis_arguments, settings_from_args
@@ -55,20 +55,48 @@ def add_arguments(parser):
     add_synthesis_arguments(parser)
 
 
+def check_outputs(args, mesh):
+    """Refuse a bad --out or --weights-out before anything is computed or written (exit 1)."""
+    from pathlib import Path
+
+    check_output_path(args.out, MESH_EXTENSIONS if mesh else IMAGE_EXTENSIONS,
+                      "--out mesh (3D points)" if mesh else "--out image")
+    if args.weights_out:
+        check_output_path(args.weights_out, (".json",), "--weights-out file")
+        if Path(args.weights_out).resolve() == Path(args.out).resolve():
+            raise InputError(f"{args.weights_out}: --weights-out names the same file as --out; valid: two files")
+
+
+def write_outputs(args, write_first, weights):
+    """Write the result (``write_first()``), then the weights JSON; when the weights cannot be written,
+    a result file this call created is removed again, so a failed command leaves no half of its output."""
+    from pathlib import Path
+
+    existed = Path(args.out).exists()
+    write_first()
+    if args.weights_out:
+        try:
+            write_text(args.weights_out, json.dumps(weights, indent=2) + "\n")
+        except BaseException:
+            if not existed:
+                Path(args.out).unlink(missing_ok=True)
+            raise
+
+
 def main(args):
-    from ..io.subject import read_subject
+    from ..io.checks import open_subject
     from ..pipeline.synthesize import synthesize_points, weights_record
 
     settings = settings_from_args(args)
-    subject = read_subject(args.subject)
     raw, _ = read_points(args.points)
+    check_outputs(args, mesh=raw.shape[1] == 3)
+    subject = open_subject(args.subject)
     if raw.shape[1] == 3:
         return _synth_mesh(args, subject, raw)
     idx, pts = read_known_points(args.points, subject.layout)
     syn = synthesize_points(subject, idx, pts, settings, source=args.points, subject_source=args.subject)
-    write_image(args.out, syn.result.image)
-    if args.weights_out:
-        write_text(args.weights_out, json.dumps(weights_record(syn, args.subject, args.points), indent=2) + "\n")
+    write_outputs(args, lambda: write_image(args.out, syn.result.image),
+                  weights_record(syn, args.subject, args.points) if args.weights_out else None)
     note = f" ({subject.layout.n - len(idx)} points inferred from {len(idx)})" if syn.completion is not None else ""
     print(f"wrote {args.out}{note} in {syn.result.timings['total'] * 1000:.0f} ms", file=sys.stderr)
     return 0
@@ -86,11 +114,9 @@ def _synth_mesh(args, subject, points3d):
         raise InputError(f"{args.out}: 3D synthesis writes a USD mesh; valid extensions: {', '.join(MESH_EXTENSIONS)}")
     check_points(points3d, args.points, subject.layout.n)
     points, normals, weights, names = synthesize_mesh(subject, points3d)
-    write_mesh(args.out, points, subject.meshes["face_vertex_counts"], subject.meshes["face_vertex_indices"],
-               normals=normals)
-    if args.weights_out:
-        payload = {"subject": str(args.subject), "points": str(args.points), "method": "usdexpr-3d",
-                   "examples": names, "weights": weights}
-        write_text(args.weights_out, json.dumps(payload, indent=2) + "\n")
+    payload = {"subject": str(args.subject), "points": str(args.points), "method": "usdexpr-3d",
+               "examples": names, "weights": weights}
+    write_outputs(args, lambda: write_mesh(args.out, points, subject.meshes["face_vertex_counts"],
+                                           subject.meshes["face_vertex_indices"], normals=normals), payload)
     print(f"wrote {args.out} ({len(points)} vertices)", file=sys.stderr)
     return 0

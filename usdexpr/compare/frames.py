@@ -21,6 +21,27 @@ CHANNEL_NAMES = "RGBA"
 #: Frame statuses that count as passing.
 PASSING = ("pass", "warn")
 
+#: Exit statuses, idiff's: every frame passes; some warn and none fails; some fail (over the thresholds,
+#: missing or extra); some differ in size; an input cannot be read. Usage errors exit :data:`EXIT_USAGE`.
+EXIT_PASS, EXIT_WARN, EXIT_FAIL, EXIT_SIZE, EXIT_FILE = 0, 1, 2, 3, 4
+#: The exit status of a usage error of ``compare`` and ``render-test`` (sysexits' EX_USAGE): idiff's own
+#: usage errors exit 1, which is its warning; a status apart from all of idiff's keeps them apart.
+EXIT_USAGE = 64
+
+_FRAME_EXIT = {"pass": EXIT_PASS, "warn": EXIT_WARN, "fail": EXIT_FAIL, "missing": EXIT_FAIL, "extra": EXIT_FAIL,
+               "size": EXIT_SIZE, "error": EXIT_FILE}
+
+
+def exit_status(frames):
+    """idiff's exit status of a comparison: the worst of its frames' (:data:`EXIT_PASS` .. :data:`EXIT_FILE`).
+
+    ``pass`` 0, ``warn`` 1, ``fail``/``missing``/``extra`` 2, ``size`` 3,
+    ``error`` 4; no frames at all is 2.
+    """
+    if not frames:
+        return EXIT_FAIL
+    return max(_FRAME_EXIT[f.status] for f in frames)
+
 
 @dataclass
 class FrameResult:
@@ -120,17 +141,62 @@ def diff_path(diff_dir, name):
     return Path(diff_dir) / f"{name}.diff.png"
 
 
-def compare_files(result, reference, thresholds=None, diff_dir=None, name=None):
+def _oiio_compare(result, reference, t):
+    """OpenImageIO's ``ImageBufAlgo.compare`` of two files, as a FrameResult's pieces.
+
+    Returns ``("size", message)``, ``("stats", DiffStats)``, or None where the
+    numpy path must decide (a metric other than ``abs``, or a NaN or infinite
+    value, which idiff skips and usdexpr counts as failing).
+    """
+    import OpenImageIO as oiio
+
+    bufs = []
+    for p in (result, reference):
+        if not Path(p).is_file():
+            raise ImageReadError(f"{p}: image file does not exist")
+        buf = oiio.ImageBuf(str(p))
+        if buf.has_error or not buf.read(0, 0, True, oiio.FLOAT):
+            raise ImageReadError(f"{p}: cannot read the image ({buf.geterror().strip() or 'unknown format'})")
+        bufs.append(buf)
+    a, b = (x.spec() for x in bufs)
+    if (a.width, a.height) != (b.width, b.height):
+        return "size", f"size differs: result {a.width}x{a.height}, reference {b.width}x{b.height}"
+    if t.metric != "abs":
+        return None
+    peak = 1.0
+    for buf, spec in zip(bufs, (a, b)):
+        if spec.format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE):
+            st = oiio.ImageBufAlgo.computePixelStats(buf)
+            if any(st.nancount) or any(st.infcount):
+                return None
+            peak = max(peak, *(abs(v) for v in st.min), *(abs(v) for v in st.max))
+    cr = oiio.ImageBufAlgo.compare(bufs[0], bufs[1], t.fail, t.warn, t.failrelative, t.warnrelative)
+    if cr.error:
+        return None
+    return "stats", imagediff.stats_from_counts(a.width, a.height, max(a.nchannels, b.nchannels), cr.meanerror,
+                                                cr.rms_error, cr.maxerror, cr.maxx, cr.maxy, cr.maxc, cr.nfail,
+                                                cr.nwarn, peak, t)
+
+
+def compare_files(result, reference, thresholds=None, diff_dir=None, name=None, diff_scale=None):
     """Compare one result image with its reference.
+
+    The ``abs`` metric takes its numbers from OpenImageIO's
+    ``ImageBufAlgo.compare`` (idiff's own code); the images are read into
+    arrays only for the other metrics, for a pair with a NaN or infinite
+    value, or for the diff image of a failing frame.
 
     Parameters
     ----------
     result, reference : Path
     thresholds : imagediff.Thresholds, optional
     diff_dir : Path, optional
-        Where ``NAME.diff.png`` is written when the frame fails.
+        Where ``NAME.diff.png`` is written when the frame fails: the heat map
+        (:func:`imagediff.diff_image`) with its legend (:func:`imagediff.with_legend`).
     name : str, optional
         Frame name; the result's file name without extension by default.
+    diff_scale : float, optional
+        The error the diff image shows as white (default ``tolerances.COMPARE_HARDFAIL``).
 
     Returns
     -------
@@ -145,20 +211,27 @@ def compare_files(result, reference, thresholds=None, diff_dir=None, name=None):
     t = thresholds or imagediff.Thresholds()
     result, reference = Path(result), Path(reference)
     name = name or result.stem
-    a = read_image(result, channels=None)
-    b = read_image(reference, channels=None)
-    if a.shape[:2] != b.shape[:2]:
-        return FrameResult(name, "size", result, reference,
-                           message=f"size differs: result {a.shape[1]}x{a.shape[0]}, "
-                                   f"reference {b.shape[1]}x{b.shape[0]}")
-    stats = imagediff.compare(a, b, t)
+    fast = _oiio_compare(result, reference, t)
+    if fast is not None and fast[0] == "size":
+        return FrameResult(name, "size", result, reference, message=fast[1])
+    a = b = None
+    if fast is not None:
+        stats = fast[1]
+    else:
+        a = read_image(result, channels=None)
+        b = read_image(reference, channels=None)
+        stats = imagediff.compare(a, b, t)
     fr = FrameResult(name, stats.status, result, reference, stats, message="; ".join(stats.reasons))
     if diff_dir is not None and not fr.passed:
-        fr.diff = write_image(diff_path(diff_dir, name), imagediff.diff_image(a, b))
+        if a is None:
+            a, b = read_image(result, channels=None), read_image(reference, channels=None)
+        fr.diff = write_image(diff_path(diff_dir, name),
+                              imagediff.with_legend(imagediff.diff_image(a, b, diff_scale), diff_scale))
     return fr
 
 
-def compare_folders(result_dir, reference_dir, thresholds=None, diff_dir=None, variant=None, on_error="raise"):
+def compare_folders(result_dir, reference_dir, thresholds=None, diff_dir=None, variant=None, on_error="raise",
+                    diff_scale=None):
     """Compare a folder of frames with a reference folder, frame by frame.
 
     Parameters
@@ -173,6 +246,8 @@ def compare_folders(result_dir, reference_dir, thresholds=None, diff_dir=None, v
     on_error : {'raise', 'record'}
         An unreadable image raises :class:`ImageReadError`, or is recorded as a
         frame with status ``error``.
+    diff_scale : float, optional
+        The error diff images show as white (:func:`compare_files`).
 
     Returns
     -------
@@ -191,7 +266,7 @@ def compare_folders(result_dir, reference_dir, thresholds=None, diff_dir=None, v
                                       message="extra: not in the reference"))
         else:
             try:
-                frames.append(compare_files(results[name], refs[name], thresholds, diff_dir, name))
+                frames.append(compare_files(results[name], refs[name], thresholds, diff_dir, name, diff_scale))
             except ImageReadError as exc:
                 if on_error == "raise":
                     raise
@@ -200,7 +275,7 @@ def compare_folders(result_dir, reference_dir, thresholds=None, diff_dir=None, v
 
 
 
-def compare_paths(result, reference, thresholds, diff_out=None):
+def compare_paths(result, reference, thresholds, diff_out=None, diff_scale=None):
     """Compare two images, two folders of frames, or an image with its frame in a folder.
 
     Parameters
@@ -211,6 +286,8 @@ def compare_paths(result, reference, thresholds, diff_out=None):
     thresholds : imagediff.Thresholds
     diff_out : Path, optional
         Diff images of failing frames go here.
+    diff_scale : float, optional
+        The error diff images show as white (:func:`compare_files`).
 
     Returns
     -------
@@ -230,7 +307,7 @@ def compare_paths(result, reference, thresholds, diff_out=None):
     if result.is_dir():
         if not reference.is_dir():
             raise InputError(f"{reference}: RESULT {result} is a folder, so REFERENCE must be a folder too")
-        frames = compare_folders(result, reference, thresholds, diff_out)
+        frames = compare_folders(result, reference, thresholds, diff_out, diff_scale=diff_scale)
         if not frames:
             raise ImageReadError(f"{result} and {reference}: no image files to compare "
                                  f"(valid extensions: {', '.join(IMAGE_EXTENSIONS)})")
@@ -241,7 +318,7 @@ def compare_paths(result, reference, thresholds, diff_out=None):
             return [FrameResult(result.stem, "extra", result, None,
                                 message=f"no frame {result.stem!r} in the reference folder {reference}")]
         reference = refs[result.stem]
-    return [compare_files(result, reference, thresholds, diff_out)]
+    return [compare_files(result, reference, thresholds, diff_out, diff_scale=diff_scale)]
 
 
 def format_frame(fr, show_diff=True):

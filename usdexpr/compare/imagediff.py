@@ -312,6 +312,32 @@ def compare(result, reference, thresholds=None):
     return stats
 
 
+def stats_from_counts(width, height, channels, mean_error, rms_error, max_error, max_x, max_y, max_c, n_fail,
+                      n_warn, peak, thresholds=None):
+    """:class:`DiffStats` and the ``abs`` verdict from counts computed elsewhere.
+
+    For OpenImageIO's ``ImageBufAlgo.compare`` (``CompareResults``: meanerror,
+    rms_error, maxerror, maxx, maxy, maxc, nfail, nwarn), the numbers idiff
+    prints; ``peak`` is ``max(1, max |value|)`` of the two images, the PSNR's peak.
+
+    Returns
+    -------
+    DiffStats
+        With ``metric`` 'abs', its status and reasons from :func:`verdict`.
+    """
+    t = thresholds or Thresholds()
+    npix = int(width) * int(height)
+    rms = float(rms_error)
+    stats = DiffStats(width=int(width), height=int(height), channels=int(channels), npixels=npix,
+                      mean_error=float(mean_error), rms_error=rms,
+                      psnr=math.inf if rms == 0 else 20.0 * math.log10(float(peak) / rms),
+                      max_error=float(max_error), max_x=int(max_x), max_y=int(max_y), max_c=int(max_c),
+                      n_fail=int(n_fail), n_warn=int(n_warn), percent_fail=100.0 * int(n_fail) / max(npix, 1),
+                      percent_warn=100.0 * int(n_warn) / max(npix, 1), metric="abs")
+    stats.status, stats.reasons = verdict(stats.n_fail, stats.n_warn, stats.max_error, npix, t)
+    return stats
+
+
 def psnr(result, reference, peak=None):
     """Peak signal-to-noise ratio in dB.
 
@@ -417,3 +443,38 @@ def diff_image(result, reference, scale=None, context=0.25):
     heat = heat_colors(t)
     grey = np.clip(np.nan_to_num(b[:, :, :3].mean(axis=2)), 0, 1) * np.float32(context)
     return np.clip(heat + (1.0 - np.clip(t, 0, 1))[:, :, None] * grey[:, :, None], 0, 1).astype(np.float32)
+
+
+#: Height in pixels of the legend strip :func:`with_legend` adds.
+LEGEND_HEIGHT = 18
+
+
+def with_legend(diff, scale=None):
+    """``diff`` (a :func:`diff_image`) with a legend strip below: the heat colours from 0 to ``scale``.
+
+    The strip shows the colour of every error from 0 (left) to ``scale``
+    (right, white: that error and more), labelled with both numbers, so a
+    diff image says what its colours mean.
+
+    Parameters
+    ----------
+    diff : (H, W, 3) float32
+    scale : float, optional
+        The error shown as white (as given to :func:`diff_image`).
+
+    Returns
+    -------
+    (H + LEGEND_HEIGHT, W, 3) float32 in [0, 1]
+    """
+    import cv2
+
+    scale = float(scale) if scale else tolerances.COMPARE_HARDFAIL
+    h, w = diff.shape[:2]
+    ramp = heat_colors(np.tile(np.linspace(0.0, 1.0, max(w, 1), dtype=np.float32), (LEGEND_HEIGHT, 1)))
+    strip = np.ascontiguousarray((ramp * 255 + 0.5).astype(np.uint8))
+    for text, right in (("0", False), (f"{scale:.3g}", True)):
+        (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_PLAIN, 1.0, 1)
+        x = max(w - tw - 2, 0) if right else 2
+        ink = (0, 0, 0) if right else (255, 255, 255)
+        cv2.putText(strip, text, (x, LEGEND_HEIGHT - 4), cv2.FONT_HERSHEY_PLAIN, 1.0, ink, 1, cv2.LINE_8)
+    return np.concatenate([np.asarray(diff, np.float32), strip.astype(np.float32) / 255.0], axis=0)

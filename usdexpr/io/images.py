@@ -12,8 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ImageReadError
+from ..errors import ImageReadError, OutputError
 from .atomic import atomic_path
+
+#: Largest image file read (bytes): a 16384 x 16384 float RGBA EXR is 4 GiB uncompressed.
+MAX_IMAGE_FILE_BYTES = 4 << 30
+
+#: Most pixel values an image may hold to be read (width x height x channels): 16384 x 16384 x 4.
+MAX_IMAGE_VALUES = 16384 * 16384 * 4
 
 #: Extensions usdexpr reads as images, in the order used to look beside a points file.
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr")
@@ -37,13 +43,22 @@ def read_image(path, channels=3):
     path = Path(path)
     if not path.is_file():
         raise ImageReadError(f"{path}: image file does not exist")
+    if path.stat().st_size > MAX_IMAGE_FILE_BYTES:
+        raise ImageReadError(f"{path}: image file is {path.stat().st_size} bytes; at most {MAX_IMAGE_FILE_BYTES} "
+                             "are read")
     inp = _open_input(path)
     try:
+        spec = inp.spec()
+        if spec.width * spec.height * max(spec.nchannels, 1) > MAX_IMAGE_VALUES:
+            raise ImageReadError(f"{path}: image is {spec.width}x{spec.height} with {spec.nchannels} channels; "
+                                 f"at most {MAX_IMAGE_VALUES} values are read")
         pixels = inp.read_image(format=oiio.FLOAT)
+        reason = "" if pixels is not None else (inp.geterror() or oiio.geterror())
     finally:
         inp.close()
     if pixels is None:
-        raise ImageReadError(f"{path}: image data is unreadable ({oiio.geterror().strip()})")
+        reason = " ".join(str(reason).split()) or "the file is truncated or its data is corrupt"
+        raise ImageReadError(f"{path}: image data is unreadable ({reason}); valid: a complete image file")
     img = np.asarray(pixels, dtype=np.float32)
     if img.ndim == 2:
         img = img[:, :, None]
@@ -67,6 +82,53 @@ def _open_input(path):
         raise ImageReadError(f"{path}: cannot read image ({oiio.geterror().strip() or 'unknown format'}); "
                              f"valid: any format OpenImageIO reads, e.g. {', '.join(IMAGE_EXTENSIONS)}")
     return inp
+
+
+#: How a complete file of a format ends (PNG's IEND chunk, JPEG's end-of-image marker): OpenImageIO's
+#: PNG writer does not report a failed write, so a truncated file is recognised by its missing end.
+_TRAILERS = {".png": b"IEND\xaeB`\x82", ".jpg": b"\xff\xd9", ".jpeg": b"\xff\xd9"}
+
+#: Free space a JPEG write needs, at most, against its raw pixels (JPEG of noise at high quality can
+#: exceed the raw size). libjpeg ends the process on a failed write instead of reporting it, so the space
+#: is checked before its encoder runs; the other formats' failed writes are caught after the fact.
+IMAGE_SPACE_FACTOR = 2.0
+
+#: Bytes of headers and metadata an image file carries beyond its pixels, at most.
+IMAGE_SPACE_OVERHEAD = 1 << 16
+
+
+def _require_space(path, raw_bytes):
+    """Raise :class:`OutputError` when ``path``'s file system has less free space than a JPEG of
+    ``raw_bytes`` pixel bytes may need (checked before encoding; see :data:`IMAGE_SPACE_FACTOR`)."""
+    import os
+
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    try:
+        st = os.statvfs(folder)
+    except (OSError, AttributeError):
+        return  # no statvfs (Windows) or an unreadable folder: atomic_path reports what fails
+    free = st.f_bavail * st.f_frsize
+    need = int(IMAGE_SPACE_FACTOR * raw_bytes) + IMAGE_SPACE_OVERHEAD
+    if free < need:
+        raise OutputError(f"{path}: cannot write (no space left on device: {free} bytes free, the image may need "
+                          f"{need})" + ("; the previous file is unchanged" if path.exists() else ""))
+
+
+def _ends_with(path, trailer):
+    with open(path, "rb") as f:
+        f.seek(0, 2)
+        size = f.tell()
+        if size < len(trailer):
+            return False
+        f.seek(size - len(trailer))
+        return f.read() == trailer
+
+
+def _clean(message, tmp, path):
+    """An OpenImageIO message on one line, with the temporary file's name replaced by the target's."""
+    return " ".join(str(message).replace(str(tmp), str(path)).split())
 
 
 def _spec(path):
@@ -126,17 +188,29 @@ def write_image(path, image, bits=None):
     spec.attribute("oiio:UnassociatedAlpha", 1)
     if ext == ".exr":
         spec.attribute("compression", "zip")
-        # OpenImageIO stamps EXRs with the current time (capDate) unless DateTime
-        # is set; an empty value omits it, so the same pixels give the same bytes.
-        spec.attribute("DateTime", "")
+    # OpenImageIO stamps EXRs (capDate) and TIFFs (DateTime) with the current time unless
+    # DateTime is set; an empty value omits it, so the same pixels give the same bytes.
+    spec.attribute("DateTime", "")
+    if ext in (".jpg", ".jpeg"):
+        _require_space(path, data.nbytes)
     with atomic_path(path) as tmp:
         out = oiio.ImageOutput.create(str(tmp))
         if out is None:
-            raise ImageReadError(f"{path}: cannot write images of this format ({oiio.geterror().strip()})")
+            oiio.geterror()
+            raise OutputError(f"{path}: cannot write images of this format {ext or '(no extension)'!r}; "
+                              f"valid: {', '.join(IMAGE_EXTENSIONS)}")
         if not out.open(str(tmp), spec):
-            raise ImageReadError(f"{path}: cannot open for writing ({out.geterror()})")
+            raise OutputError(f"{path}: cannot open for writing ({_clean(out.geterror(), tmp, path)})")
         ok = out.write_image(data)
-        out.close()
-        if not ok:
-            raise ImageReadError(f"{path}: write failed ({out.geterror()})")
+        err = "" if ok else out.geterror()
+        closed = out.close()
+        if not closed and not err:
+            err = out.geterror()
+        if not (ok and closed):
+            raise OutputError(f"{path}: write failed ({_clean(err, tmp, path) or 'the file could not be completed'})"
+                              + ("; the previous file is unchanged" if path.exists() else ""))
+        trailer = _TRAILERS.get(ext)
+        if trailer is not None and not _ends_with(tmp, trailer):
+            raise OutputError(f"{path}: write failed (the {ext} file came out truncated: no space left on device?)"
+                              + ("; the previous file is unchanged" if path.exists() else ""))
     return path

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, StageError
+from ..errors import InputError, OutputError, StageError
 from .atomic import atomic_path
 
 __all__ = ["MovieWriter", "write_movie", "read_movie"]
@@ -32,6 +32,7 @@ class MovieWriter:
         self.size, self.count = None, 0
         self._ctx = atomic_path(self.path)
         tmp = self._ctx.__enter__()
+        self._tmp = tmp
         try:
             import imageio.v2 as imageio
 
@@ -57,20 +58,79 @@ class MovieWriter:
         self.count += 1
         if f.shape[0] % 2 or f.shape[1] % 2:
             f = np.pad(f, ((0, f.shape[0] % 2), (0, f.shape[1] % 2), (0, 0)), mode="edge")
-        self._w.append_data(f)
+        try:
+            self._w.append_data(f)
+        except Exception as exc:  # the encoder died: a full disk, a killed ffmpeg
+            raise OutputError(f"{self.path}: cannot write the movie at frame {self.count - 1} "
+                              f"({_one_line(exc)})") from None
 
     def close(self, exc=None):
-        self._w.close()
+        """Finish the movie: on success (``exc`` None) it appears at ``path``; otherwise the partial file
+        is removed. Raises :class:`OutputError` when the encoder fails to finish."""
+        failure = None
+        try:
+            self._w.close()
+        except Exception as e:  # ffmpeg could not finish the file (no space left, ...)
+            failure = OutputError(f"{self.path}: cannot write the movie ({_one_line(e)})"
+                                  + ("; the previous file is unchanged" if self.path.exists() else ""))
+        if exc is None and failure is None:
+            problem = mp4_problem(self._tmp)
+            if problem is None:
+                self._ctx.__exit__(None, None, None)
+                return
+            # ffmpeg reports a failed write on its stderr and exits 0 through imageio: the file tells
+            failure = OutputError(f"{self.path}: cannot write the movie ({problem}; no space left on device?)"
+                                  + ("; the previous file is unchanged" if self.path.exists() else ""))
+        err = exc if exc is not None else failure
+        self._ctx.__exit__(type(err), err, None)
         if exc is None:
-            self._ctx.__exit__(None, None, None)
-        else:
-            self._ctx.__exit__(type(exc), exc, None)
+            raise failure
 
     def __enter__(self):
         return self
 
     def __exit__(self, et, ev, tb):
         self.close(ev)
+
+
+def mp4_problem(path):
+    """Why the MP4 at ``path`` is incomplete, or None: its top-level boxes must tile the file exactly and
+    include the ``moov`` index that ffmpeg writes last."""
+    import struct
+
+    try:
+        size = Path(path).stat().st_size
+        types = []
+        with open(path, "rb") as f:
+            pos = 0
+            while pos < size:
+                f.seek(pos)
+                head = f.read(8)
+                if len(head) < 8:
+                    return f"a truncated box at byte {pos}"
+                n, kind = struct.unpack(">I4s", head)
+                if n == 1:
+                    big = f.read(8)
+                    if len(big) < 8:
+                        return f"a truncated box at byte {pos}"
+                    n = struct.unpack(">Q", big)[0]
+                elif n == 0:
+                    n = size - pos
+                if n < 8 or pos + n > size:
+                    return f"box {kind!r} at byte {pos} runs past the end of the file"
+                types.append(kind)
+                pos += n
+    except OSError as exc:
+        return f"unreadable ({exc.strerror})"
+    if b"moov" not in types:
+        return "no moov index: the encoder did not finish the file"
+    return None
+
+
+def _one_line(exc):
+    """The last non-empty line of an exception's text (ffmpeg's own error), or its type's name."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[-1] if lines else type(exc).__name__
 
 
 def write_movie(frames, path, fps):

@@ -31,10 +31,24 @@ the face's depth (:func:`usdexpr.core.camera.similarity_to_matrix`).
 Writing streams: :class:`ShotWriter` opens one in-memory layer, each
 :meth:`ShotWriter.write_frame` writes that frame's texture file (atomic) and
 time samples, :meth:`ShotWriter.close` writes the stage last, atomically. A
-chunk (``usdexpr map --frames A-B``) is the same kind of stage named
-``shot.A-B.usda``; :func:`stitch` merges chunks into one shot stage by copying
-their time samples (sublayers cannot combine time samples of one attribute:
-the strongest layer with any samples wins, so a merge is needed).
+chunk (``usdexpr map --frames SPEC``) is the same kind of stage named
+``shot.A-B.usda`` after its first and last frame; it holds exactly the frames
+SPEC lists (``1-48x2`` gives ``shot.1-47.usda`` with 24 frames).
+
+:func:`stitch` makes one shot of the chunks in one of two ways:
+
+* value clips (the default): ``shot.usda`` sublayers ``shot.topology.usda``
+  (the first chunk without its time samples) and carries, on ``/Shot``, the
+  ``clips`` metadata naming every chunk as a clip, which frames each one
+  answers for (``active``, one entry per run of consecutive frames from one
+  chunk), an identity time mapping and ``shot.manifest.usda`` (the
+  time-sampled attributes). The time samples stay in the chunks, so a chunk
+  that is mapped again is seen by the shot without stitching again.
+* ``flatten=True``: one self-contained stage with every chunk's time samples
+  copied into it (sublayers cannot combine time samples of one attribute: the
+  strongest layer with any samples wins, so a merge is needed).
+
+Both give the same value for every attribute at every frame.
 """
 
 import os
@@ -49,8 +63,9 @@ from .atomic import atomic_path
 from .images import write_image
 from .stages import export_layer, open_stage, set_stage_units
 
-__all__ = ["ShotWriter", "stitch", "chunk_path", "find_chunks", "parse_frames", "read_shot", "describe_shot",
-           "check_shot", "TEXTURE_PATTERN"]
+__all__ = ["ShotWriter", "stitch", "chunk_path", "clip_files", "find_chunks", "parse_frames", "parse_frame_list",
+           "FRAME_LIST_FORMS", "chunk_frames", "read_shot", "describe_shot", "shot_summary", "check_shot",
+           "TEXTURE_PATTERN"]
 
 #: Per-frame texture file names, relative to the texture folder.
 TEXTURE_PATTERN = "face.{frame:04d}.png"
@@ -68,10 +83,65 @@ def parse_frames(spec):
     return a, b
 
 
+#: The forms :func:`parse_frame_list` accepts, for messages.
+FRAME_LIST_FORMS = ("A, A-B, A-BxN, A:B, A:BxN (N: every Nth frame), and lists of these joined by commas "
+                    "(1-48x2,50,60:72)")
+
+_FRAME_ITEM = re.compile(r"\s*(-?\d+)\s*(?:([-:])\s*(-?\d+)\s*(?:[x:]\s*(\d+)\s*)?)?")
+
+
+def parse_frame_list(spec):
+    """Parse a render farm's frame list into the sorted, unique frame numbers it names.
+
+    Items are joined by commas; each is ``A`` (one frame), ``A-B`` or ``A:B``
+    (A..B inclusive) or ``A-BxN`` / ``A:BxN`` (every Nth frame from A up to B;
+    ``A-B:N``, Open Job Description's spelling, is the same). ``1-48x2,50``
+    is 1, 3, ..., 47, 50.
+
+    Parameters
+    ----------
+    spec : str
+
+    Returns
+    -------
+    list of int
+        Sorted, without repeats, at least one frame.
+
+    Raises
+    ------
+    InputError
+        ``spec`` is empty or malformed, a range ends before it starts, or a step is 0; the
+        message names the item and :data:`FRAME_LIST_FORMS`.
+    """
+    text = str(spec)
+    frames = set()
+    for item in text.split(","):
+        m = _FRAME_ITEM.fullmatch(item)
+        if not m:
+            raise InputError(f"--frames {text!r}: {item.strip()!r} is not a frame list item; valid: {FRAME_LIST_FORMS}")
+        a = int(m.group(1))
+        b = int(m.group(3)) if m.group(3) is not None else a
+        step = int(m.group(4)) if m.group(4) is not None else 1
+        if b < a:
+            raise InputError(f"--frames {text!r}: {item.strip()!r} is an empty range (end {b} before start {a}); "
+                             f"valid: {FRAME_LIST_FORMS}")
+        if step < 1:
+            raise InputError(f"--frames {text!r}: {item.strip()!r} has step {step}; valid: a step N >= 1 "
+                             f"({FRAME_LIST_FORMS})")
+        frames.update(range(a, b + 1, step))
+    return sorted(frames)
+
+
 def chunk_path(out, first, last):
     """``shot.usda`` -> ``shot.A-B.usda``: where a chunk of frames A..B is written."""
     out = Path(out)
     return out.with_name(f"{out.stem}.{first}-{last}{out.suffix}")
+
+
+def clip_files(out):
+    """The two files a value-clip shot ``out`` writes beside it: ``(OUT.topology.usda, OUT.manifest.usda)``."""
+    out = Path(out)
+    return out.with_name(f"{out.stem}.topology{out.suffix}"), out.with_name(f"{out.stem}.manifest{out.suffix}")
 
 
 def find_chunks(out):
@@ -387,64 +457,177 @@ def read_shot(path):
     return out
 
 
-def stitch(chunks, out, allow_gaps=False):
-    """Merge chunk stages (``usdexpr map --frames A-B``) into one shot stage, atomically.
+#: The attribute whose time samples are a chunk's frames.
+_FRAMES_ATTR = "/Shot/Expression.expr:points"
 
-    The first chunk gives the static scene; every time-sampled attribute of
-    every chunk is copied into it. Chunks must share fps, regions and
-    examples, and must not overlap; the result's start/end are the union.
 
-    Parameters
-    ----------
-    chunks : list of str or Path
-    out : str or Path
-
-    Returns
-    -------
-    dict with ``frames`` (count), ``start``, ``end``, ``gaps`` (list of missing frames).
-    """
+def chunk_frames(layer):
+    """The frames (sorted list of int) a shot or chunk layer (``Sdf.Layer``) has samples for."""
     from pxr import Sdf
 
-    chunks = [Path(c) for c in chunks]
-    if not chunks:
-        raise InputError(f"{out}: no chunks to stitch (expected files like {chunk_path(out, 1, 48).name})")
+    return [int(round(t)) for t in layer.ListTimeSamplesForPath(Sdf.Path(_FRAMES_ATTR))]
+
+
+def _layer_default(layer, path):
+    from pxr import Sdf
+
+    spec = layer.GetAttributeAtPath(Sdf.Path(path))
+    if spec is None or not spec.HasDefaultValue():
+        return None
+    return list(spec.default)
+
+
+def _chunk_infos(chunks, out):
+    """Open and check the chunks of one shot; [(frames, path, layer)] ordered by first frame."""
+    from pxr import Sdf
+
     out = Path(out)
     infos = []
     for c in chunks:
         _open(c)
-        layer = Sdf.Layer.FindOrOpen(str(c))
         if c.resolve().parent != out.resolve().parent:
             raise InputError(f"{c}: chunks must be in the same folder as {out} so relative texture paths still "
                              "resolve")
-        infos.append((layer.startTimeCode, layer.endTimeCode, c, layer))
-    infos.sort(key=lambda x: (x[0], x[1]))
-    for (s0, e0, c0, _), (s1, e1, c1, _) in zip(infos, infos[1:]):
-        if s1 <= e0:
-            raise InputError(f"chunks {c0.name} ({s0:g}-{e0:g}) and {c1.name} ({s1:g}-{e1:g}) overlap")
-    base_layer = infos[0][3]
-    ref = read_shot(infos[0][2])
-    merged = Sdf.Layer.CreateAnonymous(".usda")
-    merged.TransferContent(base_layer)
-    for _, _, c, layer in infos[1:]:
-        other = read_shot(c)
-        for key in ("fps", "region_names", "example_names"):
-            if other[key] != ref[key]:
-                raise InputError(f"{c}: {key} {other[key]!r} differs from {infos[0][2].name}'s {ref[key]!r}; "
+        layer = Sdf.Layer.FindOrOpen(str(c))
+        frames = chunk_frames(layer)
+        if not frames:
+            raise InputError(f"{c}: the chunk has no frames (no samples of expr:points); map it again")
+        infos.append((frames, c, layer))
+    infos.sort(key=lambda x: (x[0][0], x[0][-1]))
+    seen = {}
+    for frames, c, _ in infos:
+        for f in frames:
+            if f in seen:
+                raise InputError(f"chunks {seen[f].name} and {c.name} overlap: both hold frame {f}; "
+                                 "valid: chunks with no frame in common")
+            seen[f] = c
+    first = infos[0]
+    for frames, c, layer in infos[1:]:
+        checks = (("fps", layer.timeCodesPerSecond, first[2].timeCodesPerSecond),
+                  ("region_names", _layer_default(layer, "/Shot/Expression.expr:regionNames"),
+                   _layer_default(first[2], "/Shot/Expression.expr:regionNames")),
+                  ("example_names", _layer_default(layer, "/Shot/Expression.expr:exampleNames"),
+                   _layer_default(first[2], "/Shot/Expression.expr:exampleNames")))
+        for key, value, ref in checks:
+            if value != ref:
+                raise InputError(f"{c}: {key} {value!r} differs from {first[1].name}'s {ref!r}; "
                                  "chunks of one shot must come from one subject and driver")
-        _copy_time_samples(layer, merged)
-    merged.startTimeCode = infos[0][0]
-    merged.endTimeCode = max(i[1] for i in infos)
-    prim = merged.GetPrimAtPath("/Shot")
+    return infos
+
+
+def _strip_chunk(layer):
+    prim = layer.GetPrimAtPath("/Shot")
     if prim and "expr:chunk" in prim.properties:
         prim.RemoveProperty(prim.properties["expr:chunk"])
-    frames = sorted({int(t) for t in merged.ListAllTimeSamples()})
-    gaps = sorted(set(range(int(merged.startTimeCode), int(merged.endTimeCode) + 1)) - set(frames))
+
+
+def _clip_runs(infos):
+    """``[(first frame of a run, clip index)]``: where the chunk that answers for the frames changes."""
+    owner = sorted((f, k) for k, (frames, _, _) in enumerate(infos) for f in frames)
+    runs = []
+    for f, k in owner:
+        if not runs or runs[-1][1] != k:
+            runs.append((f, k))
+    return runs
+
+
+def stitch(chunks, out, allow_gaps=False, flatten=False):
+    """Assemble chunk stages (``usdexpr map --frames SPEC``) into one shot stage.
+
+    Chunks must share fps, regions and examples and hold no frame in common
+    (interleaved chunks such as ``1-47x2`` and ``2-48x2`` are fine); the
+    shot's start/end are the first and last frame of any chunk. Every file
+    is written atomically, the shot stage last.
+
+    Parameters
+    ----------
+    chunks : list of str or Path
+        In the folder of ``out`` (their texture paths are relative to it).
+    out : str or Path
+    allow_gaps : bool
+        Accept frames between start and end that no chunk holds.
+    flatten : bool
+        Write one self-contained stage with every time sample copied (see the
+        module docstring) instead of a value-clip stage.
+
+    Returns
+    -------
+    dict
+        ``frames`` (count), ``start``, ``end``, ``gaps`` (list of missing frames),
+        ``chunks`` (file names, by first frame), ``mode`` ('clips' or 'flatten'),
+        ``written`` (the files written, shot stage last).
+    """
+    from pxr import Sdf, Usd, Vt
+
+    chunks = [Path(c) for c in chunks]
+    out = Path(out)
+    if not chunks:
+        raise InputError(f"{out}: no chunks to stitch (expected files like {chunk_path(out, 1, 48).name})")
+    if out.resolve() in {c.resolve() for c in chunks}:
+        raise InputError(f"{out}: the shot stage to write is one of the chunks; valid: another file name")
+    infos = _chunk_infos(chunks, out)
+    frames = sorted(f for fr, _, _ in infos for f in fr)
+    start, end = frames[0], frames[-1]
+    gaps = sorted(set(range(start, end + 1)) - set(frames))
     if gaps and not allow_gaps:
         raise InputError(f"{out}: frames {gaps[0]}..{gaps[-1]} ({len(gaps)} frames) are in no chunk; "
-                         "map the missing range or pass --allow-gaps")
-    export_layer(merged, out, "stitched shot stage")
-    return {"frames": len(frames), "start": int(merged.startTimeCode), "end": int(merged.endTimeCode),
-            "gaps": gaps, "chunks": [i[2].name for i in infos]}
+                         "map the missing frames or pass --allow-gaps")
+    base = infos[0][2]
+    result = {"frames": len(frames), "start": start, "end": end, "gaps": gaps,
+              "chunks": [c.name for _, c, _ in infos], "mode": "flatten" if flatten else "clips"}
+    if flatten:
+        merged = Sdf.Layer.CreateAnonymous(".usda")
+        merged.TransferContent(base)
+        for _, _, layer in infos[1:]:
+            _copy_time_samples(layer, merged)
+        merged.startTimeCode, merged.endTimeCode = start, end
+        _strip_chunk(merged)
+        export_layer(merged, out, "stitched shot stage")
+        result["written"] = [out]
+        return result
+    topo_path, manifest_path = clip_files(out)
+    topology = Sdf.Layer.CreateAnonymous(".usda")
+    topology.TransferContent(base)
+    _clear_time_samples(topology)
+    _strip_chunk(topology)
+    topology.startTimeCode, topology.endTimeCode = start, end
+    manifest = Usd.ClipsAPI.GenerateClipManifestFromLayers([layer for _, _, layer in infos], Sdf.Path("/Shot"))
+    root = Sdf.Layer.CreateAnonymous(".usda")
+    for key in ("defaultPrim", "timeCodesPerSecond", "framesPerSecond"):
+        setattr(root, key, getattr(base, key))
+    for key in ("upAxis", "metersPerUnit"):
+        if base.pseudoRoot.HasInfo(key):
+            root.pseudoRoot.SetInfo(key, base.pseudoRoot.GetInfo(key))
+    root.startTimeCode, root.endTimeCode = start, end
+    root.subLayerPaths.append(f"./{topo_path.name}")
+    # The clips metadata (UsdClipsAPI's "default" clip set), authored on the layer: a stage opened on an
+    # anonymous layer could not resolve the relative paths.
+    shot = Sdf.CreatePrimInLayer(root, "/Shot")
+    shot.specifier = Sdf.SpecifierOver
+    shot.SetInfo("clips", {"default": {
+        "assetPaths": Sdf.AssetPathArray([f"./{c.name}" for _, c, _ in infos]),
+        "primPath": "/Shot",
+        "active": Vt.Vec2dArray([(float(f), float(k)) for f, k in _clip_runs(infos)]),
+        "times": Vt.Vec2dArray([(float(start), float(start)), (float(end), float(end))]),
+        "manifestAssetPath": Sdf.AssetPath(f"./{manifest_path.name}"),
+    }})
+    export_layer(topology, topo_path, "shot topology layer")
+    export_layer(manifest, manifest_path, "shot clip manifest")
+    export_layer(root, out, "stitched shot stage")
+    result["written"] = [topo_path, manifest_path, out]
+    return result
+
+
+def _clear_time_samples(layer):
+    """Erase every time sample of ``layer`` (what is left is its topology and static values)."""
+    from pxr import Sdf
+
+    paths = []
+    layer.Traverse(Sdf.Path.absoluteRootPath,
+                   lambda p: paths.append(p) if p.IsPropertyPath() and layer.GetNumTimeSamplesForPath(p) else None)
+    for path in paths:
+        for t in layer.ListTimeSamplesForPath(path):
+            layer.EraseTimeSample(path, t)
 
 
 def _copy_time_samples(src, dst):
@@ -465,22 +648,70 @@ def _copy_time_samples(src, dst):
     src.Traverse(Sdf.Path.absoluteRootPath, visit)
 
 
-def describe_shot(path):
-    """A short human description of a shot stage (list of str lines), for ``usdexpr inspect``."""
+def shot_summary(path):
+    """The facts of a shot stage as plain data, for ``usdexpr inspect --json``.
+
+    Returns
+    -------
+    dict
+        ``frames`` (count), ``frame_range`` [start, end], ``fps``, ``sampled``
+        (the frames with samples, as a farm frame list ``A-B,C``), ``regions``,
+        ``region_names``, ``examples``, ``example_names``, ``points`` (per
+        frame), ``textures`` {``first``, ``last``, ``missing``},
+        ``head_scale`` and ``head_rotation_deg`` [min, max] of the
+        performer's head similarity (None without frames), ``clips``: the
+        chunk layers a value-clip shot reads its samples from (empty for a
+        self-contained stage), ``chunk`` [A, B] when the stage is one chunk.
+    """
+    from pxr import Usd
+
     s = read_shot(path)
     n = len(s["frames"])
-    lines = [f"shot stage {path}",
-             f"  frames: {n} ({s['start']:g}-{s['end']:g}) at {s['fps']:g} fps",
-             f"  regions: {len(s['region_names'])} ({', '.join(s['region_names'])})",
-             f"  examples: {len(s['example_names'])} ({', '.join(s['example_names'][:8])}"
-             + (" ..." if len(s["example_names"]) > 8 else "") + ")",
-             f"  points per frame: {s['points'].shape[1] if n else 0}",
-             f"  textures: {s['texture_paths'][0] if n else '-'} .. {s['texture_paths'][-1] if n else '-'}"]
+    frames = s["frames"].tolist()
+    runs = []
+    for f in frames:
+        if runs and f == runs[-1][1] + 1:
+            runs[-1][1] = f
+        else:
+            runs.append([f, f])
+    stage = _open(path)
+    shot = stage.GetPrimAtPath("/Shot")
+    clips = [a.path for c in Usd.ClipsAPI(shot).GetClips().values() for a in c.get("assetPaths", [])]
+    chunk = shot.GetAttribute("expr:chunk").Get() if shot.GetAttribute("expr:chunk") else None
+    head_scale = head_rot = None
     if n:
         scale = np.hypot(s["similarity"][:, 0], s["similarity"][:, 1])
         ang = np.degrees(np.arctan2(s["similarity"][:, 1], s["similarity"][:, 0]))
-        lines.append(f"  head similarity: scale {scale.min():.3f}..{scale.max():.3f}, "
-                     f"rotation {ang.min():.1f}..{ang.max():.1f} deg")
+        head_scale, head_rot = [float(scale.min()), float(scale.max())], [float(ang.min()), float(ang.max())]
+    return {"frames": n, "frame_range": [float(s["start"]), float(s["end"])], "fps": s["fps"],
+            "sampled": ",".join(f"{a}-{b}" if b > a else f"{a}" for a, b in runs),
+            "regions": len(s["region_names"]), "region_names": s["region_names"],
+            "examples": len(s["example_names"]), "example_names": s["example_names"],
+            "points": int(s["points"].shape[1]) if n else 0,
+            "textures": {"first": s["texture_paths"][0] if n else None, "last": s["texture_paths"][-1] if n else None,
+                         "missing": sum(not Path(p).is_file() for p in s["textures"])},
+            "head_scale": head_scale, "head_rotation_deg": head_rot, "clips": clips,
+            "chunk": None if chunk is None else [int(chunk[0]), int(chunk[1])]}
+
+
+def describe_shot(path):
+    """A short human description of a shot stage (list of str lines), for ``usdexpr inspect``."""
+    s = shot_summary(path)
+    ex = s["example_names"]
+    lines = [f"shot stage {path}",
+             f"  frames: {s['frames']} ({s['frame_range'][0]:g}-{s['frame_range'][1]:g}) at {s['fps']:g} fps",
+             f"  regions: {s['regions']} ({', '.join(s['region_names'])})",
+             f"  examples: {s['examples']} ({', '.join(ex[:8])}" + (" ..." if len(ex) > 8 else "") + ")",
+             f"  points per frame: {s['points']}",
+             f"  textures: {s['textures']['first'] or '-'} .. {s['textures']['last'] or '-'}"]
+    if s["head_scale"] is not None:
+        lines.append(f"  head similarity: scale {s['head_scale'][0]:.3f}..{s['head_scale'][1]:.3f}, "
+                     f"rotation {s['head_rotation_deg'][0]:.1f}..{s['head_rotation_deg'][1]:.1f} deg")
+    if s["clips"]:
+        lines.append(f"  value clips: {len(s['clips'])} chunks ({', '.join(s['clips'][:4])}"
+                     + (" ..." if len(s["clips"]) > 4 else "") + ")")
+    if s["chunk"] is not None:
+        lines.append(f"  chunk: {s['chunk'][0]}-{s['chunk'][1]}, frames {s['sampled']}")
     return lines
 
 

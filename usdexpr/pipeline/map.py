@@ -63,19 +63,42 @@ def check_compatible(subject, track):
 
 
 def frame_selection(track, frames):
-    """0-based indices (k,) int64 of the driver frames in ``frames`` = (A, B) (all when None); errors when empty."""
+    """0-based indices (k,) int64 of the driver frames that ``frames`` names; errors when empty.
+
+    Parameters
+    ----------
+    track : usdexpr.io.trackers.Track
+    frames : None, (int, int) tuple, or iterable of int
+        None: every frame; a tuple ``(A, B)``: the range A..B; any other
+        iterable (list, range, array): those frame numbers
+        (:func:`usdexpr.io.shot.parse_frame_list` of a farm's frame list).
+
+    Raises
+    ------
+    InputError
+        The range is empty, it selects no driver frame, or it reaches before the driver's first
+        frame or past its last (a frame between them that the driver lacks is skipped).
+    """
     nums = np.asarray(track.frame_numbers, dtype=np.int64)
     if frames is None:
         return np.arange(len(nums))
-    a, b = frames
-    if b < a:
-        raise InputError(f"--frames {a}-{b} is an empty frame range")
-    sel = np.flatnonzero((nums >= a) & (nums <= b))
+    valid = f"valid: {int(nums[0])}-{int(nums[-1])}"
+    if isinstance(frames, tuple) and len(frames) == 2:
+        a, b = (int(v) for v in frames)
+        if b < a:
+            raise InputError(f"--frames {a}-{b} is an empty frame range")
+        wanted, label = np.arange(a, b + 1, dtype=np.int64), f"{a}-{b}"
+    else:
+        wanted = np.unique(np.asarray(list(frames), dtype=np.int64))
+        if len(wanted) == 0:
+            raise InputError("--frames names no frame")
+        label = f"{int(wanted[0])}-{int(wanted[-1])}" if len(wanted) > 1 else f"{int(wanted[0])}"
+    sel = np.flatnonzero(np.isin(nums, wanted))
     if len(sel) == 0:
-        raise InputError(f"--frames {a}-{b} selects no frame of the driver; valid: {int(nums[0])}-{int(nums[-1])}")
-    if a < nums[0] or b > nums[-1]:
-        raise InputError(f"--frames {a}-{b} reaches outside the driver's frames; valid: "
-                         f"{int(nums[0])}-{int(nums[-1])}")
+        raise InputError(f"--frames {label} selects no frame of the driver; {valid}")
+    outside = wanted[(wanted < nums[0]) | (wanted > nums[-1])]
+    if len(outside):
+        raise InputError(f"--frames {label} reaches outside the driver's frames (frame {int(outside[0])}); {valid}")
     return sel
 
 
@@ -271,7 +294,9 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
     settings : SynthesisSettings
         The synthesis method, locality, interpolation, and how a tracked
         subset is completed (inference, prior_noise, iterations, tolerance).
-    frames : (int, int) or None
+    frames : None, (int, int) tuple or iterable of int
+        The frames to map (:func:`frame_selection`); given, the stage is a chunk named after
+        the first and last of them, holding only those frames.
     smooth : float
         Gaussian sigma in frames (sec. 14.1); 0 = none.
     texture_dir : str or Path or None

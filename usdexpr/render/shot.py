@@ -153,18 +153,29 @@ class ShotRenderer:
     # -- stage queries -------------------------------------------------
 
     def frames(self, frame_range=None):
-        """Integer time codes to render: the stage's start..end, clipped to ``frame_range`` (A, B)."""
+        """Integer time codes to render: the stage's start..end, limited to ``frame_range``.
+
+        ``frame_range`` is None (all), a tuple ``(A, B)`` (the range A..B) or any
+        other iterable of frame numbers (a farm's frame list,
+        :func:`usdexpr.io.shot.parse_frame_list`); the frames of it inside
+        start..end are rendered, and none inside is an :class:`InputError`.
+        """
         st = self.stage
         if st.HasAuthoredTimeCodeRange():
             a, b = int(np.floor(st.GetStartTimeCode())), int(np.ceil(st.GetEndTimeCode()))
         else:
             a = b = 0
-        if frame_range is not None:
-            lo, hi = frame_range
-            if hi < a or lo > b:
-                raise InputError(f"--frames {lo}-{hi} is outside the stage's frame range {a}-{b} ({self.path})")
-            a, b = max(a, lo), min(b, hi)
-        return list(range(a, b + 1))
+        if frame_range is None:
+            return list(range(a, b + 1))
+        if isinstance(frame_range, tuple) and len(frame_range) == 2:
+            wanted = range(int(frame_range[0]), int(frame_range[1]) + 1)
+        else:
+            wanted = sorted({int(f) for f in frame_range})
+        times = [t for t in wanted if a <= t <= b]
+        if not times:
+            spec = f"{wanted[0]}-{wanted[-1]}" if len(wanted) else "(none)"
+            raise InputError(f"--frames {spec} is outside the stage's frame range {a}-{b} ({self.path})")
+        return times
 
     def _aspect(self, time):
         from pxr import UsdGeom
@@ -413,12 +424,14 @@ def render_shot(stage_path, out_dir, frame_range=None, size=None, movie=None, ca
     ----------
     stage_path : path
     out_dir : path
-    frame_range : (int, int), optional
+    frame_range : (int, int) tuple or iterable of int, optional
+        See :meth:`ShotRenderer.frames`.
     size : (int, int), optional
     movie : path, optional
     camera : str, optional
     progress : callable(iterable, total) -> iterable, optional
-        Wraps the frame loop (the CLI passes a tqdm bar).
+        Wraps the loop over time codes (the CLI passes a bar or JSON lines); an item
+        is finished, its frame file written, when the loop asks for the next.
 
     Returns
     -------
