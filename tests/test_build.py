@@ -346,6 +346,54 @@ def test_bad_input(case, raw, tmp_path, capsys):
         assert piece in err, err
 
 
+def test_a_point_pressed_over_its_neighbour_builds_with_one_warning(raw, tmp_path, capsys):
+    """A chin point pushed up across the point above it (a fold a turned head or a blink makes in real
+    tracks) is relaxed for the alignment: the build succeeds, warns once naming the file and the
+    triangles, and validate warns likewise; the example keeps its tracked points."""
+    work = tmp_path / "pressed"
+    shutil.copytree(raw, work)
+
+    def press(p):
+        p[8] = (np.array(p[8]) + 1.3 * (np.array(p[109]) - np.array(p[8]))).tolist()
+        return p
+    _edit_points(work / "examples" / "ex1.json", press)
+    tracked = np.array(json.loads((work / "examples" / "ex1.json").read_text())["points"])
+    out = tmp_path / "pressed_subject" / "subject.usda"
+    capsys.readouterr()
+    assert main(build_args(work, out)) == 0
+    err = capsys.readouterr().err
+    lines = [x for x in err.splitlines() if x.startswith("usdexpr build: warning:")]
+    assert len(lines) == 1, err
+    assert "ex1.json" in lines[0] and "triangles of layout ict134 fold" in lines[0] and "relaxed" in lines[0]
+    assert "[8, " in lines[0] or ", 8," in lines[0] or ", 8]" in lines[0]
+    s = read_subject(out, load_textures=False)
+    np.testing.assert_allclose(s.example("ex1").points, tracked, atol=1e-4)
+    assert main(["validate", str(out)]) == 0
+    assert "triangles fold against the standard shape" in capsys.readouterr().out
+    assert main(["validate", str(out), "--strict"]) == 1
+
+
+def test_repair_folds_moves_only_the_folded_triangles_points():
+    from usdexpr.core.standard import repair_folds, standard_folds
+
+    layout = load_layout("ict134")
+    ref = layout.reference * (SIZE[0] / 600.0)
+    p = ref.copy()
+    p[8] = ref[8] + 1.3 * (ref[109] - ref[8])
+    fix = repair_folds(layout, p, ref)
+    assert len(fix.folded) and fix.usable and not len(fix.remaining)
+    assert not len(standard_folds(layout, fix.points, ref))
+    moved = np.flatnonzero(np.linalg.norm(fix.points - p, axis=1) > 0)
+    assert set(moved) <= set(layout.triangles[fix.folded].ravel().tolist()) and 8 in moved
+    assert np.isclose(fix.moved, np.linalg.norm(fix.points - p, axis=1).max())
+    # pushed farther than a silhouette presses (a point across the face): not usable
+    q = ref.copy()
+    q[3] = ref[3] + 1.3 * (ref[95] - ref[3])
+    assert not repair_folds(layout, q, ref).usable
+    same = repair_folds(layout, ref, ref)
+    assert same.points is not None and not len(same.folded) and same.moved == 0.0
+
+
 def test_usage_errors(raw, tmp_path):
     with pytest.raises(SystemExit) as exc:
         main(["build", str(raw / "examples"), "--out", str(tmp_path / "x.png")])

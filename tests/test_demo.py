@@ -80,3 +80,20 @@ def test_demo_on_small_sample(small_sample, tmp_path):
     m2 = res["eval_2d"]["methods"]
     assert m2["usdexpr"]["psnr"] > m2["warp_only"]["psnr"]
     assert json.loads((out / "report.json").read_text())["map"]["frames"] == 12
+
+
+def test_demo_real_usage_and_missing_clips(tmp_path, capsys):
+    """--real refuses the sample's options (usage, 2) and names the clips a --data folder lacks (1)."""
+    from usdexpr.cli.main import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["demo", "--real", "--quick", "--out", str(tmp_path / "o")])
+    assert e.value.code == 2 and "--real runs on the real clips" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["demo", "--data", str(tmp_path), "--out", str(tmp_path / "o")])
+    assert e.value.code == 2
+    capsys.readouterr()
+    assert main(["demo", "--real", "--data", str(tmp_path), "--out", str(tmp_path / "o")]) == 1
+    err = capsys.readouterr().err
+    assert "no WolfgangLanger_Pexels.mp4" in err and str(tmp_path) in err
+    assert not (tmp_path / "o").exists()

@@ -168,3 +168,81 @@ def test_auto_neutral_skips_frames_with_lost_points(tmp_path):
     write_sequence(tmp_path / "s.json", seq, layout="toy")
     r = import_curves(tmp_path / "s.json", lay, tmp_path / "d.usda")
     assert r["neutral_frame"] == 4  # the first frame with nothing interpolated (ties go to the earliest)
+
+
+def _mediapipe_track_of(ict_points, lay_ict, frames):
+    """mediapipe478 rows of ict134 geometries: mapped rows at their ict134 point, the rest fitted affinely."""
+    from usdexpr.io.layouts import load_layout
+
+    mp = load_layout("mediapipe478")
+    corr = np.asarray(lay_ict.correspondences["mediapipe478"]["indices"])
+    rows = np.flatnonzero(corr >= 0)
+    ref = np.asarray(mp.reference, dtype=np.float64)[:478]
+    out = []
+    for g in frames:
+        A = np.linalg.lstsq(np.c_[ref[rows], np.ones(len(rows))], g[corr[rows]], rcond=None)[0]
+        f = np.c_[ref, np.ones(len(ref))] @ A
+        f[rows] = g[corr[rows]]
+        out.append(f)
+    return np.array(out), corr
+
+
+def test_mediapipe478_track_imports_onto_ict134(tmp_path, capsys):
+    """A MediaPipe Face Mesh track drives ict134 through the layout's mediapipe478 correspondence."""
+    from usdexpr.cli.main import main
+    from usdexpr.io.layouts import load_layout
+
+    lay = load_layout("ict134")
+    corr = np.asarray(lay.correspondences["mediapipe478"]["indices"])
+    assert corr.shape == (478,) and corr.max() < lay.n
+    mapped = corr[corr >= 0]
+    assert len(set(mapped.tolist())) == len(mapped) == 112            # one-to-one
+    np.testing.assert_array_equal(np.sort(mapped)[:68], np.arange(68))  # the iBUG 68 all mapped
+    teeth = set(lay.subsets["teeth"])
+    assert not teeth & set(mapped.tolist()) and (corr[468:] == -1).all()   # no teeth, no irises
+    base = np.asarray(lay.reference, dtype=np.float64)[:lay.n]
+    geo = [base + [2.0 * f, 0.0] for f in range(6)]
+    frames, _ = _mediapipe_track_of(base, lay, geo)
+    write_sequence(tmp_path / "mp.json", frames, layout="mediapipe478", fps=30)
+    out = tmp_path / "d.usda"
+    assert main(["import-curves", str(tmp_path / "mp.json"), "--layout", "ict134", "--out", str(out),
+                 "--neutral-frame", "1"]) == 0
+    assert "of 112 points (mediapipe478 -> ict134) at 30 fps" in capsys.readouterr().out
+    t = read_driver(out)
+    np.testing.assert_array_equal(t.indices, corr[corr >= 0])
+    np.testing.assert_allclose(t.frames[3], geo[3][t.indices], atol=1e-3)
+    assert check_driver(out, lay) == []
+    # a 478-row .npy without a layout name is recognised as mediapipe478
+    np.save(tmp_path / "mp.npy", frames)
+    r = import_curves(tmp_path / "mp.npy", lay, tmp_path / "d2.usda", neutral_frame=1)
+    assert r["source_layout"] == "mediapipe478" and r["points"] == 112
+
+
+@pytest.mark.slow
+def test_mediapipe478_track_maps_onto_the_sample_subject(small_subject, tmp_path):
+    """The mapped subject opens its jaw where the MediaPipe-tracked performer opens theirs."""
+    from usdexpr.io.subject import read_subject
+    from usdexpr.pipeline.complete import Completer
+    from usdexpr.pipeline.map import complete_frame, prepare_mapping
+
+    subject = read_subject(small_subject)
+    lay = subject.layout
+    neutral = np.asarray(subject.example(subject.neutral).points, dtype=np.float64)
+    jaw = np.zeros_like(neutral)
+    low = [*range(5, 12), *range(55, 60), 65, 66, 67, *(i for i, n in enumerate(lay.point_names)
+                                                          if n.startswith(("chin_", "mentolabial_")))]
+    jaw[low, 1] = 6.0
+    geo = [neutral, neutral + 0.5 * jaw, neutral + jaw]
+    frames, _ = _mediapipe_track_of(neutral, lay, geo)
+    write_sequence(tmp_path / "mp.json", frames, layout="mediapipe478", fps=30)
+    import_curves(tmp_path / "mp.json", lay, tmp_path / "d.usda", neutral_frame=1)
+    track = read_driver(tmp_path / "d.usda")
+    mapping = prepare_mapping(subject, track)
+    comp = Completer(subject)
+    pts = [complete_frame(mapping, track.indices, r, comp) for r in range(3)]
+    assert np.isfinite(np.array(pts)).all()
+    np.testing.assert_allclose(pts[0][track.indices], neutral[track.indices], atol=1e-3)  # the neutral: itself
+    np.testing.assert_allclose(pts[0], neutral, atol=1.0)                    # the inferred rest near it
+    np.testing.assert_allclose(pts[2][8] - neutral[8], [0.0, 6.0], atol=0.3)  # the chin follows
+    untracked = [i for i, n in enumerate(lay.point_names) if n.startswith("teeth_lower")]
+    assert (pts[2][untracked, 1] - neutral[untracked, 1]).mean() > 2.0       # the lower teeth are inferred down

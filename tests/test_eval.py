@@ -187,9 +187,20 @@ def test_points_of_another_layout_are_mapped_or_refused(tmp_path):
     idx, got = read_known_points(tmp_path / "i.json", lay)
     assert np.array_equal(idx, rows)
     np.testing.assert_allclose(got, pts, atol=1e-6)   # JSON keeps 6 decimals
+    mp = np.asarray(lay.correspondences["mediapipe478"]["indices"])
+    pts = rng.uniform(100, 500, (len(mp), 2))
     write_points(tmp_path / "m.json", pts, layout="mediapipe478")
+    idx, got = read_known_points(tmp_path / "m.json", lay)   # the points with a counterpart in ict134
+    assert np.array_equal(idx, mp[mp >= 0])
+    np.testing.assert_allclose(got, pts[mp >= 0], atol=1e-6)
+    write_points(tmp_path / "o.json", pts[:68], layout="mediapipe478")
+    with pytest.raises(PointsFormatError, match="478 points, the file 68"):
+        read_known_points(tmp_path / "o.json", lay)
+    data = json.loads((tmp_path / "i.json").read_text())
+    data["layout"] = "other99"
+    (tmp_path / "x.json").write_text(json.dumps(data))
     with pytest.raises(PointsFormatError, match="ict134"):
-        read_known_points(tmp_path / "m.json", lay)
+        read_known_points(tmp_path / "x.json", lay)
 
 
 @pytest.mark.slow

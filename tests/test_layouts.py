@@ -228,10 +228,8 @@ def test_ict134_no_folds_for_ict_expressions():
 def test_generated_layouts_are_not_stale(tmp_path):
     """tools/make_layouts.py regenerates the committed files byte for byte."""
     shipped = [n for n in available_layouts()]
-    # mediapipe478 takes ~25 s to regenerate (pure-Python edge flips over 478 points): it is checked
-    # for staleness by its own structure tests below, not byte for byte here
     args = [sys.executable, str(ROOT / "tools" / "make_layouts.py"), "--out-dir", str(tmp_path),
-            "--only", "ict134", "--only", "ibug68"]
+            "--only", "ict134", "--only", "ibug68", "--only", "mediapipe478"]
     subprocess.run(args, check=True, capture_output=True)
     for name in shipped:
         if (tmp_path / f"{name}.json").is_file():
@@ -290,3 +288,45 @@ def test_mediapipe478_contours_and_notice():
     assert "Apache License, Version 2.0" in data["notice"]
     assert "Apache" in (LAYOUT_DIR / "NOTICE.txt").read_text()
     assert L.mirror[33] == 263 and L.mirror[1] == 1
+
+
+MP_LOOPS = {
+    "oval": [10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378, 400, 377, 152, 148,
+             176, 149, 150, 136, 172, 58, 132, 93, 234, 127, 162, 21, 54, 103, 67, 109],
+    "lips_outer": [61, 146, 91, 181, 84, 17, 314, 405, 321, 375, 291, 409, 270, 269, 267, 0, 37, 39, 40, 185],
+    "lips_inner": [78, 95, 88, 178, 87, 14, 317, 402, 318, 324, 308, 415, 310, 311, 312, 13, 82, 81, 80, 191],
+    "eye_r": [33, 7, 163, 144, 145, 153, 154, 155, 133, 173, 157, 158, 159, 160, 161, 246],
+    "eye_l": [263, 249, 390, 373, 374, 380, 381, 382, 362, 398, 384, 385, 386, 387, 388, 466],
+}
+
+
+def test_mediapipe478_warp_is_made_for_warping():
+    """mediapipe478's warp: MediaPipe's contour loops as edges, the other vertices spread out and none just
+    inside the face oval (the canonical mesh's 468 points are 1-2% of the face apart; their slivers, and the
+    points behind the cheek's silhouette, fold in real tracks whenever the head turns)."""
+    from usdexpr.core.layers import layer_triangles
+
+    L = load_layout("mediapipe478")
+    p = L.with_margin(L.reference)
+    edges = {tuple(sorted((int(t[k]), int(t[(k + 1) % 3])))) for t in L.triangles for k in range(3)}
+    for name, loop in MP_LOOPS.items():
+        for a, b in zip(loop, loop[1:] + loop[:1]):
+            assert tuple(sorted((a, b))) in edges, (name, a, b)
+    loops = set().union(*map(set, MP_LOOPS.values()))
+    verts = {int(v) for v in L.triangles.ravel() if v < L.n}
+    assert loops <= verts
+    assert not verts & set(range(468, 478))                          # the irises are behind the lids
+    inner = np.array(sorted(verts - loops))
+    width = np.ptp(L.reference[MP_LOOPS["oval"], 0])
+    ring = L.reference[MP_LOOPS["oval"]]
+    a, b = ring, np.roll(ring, -1, axis=0)
+    q = L.reference[inner]
+    t = np.clip(((q[:, None] - a[None]) * (b - a)[None]).sum(2) / ((b - a) ** 2).sum(1)[None], 0, 1)
+    to_oval = np.linalg.norm(a[None] + t[..., None] * (b - a)[None] - q[:, None], axis=2).min(axis=1)
+    assert to_oval.min() >= 0.09 * width - 1e-9
+    apart = np.linalg.norm(q[:, None] - L.reference[sorted(verts)][None], axis=2)
+    apart[apart == 0] = np.inf
+    assert apart.min() >= 0.08 * width - 1e-9
+    assert 250 < len(L.triangles) < 500
+    for k, inside in layer_triangles(L):                             # the eyeball layers still have their opening
+        assert inside.sum() >= len(L.regions[k].polygon) - 2

@@ -167,7 +167,10 @@ def test_map_shot_propagates_a_subset(tmp_path):
     idx = np.array([0, 2, 4, 6, 8, 7])
     sub = Track(frames=full.frames[:, idx], indices=idx, fps=24.0, frame_numbers=full.frame_numbers,
                 layout="tiny9", source="sub.usda", neutral_points=GRID[idx].copy())
-    r = map_shot(subj, sub, tmp_path / "shot.usda", smooth=1.0)
+    from usdexpr.pipeline.settings import SynthesisSettings
+
+    # the tiny subject has no shape prior: the paper's hierarchical propagation completes the subset
+    r = map_shot(subj, sub, tmp_path / "shot.usda", SynthesisSettings(inference="hierarchical"), smooth=1.0)
     assert r["propagated"] and r["frames"] == 5
     s = read_shot(r["path"])
     assert s["points"].shape == (5, 9, 2) and np.isfinite(s["points"]).all()
@@ -315,8 +318,9 @@ def test_cli_bad_input_exit_1_nothing_written(cross, small_subject, tmp_path, ca
     base_args = ["map", "--subject", str(small_subject), "--out", str(out)]
     assert main(base_args + ["--driver", str(tmp_path / "toy.usda")]) == 1
     assert "drives layout 'toy' but the subject's layout is 'ict134'" in capsys.readouterr().err
-    assert main(base_args + ["--driver", str(cross / "driver.usda"), "--frames", "9-3"]) == 1
-    assert "empty frame range" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # an empty range is a usage error
+        main(base_args + ["--driver", str(cross / "driver.usda"), "--frames", "9-3"])
+    assert exc.value.code == 2 and "empty range" in capsys.readouterr().err
     assert main(base_args + ["--driver", str(cross / "driver.usda"), "--frames", "40-50"]) == 1
     assert "selects no frame" in capsys.readouterr().err
     (tmp_path / "blocker").write_text("")

@@ -132,3 +132,45 @@ def test_select_examples_cli_errors(small_sample, tmp_path, capsys):
     assert main(["select-examples", str(cap), "--count", "3", "--out", str(tmp_path / "taken")]) == 1
     assert "already exists" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["capture", "taken"]     # nothing half-written
+
+
+def test_frame_specs_and_sequences(tmp_path):
+    from usdexpr.errors import InputError
+    from usdexpr.pipeline.select import frame_numbers, parse_frames, spread_heldout
+
+    assert parse_frames("64-66,300") == {64, 65, 66, 300}
+    assert parse_frames(None) == set() and parse_frames("7") == {7}
+    (tmp_path / "hands.txt").write_text("# hands over the face\n64-65\n70 72\n")
+    assert parse_frames(f"@{tmp_path / 'hands.txt'}") == {64, 65, 70, 72}
+    for bad in ("5-3", "a", "1-2-3", f"@{tmp_path / 'missing.txt'}"):
+        with pytest.raises(InputError, match="--exclude"):
+            parse_frames(bad)
+    np.testing.assert_array_equal(frame_numbers(["frame.0002", "frame.0010"]), [2, 10])
+    assert frame_numbers(["neutral", "h01_smile"]) is None          # a capture of named expressions
+    assert frame_numbers(["a.0001", "b.0002"]) is None              # two prefixes: not one sequence
+    assert spread_heldout(list(range(10)), 3) == [0, 4, 9] and spread_heldout([1, 2], None) == [1, 2]
+
+
+def test_select_examples_cli_excludes_frames_and_keeps_the_gap(small_sample, tmp_path, capsys):
+    """The sample's expressions renamed to a frame sequence: --exclude, the automatic neutral and the gap."""
+    import json
+    import shutil
+
+    from usdexpr.cli.main import main
+
+    cap = _capture(small_sample, tmp_path)
+    seq = tmp_path / "seq"
+    seq.mkdir()
+    for k, p in enumerate(sorted(cap.glob("*.json"))):
+        for f in (p, p.with_suffix(".png")):
+            shutil.copy2(f, seq / f"frame.{k:04d}{f.suffix}")
+    n = len(list(seq.glob("*.json")))
+    assert main(["select-examples", str(seq), "--count", "4", "--exclude", "1-2", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["excluded"] == ["frame.0001", "frame.0002"] and res["neutral"] == res["examples"][0]
+    num = {name: int(name.split(".")[1]) for name in res["examples"] + res["heldout"] + res["training"]}
+    used = [num[e] for e in res["examples"]]
+    assert all(min(abs(num[h] - u) for u in used) > 2 for h in res["heldout"])
+    assert len(res["examples"]) + len(res["heldout"]) + len(res["training"]) <= n - 2
+    assert main(["select-examples", str(cap), "--count", "4", "--exclude", "3"]) == 1
+    assert "not a frame sequence" in capsys.readouterr().err

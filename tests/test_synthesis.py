@@ -92,7 +92,8 @@ def test_example_geometry_gives_its_weights_and_image(interpolation):
 
 @pytest.mark.parametrize("teeth_from,interpolation", [("teeth", "cubic"), ("all", "cubic"), ("all", "linear")])
 def test_matches_dense_reference(teeth_subject, teeth_from, interpolation):
-    syn = Synthesizer(teeth_subject, teeth_from=teeth_from, interpolation=interpolation)
+    # the dense reference pastes onto the neutral photo as it lies (the surround is tested on its own)
+    syn = Synthesizer(teeth_subject, teeth_from=teeth_from, interpolation=interpolation, surround=0.0)
     rng = np.random.default_rng(1)
     pts = GRID + rng.normal(0, 1.5, GRID.shape)
     res = syn.synthesize(pts)
@@ -102,6 +103,43 @@ def test_matches_dense_reference(teeth_subject, teeth_from, interpolation):
     ref, cov = _dense_reference(teeth_subject, W, pts, cubic=interpolation == "cubic")
     assert np.array_equal(cov, res.covered)
     np.testing.assert_allclose(res.image, ref, atol=2e-6)
+
+
+@pytest.mark.parametrize("method", ["usdexpr", "warp_only"])
+def test_the_neutral_photo_beyond_the_warp_follows_the_face(method):
+    """Beyond the margin the neutral photo moves with the face, fading to where it lies.
+
+    A target that is the neutral translated by ``v``: next to the warped face
+    the output is the neutral photo displaced by ``v`` (the warp continues
+    without a step), farther than ``surround`` face widths it is the neutral
+    photo exactly, and ``surround=0`` leaves every pixel beyond the warp as it lies.
+    """
+    from scipy import ndimage
+
+    s = tiny_subject(teeth=False)
+    v = np.array([2.0, -1.5])
+    pts = np.asarray(s.example(s.neutral).points) + v
+    res = Synthesizer(s, surround=0.2).synthesize(pts, method=method)
+    flat = Synthesizer(s, surround=0.0).synthesize(pts, method=method)
+    photo = s.neutral_image
+    out = ~res.covered
+    np.testing.assert_array_equal(flat.image[out], photo[out])
+    np.testing.assert_array_equal(flat.image[res.covered], res.image[res.covered])
+    dist = ndimage.distance_transform_edt(out)
+    width = np.ptp(pts[s.layout.outline, 0])
+    far = out & (dist >= 0.2 * width)
+    assert far.any()
+    np.testing.assert_array_equal(res.image[far], photo[far])
+    # one pixel out: the fade is 1 - 3u^2 + 2u^3 ~ 1, the photo shifted by v (bicubic, inside the frame)
+    rows, cols = np.nonzero(out & (dist <= 1.0))
+    h, w = photo.shape[:2]
+    xy = np.stack([cols + 0.5, rows + 0.5], axis=1) - v
+    inside = (xy[:, 0] > 3) & (xy[:, 0] < w - 3) & (xy[:, 1] > 3) & (xy[:, 1] < h - 3)
+    u = dist[rows, cols][inside] / (0.2 * width)
+    shift = v * (1 - 3 * u * u + 2 * u ** 3)[:, None]
+    want = sample_remap(photo, np.stack([cols + 0.5, rows + 0.5], axis=1)[inside] - shift, True)
+    np.testing.assert_allclose(res.image[rows[inside], cols[inside]], want, atol=1e-5)
+    assert np.abs(flat.image[rows[inside], cols[inside]] - want).max() > 1e-3   # without it, a step
 
 
 def test_similarity_of_the_input_does_not_change_weights(teeth_subject):
@@ -159,7 +197,7 @@ def test_negligible_weights_are_skipped_exactly():
 
 @pytest.mark.parametrize("interpolation", ["cubic", "linear"])
 def test_baselines(teeth_subject, interpolation):
-    syn = Synthesizer(teeth_subject, interpolation=interpolation)
+    syn = Synthesizer(teeth_subject, interpolation=interpolation, surround=0.0)
     rng = np.random.default_rng(3)
     pts = GRID + rng.normal(0, 2.0, GRID.shape)
     g = syn.synthesize(pts, method="global")

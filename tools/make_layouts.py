@@ -37,6 +37,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import Delaunay
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from make_correspondence import mediapipe478_correspondence  # noqa: E402  (tools/make_correspondence.py)
+
 ROOT = Path(__file__).resolve().parent.parent
 LAYOUT_DIR = ROOT / "usdexpr" / "layouts"
 DESIGN_SIZE = (600, 800)
@@ -608,8 +611,9 @@ def ict134(model_path):
         "ict134", names, ref, skin=warp_skin, outline=outline, region_polys=regions, teeth_points=teeth,
         natural=natural, sets=sets, subsets=subsets, stable=stable, pose=pose, pose_fallback=pose_fallback,
         mirror=mirror,
-        vertex_ids=vid, correspondences={"ibug68": {"indices": list(range(68))}}, notice=ICT_NOTICE,
-        collapsible_pairs=[(48, 60), (54, 64)], collapsible_sets=[range(48, 68)],
+        vertex_ids=vid, correspondences={"ibug68": {"indices": list(range(68))},
+                                         "mediapipe478": mediapipe478_correspondence(model_path)},
+        notice=ICT_NOTICE, collapsible_pairs=[(48, 60), (54, 64)], collapsible_sets=[range(48, 68)],
         contours=IBUG_CONTOURS,
         # the upper teeth move with the skull, the lower teeth and the tongue with the jaw, split at the
         # upper incisal edge; the eyeballs move with the skull (eye_layers).
@@ -769,6 +773,46 @@ MP_LOOPS = {
 # ict134 point -> MediaPipe landmark, for mapping the ict134 region design onto the canonical face
 MP_FROM_ICT = {36: 33, 39: 133, 42: 362, 45: 263, 30: 1, 33: 2, 48: 61, 54: 291, 51: 0, 57: 17, 8: 152,
                68: 10, 0: 234, 16: 454, 27: 168, 19: 105, 24: 334}
+
+
+#: Warp vertices of mediapipe478 away from the contour loops: at least this fraction of the face
+#: width apart (the canonical mesh's 468 points are 1-2% apart, their triangles slivers that
+#: fold with any tracker jitter), and no nearer than MP_SILHOUETTE_BAND to the face oval (the
+#: points behind the cheek's silhouette press over it when the head turns a few degrees).
+#: Measured by tools/measure_real_synthesis.py (folds and face PSNR on real tracks).
+MP_WARP_SPACING = 0.08
+MP_SILHOUETTE_BAND = 0.09
+
+
+def polyline_distance(pts, poly):
+    """Distance of each of ``pts`` (k, 2) to the closed polygon ``poly`` (m, 2)."""
+    a, b = poly, np.roll(poly, -1, axis=0)
+    ab = b - a
+    t = np.clip(((pts[:, None] - a[None]) * ab[None]).sum(2) / (ab * ab).sum(1)[None], 0, 1)
+    return np.linalg.norm(a[None] + t[..., None] * ab[None] - pts[:, None], axis=2).min(axis=1)
+
+
+def warp_vertices(ref, fixed, candidates, outline, spacing, band):
+    """The fixed points plus candidates chosen by farthest-point sampling, ascending.
+
+    Candidates nearer than ``band`` (a fraction of the face width) to the
+    ``outline`` polygon are left out; the rest are added farthest first from
+    the chosen ones while the farthest is at least ``spacing`` of the face
+    width away, so the warp's triangles are about that size and none is a
+    sliver of neighbouring mesh points. Ties go to the lower index.
+    """
+    width = np.ptp(ref[outline, 0])
+    cand = np.array([c for c in candidates if c not in set(fixed)], dtype=np.int64)
+    cand = cand[polyline_distance(ref[cand], ref[outline]) >= band * width]
+    chosen = list(fixed)
+    d = np.linalg.norm(ref[cand][:, None] - ref[chosen][None], axis=2).min(axis=1)
+    while len(cand):
+        k = int(np.argmax(d))
+        if d[k] < spacing * width:
+            break
+        chosen.append(int(cand[k]))
+        d = np.minimum(d, np.linalg.norm(ref[cand] - ref[cand[k]], axis=1))
+    return sorted(set(int(i) for i in chosen))
 
 
 def read_obj(path):
@@ -961,12 +1005,14 @@ def mediapipe478(model_path, obj_path):
         "oval": (2, list(MP_LOOPS["oval"])),
     }
     contours = sorted(set().union(*(set(v) for v in MP_LOOPS.values())))
+    # the warp: the contour loops, and interior points spaced out, none just inside the silhouette
+    skin = warp_vertices(ref, contours, range(n_mesh), outline, MP_WARP_SPACING, MP_SILHOUETTE_BAND)
     subsets = {"contours": contours, "iris": iris_idx, "skin": list(range(n)), "teeth": [],
                "lips": sorted(set(MP_LOOPS["lips_outer"]) | set(MP_LOOPS["lips_inner"]))}
     stable = [10, 151, 9, 8, 168, 6, 197, 133, 362, 33, 263, 234, 454, 109, 338]
     pose = [10, 109, 338, 67, 297, 133, 362]
     return finish_layout(
-        "mediapipe478", names, ref, skin=list(range(n_mesh)), outline=outline, region_polys=regions,
+        "mediapipe478", names, ref, skin=skin, outline=outline, region_polys=regions,
         teeth_points=[], natural=natural, sets=sets, subsets=subsets, stable=stable, pose=pose, mirror=mirror,
         vertex_ids=None, correspondences={}, notice=MP_NOTICE,
         extra_constraints=[e for loop in MP_LOOPS.values() for e in polygon_edges(loop)],

@@ -164,3 +164,22 @@ LAYER_MIN_AREA_SCALE = 0.05
 #: mouths from its closed and barely parted ones.
 #: Checked by tests/test_selection.py::test_select_examples_cli_splits_a_capture.
 OPEN_MOUTH_AREA_FRACTION = 0.01
+
+#: Laplacian steps at most that the build relaxes an example's (or the standard shape's) folded
+#: triangles for (usdexpr.core.standard.repair_folds): the silhouette folds of a head turned a
+#: few degrees and the lid folds of a blink in real MediaPipe tracks clear in a few.
+#: Measured by tools/measure_real_synthesis.py; checked by tests/test_build.py.
+FOLD_RELAX_ROUNDS = 30
+
+#: The build refuses an example whose fold relaxation would move a point by more than this
+#: fraction of the face outline's bounding-box diagonal: such points cross each other
+#: (swapped or mislabelled), they are not a silhouette pressed over by a turned head.
+#: Measured by tools/measure_real_synthesis.py; checked by tests/test_build.py.
+FOLD_RELAX_MAX_FRACTION = 0.065
+
+#: How far beyond the warped face synthesis displaces the neutral photo with it
+#: (``Synthesizer(surround=)``), as a fraction of the face outline's width: the displacement
+#: at the margin fades smoothly to none at this distance, so the hair, ears and neck follow a
+#: turned or tilted head instead of standing cut off at the margin.
+#: Measured by tools/measure_real_synthesis.py (the ring outside the face on real frames).
+SURROUND_FADE = 0.5

@@ -67,14 +67,15 @@ def add_synthesis_arguments(parser):
 
 
 def add_inference_arguments(parser):
-    """``--inference {hierarchical,prior}`` and ``--prior-noise``, for the commands that complete partial points."""
-    from ..core.propagation import INFERENCE
-    from ..pipeline.settings import DEFAULTS
+    """``--inference {auto,prior,hierarchical}`` and ``--prior-noise``, for the commands that complete partial
+    points."""
+    from ..pipeline.settings import DEFAULTS, INFERENCE_CHOICES
 
-    parser.add_argument("--inference", choices=INFERENCE, default=DEFAULTS.inference,
-                        help="how missing points are inferred: the paper's hierarchical PCA propagation, or the "
-                             "subject's shape prior (the Gaussian of the training expressions nearest the known "
-                             "points; lower error from few points, no hierarchy; default %(default)s)")
+    parser.add_argument("--inference", choices=INFERENCE_CHOICES, default=DEFAULTS.inference,
+                        help="how missing points are inferred: the subject's shape prior (the Gaussian of the "
+                             "training expressions nearest the known points; lower error from few points, no "
+                             "hierarchy), the paper's hierarchical PCA propagation, or auto: the prior where the "
+                             "subject has one, else hierarchical (default %(default)s)")
     add_prior_noise_argument(parser, "with --inference prior: the known points' error variance in px^2, i.e. "
                                      "the tracker's noise (default %(default)s)")
 

@@ -39,9 +39,14 @@ def main(args):
     from ..io.layouts import load_layout
     from ._common import require_usd_out
 
-    if args.fps is not None and not args.fps > 0:
-        args._parser.error(f"--fps must be positive, got {args.fps}")
+    from ..io.atomic import check_output_path
+    from ..io.points import MAX_FPS
+
+    if args.fps is not None and not 0 < args.fps <= MAX_FPS:  # NaN and inf fail too
+        args._parser.error(f"--fps must be a finite number of frames per second, 0 < fps <= {MAX_FPS:g}; "
+                           f"got {args.fps}")
     require_usd_out(args)
+    check_output_path(args.out, what="driver stage")
     layout = load_layout(args.layout)
     r = import_curves(args.source, layout, args.out, fps=args.fps, neutral_frame=args.neutral_frame,
                       source_layout=args.source_layout)

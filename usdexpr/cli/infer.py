@@ -60,11 +60,12 @@ def main(args):
     subject = open_subject(args.subject, load_textures=False)
     known = subset_indices(subject.layout, args.known) if args.known else None
     idx, pts = read_known_points(args.points, subject.layout, known)
-    full, res = Completer(subject, settings, source=args.subject).points(idx, pts, source=args.points)
+    completer = Completer(subject, settings, source=args.subject)
+    full, res = completer.points(idx, pts, source=args.points)
     write_points(args.out, full, layout=subject.layout.name)
     if res is None:
         print(f"all {subject.layout.n} points given; wrote {args.out}", file=sys.stderr)
-    elif settings.inference == "prior":
+    elif completer.inference == "prior":
         k = prior_neighbours(subject.prior)
         local = ("global" if k is None else
                  f"local: kernel width the {k}th nearest of {len(subject.prior.samples)} training expressions")

@@ -43,6 +43,7 @@ EXAMPLES = (
     "usdexpr map --subject subject/subject.usda --driver driver.usda --out shot/shot.usda --frames 1-48",
     "usdexpr map --subject subject/subject.usda --driver driver.usda --out shot/shot.usda --frames 1-48x2 "
     "--progress json --json",
+    "usdexpr map --subject subject/subject.usda --driver driver.usda --out shot/shot.usda --mesh",
 )
 
 
@@ -69,6 +70,9 @@ def add_arguments(p):
     p.add_argument("--head-pose", default="3d", choices=("3d", "2d"),
                    help="head transform: 3D pose from the 2D points (sec. 12.1) or the 2D similarity "
                         "(default %(default)s)")
+    p.add_argument("--mesh", action="store_true",
+                   help="write the deforming face as UsdSkel: the region x example blend shapes of the 3D "
+                        "mesh synthesis (sec. 9) once, their weights per frame (a subject built with --meshes)")
     p.add_argument("--camera", default=None, metavar="FILE.json",
                    help="performer camera intrinsics (camera.json); default: the subject's camera")
     add_inference_arguments(p)
@@ -106,7 +110,8 @@ def main(args):
         hook = head_pose_hook(subject, track, camera=args.camera, subject_path=args.subject, smooth=args.smooth)
     r = map_shot(subject, track, args.out, settings, frames=args.frames, smooth=args.smooth,
                  texture_dir=args.textures, subject_path=args.subject, driver_path=args.driver,
-                 progress=progress_for(args, "map", describe), repair=not args.no_unfold, frame_hook=hook)
+                 progress=progress_for(args, "map", describe), repair=not args.no_unfold, frame_hook=hook,
+                 mesh=args.mesh)
     if args.json:
         print_json({"command": "map", "stage": r["path"], "chunk": args.frames is not None,
                     "frames": r["frames"], "first": r["first"], "last": r["last"],

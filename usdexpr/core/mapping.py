@@ -38,7 +38,7 @@ from .similarity import apply_similarity, invert_similarity, similarity
 MIN_STABLE = 3
 
 __all__ = ["MIN_STABLE", "MappingResult", "stable_rows", "smooth_tracks", "head_similarities",
-           "compensate", "face_transform", "map_expression", "auto_neutral_frame", "rms_radius", "unfold"]
+           "compensate", "face_transform", "map_expression", "auto_neutral_frame", "rms_radius", "relax_folds", "unfold"]
 
 
 @dataclass
@@ -269,18 +269,81 @@ def auto_neutral_frame(frames, rows, iterations=3, candidates=None):
     return int(np.argmin(err))
 
 
+def relax_folds(points, base, layout, reference, rounds=30):
+    """Relax the displacement of folded triangles' vertices until no triangle folds (or ``rounds`` run out).
+
+    While a triangle outside ``layout.collapsible`` is folded relative to
+    ``reference``, the displacement (from ``base``) of each vertex of a folded
+    triangle is replaced by the mean of its own and its triangle neighbours'
+    displacements (one Laplacian step; a contour point's fold relaxes the four
+    layout points it is made of). Points of no folded triangle never move.
+
+    Parameters
+    ----------
+    points : (n, 2) float64
+    base : (n, 2) float64
+        The fold-free geometry displacements are measured from.
+    layout : Layout
+    reference : (n + q + c, 2) float64
+        Orientation reference (a fold-free shape with its margin and contour points).
+    rounds : int
+        Laplacian steps at most.
+
+    Returns
+    -------
+    points : (n, 2) float64
+        The relaxed geometry (``points`` itself when nothing folds).
+    folded : (f,) int64
+        The triangles folded in the input, ascending.
+    remaining : (r,) int64
+        The triangles still folded after the last step (empty when it succeeded).
+    """
+    from .warp import folded_triangles
+
+    n = layout.n
+    tris = np.asarray(layout.triangles, dtype=np.int64)
+    skip = np.asarray(layout.collapsible, dtype=np.int64)
+
+    def folds(p):
+        f = folded_triangles(layout.with_margin(p), tris, reference)
+        return f[~np.isin(f, skip)]
+
+    first_bad = bad = folds(points)
+    if len(bad) == 0:
+        return points, first_bad, bad
+    neighbours = [set() for _ in range(n)]
+    for t in tris:
+        for v in t:
+            if v < n:
+                neighbours[v].update(int(u) for u in t if u < n)
+    base = np.asarray(base, dtype=np.float64)
+    disp = np.asarray(points, dtype=np.float64) - base
+    # the layout points a warp vertex moves with: itself, or a contour point's four (margin points: none)
+    first = n + len(layout.margin_outline)
+    deps = {first + j: [int(i) for i, w in zip(ix, wt) if w != 0]
+            for j, (ix, wt) in enumerate(zip(layout.contour_indices, layout.contour_weights))}
+    for _ in range(rounds):
+        verts = sorted({u for v in tris[bad].ravel() for u in ([int(v)] if v < n else deps.get(int(v), []))})
+        new = disp.copy()
+        for v in verts:
+            new[v] = disp[sorted(neighbours[v])].mean(axis=0)
+        disp = new
+        bad = folds(base + disp)
+        if len(bad) == 0:
+            break
+    return base + disp, first_bad, bad
+
+
 def unfold(points, neutral, layout, reference, max_relax=30):
     """Repair folded triangles of a mapped geometry by relaxing the folded part's displacement.
 
     Noisy tracks (sec. 14.1) and propagation can push a point across a thin
     triangle (a brow point over a forehead point), which the piecewise-affine
-    warp renders as a tear. While a triangle outside ``layout.collapsible`` is
-    folded relative to ``reference``, the displacement (from ``neutral``) of
-    each vertex of a folded triangle is replaced by the mean of its own and
-    its triangle neighbours' displacements (one Laplacian step, at most
-    ``max_relax`` times). Should folds remain, every displacement is scaled
-    by the largest factor in [0, 1] (bisection) that leaves no fold; the
-    neutral itself must be fold-free.
+    warp renders as a tear. The folded triangles' vertices are relaxed towards
+    their neighbours' displacement from ``neutral`` (:func:`relax_folds`, at
+    most ``max_relax`` steps). Should folds remain, every displacement is
+    scaled by the largest factor in [0, 1] (bisection) that leaves no fold;
+    the neutral itself must be fold-free.
 
     Parameters
     ----------
@@ -299,7 +362,11 @@ def unfold(points, neutral, layout, reference, max_relax=30):
     """
     from .warp import folded_triangles
 
-    n = layout.n
+    relaxed, first, bad = relax_folds(points, neutral, layout, reference, max_relax)
+    if len(first) == 0:
+        return points, 0
+    if len(bad) == 0:
+        return relaxed, len(first)
     tris = np.asarray(layout.triangles, dtype=np.int64)
     skip = np.asarray(layout.collapsible, dtype=np.int64)
 
@@ -307,31 +374,9 @@ def unfold(points, neutral, layout, reference, max_relax=30):
         f = folded_triangles(layout.with_margin(p), tris, reference)
         return f[~np.isin(f, skip)]
 
-    bad = folds(points)
-    if len(bad) == 0:
-        return points, 0
-    count = len(bad)
-    neighbours = [set() for _ in range(n)]
-    for t in tris:
-        for v in t:
-            if v < n:
-                neighbours[v].update(int(u) for u in t if u < n)
-    disp = np.asarray(points, dtype=np.float64) - neutral
-    # the layout points a warp vertex moves with: itself, or a contour point's four (margin points: none)
-    first = n + len(layout.margin_outline)
-    deps = {first + j: [int(i) for i, w in zip(ix, wt) if w != 0]
-            for j, (ix, wt) in enumerate(zip(layout.contour_indices, layout.contour_weights))}
-    for _ in range(max_relax):
-        verts = sorted({u for v in tris[bad].ravel() for u in ([int(v)] if v < n else deps.get(int(v), []))})
-        new = disp.copy()
-        for v in verts:
-            new[v] = disp[sorted(neighbours[v])].mean(axis=0)
-        disp = new
-        bad = folds(neutral + disp)
-        if len(bad) == 0:
-            return neutral + disp, count
     if len(folds(neutral)):
         raise GeometryError("unfold: the subject's neutral geometry itself has folded triangles")
+    disp = relaxed - neutral
     lo, hi = 0.0, 1.0
     for _ in range(30):
         mid = 0.5 * (lo + hi)
@@ -339,4 +384,4 @@ def unfold(points, neutral, layout, reference, max_relax=30):
             hi = mid
         else:
             lo = mid
-    return neutral + lo * disp, count
+    return neutral + lo * disp, len(first)

@@ -10,16 +10,20 @@ displacements from the neutral with the head motion removed, as the PCA
 bases (sec. 12) and the example selection (sec. 14) use them.
 """
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .. import tolerances
 from ..errors import GeometryError
+from .mapping import relax_folds
 from .regions import polygon_area
 from .similarity import apply_similarity, similarity
 from .warp import Warp, folded_triangles
 
 __all__ = ["stable_similarity", "own_points", "standard_shape", "fit_standard", "standard_folds",
-           "align_examples", "aligned_displacements"]
+           "FoldRepair", "face_size", "repair_folds", "align_examples",
+           "exposure_gains", "aligned_displacements"]
 
 
 def stable_similarity(layout, src, dst):
@@ -151,12 +155,88 @@ def standard_folds(layout, points, reference):
     return np.setdiff1d(f, layout.collapsible)
 
 
+@dataclass
+class FoldRepair:
+    """A geometry whose folded triangles were relaxed (:func:`repair_folds`).
+
+    Attributes
+    ----------
+    points : (n, 2) float64
+        The relaxed geometry (the input itself when nothing folded).
+    folded : (f,) int64
+        The triangles folded in the input against the reference, ascending.
+    moved : float
+        Largest distance a point was moved, in pixels.
+    remaining : (r,) int64
+        The triangles still folded after the relaxation (the warp draws them
+        mirrored: a sliver at a silhouette).
+    usable : bool
+        False when the relaxation had to move a point by more than
+        ``tolerances.FOLD_RELAX_MAX_FRACTION`` of the face's size: points that
+        cross each other (swapped or mislabelled), not a pressed silhouette.
+    """
+
+    points: np.ndarray
+    folded: np.ndarray
+    moved: float
+    usable: bool
+    remaining: np.ndarray = None
+
+    def describe(self, layout, label):
+        """One line naming ``label``, the fold count, the first triangles and what was done."""
+        first = "; ".join(str(layout.triangles[t].tolist()) for t in self.folded[:3])
+        more = ", ..." if len(self.folded) > 3 else ""
+        return (f"{label}: {len(self.folded)} of {len(layout.triangles)} triangles of layout {layout.name} fold "
+                f"(points {first}{more}); their points were relaxed by at most {self.moved:.1f} px"
+                + (f", {len(self.remaining)} still fold" if self.remaining is not None and len(self.remaining) else ""))
+
+
+def face_size(layout, points):
+    """The diagonal of the face outline's bounding box at ``points``, in pixels."""
+    ring = np.asarray(points, dtype=np.float64)[np.asarray(layout.outline)]
+    return float(np.linalg.norm(ring.max(axis=0) - ring.min(axis=0)))
+
+
+def repair_folds(layout, points, reference):
+    """Relax the triangles of ``points`` that fold against ``reference`` (a turned head's silhouette, a blink).
+
+    A head turned a few degrees presses the points behind the cheek's
+    silhouette over it, and a shut lid or tracker jitter inverts thin
+    triangles; the photo holds no texture there either way. The folded
+    triangles' vertices move towards their neighbours' displacement from
+    ``reference`` similarity-mapped onto ``points``
+    (:func:`usdexpr.core.mapping.relax_folds`), every other point stays.
+
+    Parameters
+    ----------
+    layout : Layout
+    points, reference : (n, 2) float64
+        ``reference`` must be fold-free (the standard shape, the layout's reference).
+
+    Returns
+    -------
+    FoldRepair
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    ref = np.asarray(reference, dtype=np.float64)
+    base = apply_similarity(stable_similarity(layout, ref, pts), ref)
+    relaxed, folded, remaining = relax_folds(pts, base, layout, layout.with_margin(ref),
+                                             tolerances.FOLD_RELAX_ROUNDS)
+    if not len(folded):
+        return FoldRepair(points=pts, folded=folded, moved=0.0, usable=True, remaining=remaining)
+    moved = float(np.linalg.norm(relaxed - pts, axis=1).max())
+    usable = moved <= tolerances.FOLD_RELAX_MAX_FRACTION * face_size(layout, pts)
+    return FoldRepair(points=relaxed, folded=folded, moved=moved, usable=usable, remaining=remaining)
+
+
 def align_examples(layout, standard, images, points, size, labels=None):
-    """Warp every example image onto the standard shape; raise on folds.
+    """Warp every example image onto the standard shape, relaxing folded triangles.
 
     The warp is the layout's piecewise-affine one, sampled cubically (once
     per subject, so sharper); pixels the warped triangles do not cover keep
-    the photo's own pixels.
+    the photo's own pixels. An example whose triangles fold against the
+    standard shape is aligned through its relaxed geometry
+    (:func:`repair_folds`): a warning names it and the triangles.
 
     Parameters
     ----------
@@ -168,31 +248,66 @@ def align_examples(layout, standard, images, points, size, labels=None):
     size : (int, int)
         (width, height) of the images.
     labels : sequence of str or None
-        Each example's name in a fold error (default ``example I``).
+        Each example's name in warnings and errors (default ``example I``).
 
     Returns
     -------
-    list of (H, W, 3) float32
+    textures : list of (H, W, 3) float32
+    warnings : list of str
+        One line per example whose folds were relaxed.
 
     Raises
     ------
     GeometryError
-        When an example's triangles fold over against the standard shape.
+        When an example's folds cannot be relaxed away by a small move (its
+        points cross each other: mislabelled or swapped points).
     """
     warp = Warp(layout.with_margin(standard), layout.triangles, size)
-    out = []
+    out, warnings = [], []
     for i, (image, pts) in enumerate(zip(images, points)):
-        bad = standard_folds(layout, pts, standard)
-        if len(bad):
-            t = layout.triangles[bad[0]]
-            label = f"example {i}" if labels is None else labels[i]
-            raise GeometryError(f"{label}: {len(bad)} triangles fold over after alignment to the "
-                                f"standard shape (first: points {t.tolist()}); the points cross each other there, "
-                                "fix them or leave this example out")
-        img, covered = warp.apply(image, layout.with_margin(pts), cubic=True)
+        label = f"example {i}" if labels is None else labels[i]
+        fix = repair_folds(layout, pts, standard)
+        if not fix.usable:
+            t = layout.triangles[fix.folded[0]]
+            raise GeometryError(f"{label}: {len(fix.folded)} triangles fold over after alignment to the "
+                                f"standard shape (first: points {t.tolist()}) and relaxing them would move a "
+                                f"point by {fix.moved:.1f} px; the points cross each other there (swapped or "
+                                "mislabelled points), fix them or leave this example out")
+        if len(fix.folded):
+            warnings.append(fix.describe(layout, label) + " for the alignment")
+        img, covered = warp.apply(image, layout.with_margin(fix.points), cubic=True)
         img[~covered] = image[~covered]
         out.append(img)
-    return out
+    return out, warnings
+
+
+def exposure_gains(textures, reference, skin):
+    """Per texture, the per-channel gain that matches its mean colour on ``skin`` to ``reference``'s.
+
+    Real example photos differ in exposure and white balance (auto exposure,
+    a head turned towards or away from the light); aligned to the standard
+    shape, the mean of each channel over the skin pixels measures it.
+
+    Parameters
+    ----------
+    textures : sequence of (H, W, 3) float32
+        Aligned to the standard shape.
+    reference : (H, W, 3) float32
+        The neutral's aligned texture.
+    skin : (H, W) bool
+        The pixels compared (the face regions without the openings).
+
+    Returns
+    -------
+    (m, 3) float64
+        ``mean(reference) / mean(texture)`` per channel (1 where a texture is black there).
+    """
+    ref = np.asarray(reference, dtype=np.float64)[skin].mean(axis=0)
+    out = []
+    for t in textures:
+        mean = np.asarray(t, dtype=np.float64)[skin].mean(axis=0)
+        out.append(np.where(mean > 0, ref / np.maximum(mean, 1e-12), 1.0))
+    return np.asarray(out, dtype=np.float64).reshape(len(out), 3)
 
 
 def aligned_displacements(layout, neutral, shapes):

@@ -33,7 +33,12 @@ Per frame (:meth:`Synthesizer.synthesize`):
    over the examples whose own opening shows the pixel), through the layer's
    rigid anchor maps, computed only where the warp samples it; where an
    opening's contour crosses a pixel, the pixel mixes layer and skin by the
-   opening's share of its 4 x 4 samples (``antialias``).
+   opening's share of its 4 x 4 samples (``antialias``);
+6. beyond the triangulation, the neutral photo follows the face: each pixel
+   within ``surround`` face widths of the warped face samples the neutral
+   photo displaced by the warp's displacement at the nearest warped pixel,
+   faded smoothly to none at that distance, so the hair, ears, neck and
+   collar move with the head instead of being cut off at the margin.
 
 Baselines: ``method="global"`` (one convex combination over all points, the
 same weights at every face pixel: Pighin-style, no subregions, no teeth
@@ -138,6 +143,12 @@ class Synthesizer:
         pixel goes through (the build aligns the examples with Keys' cubic);
         bicubic blurs less for a few milliseconds more per frame
         (``tools/bench_synthesis.py`` times both). Every method alike.
+    surround : float
+        How far beyond the warped face (the margin) the neutral photo is
+        displaced with it, as a fraction of the face outline's width: the
+        displacement of the nearest warped pixel, faded by a smoothstep to 0
+        at that distance. 0 pastes the warped face onto the neutral photo as
+        it lies. Default ``tolerances.SURROUND_FADE``. Every method alike.
 
     Examples
     --------
@@ -147,7 +158,7 @@ class Synthesizer:
     """
 
     def __init__(self, subject, teeth_from="all", locality=tolerances.QP_LOCALITY, antialias=True,
-                 interpolation="cubic"):
+                 interpolation="cubic", surround=tolerances.SURROUND_FADE):
         self.subject = subject
         lay = subject.layout
         self.layout = lay
@@ -200,6 +211,7 @@ class Synthesizer:
         self.global_solver = RegionSolver(norm[self.face_idx], [np.arange(lay.n)], locality, std)
         self.locality = self.face_solver.locality
         self.antialias = antialias
+        self.surround = float(surround)
         if interpolation not in INTERPOLATIONS:
             raise InputError(f"interpolation must be one of {', '.join(INTERPOLATIONS)}, got {interpolation!r}")
         self.interpolation = interpolation
@@ -510,11 +522,55 @@ class Synthesizer:
             back = warp.positions(self.neutral_m, rows=outside)
             vals[outside] = self._sample(self.neutral_photo, back)
         scatter_rows(out, warp.flat, vals)
+        if self.surround > 0:
+            self._follow_surround(out, warp, dst)
         if edge is not None and len(edge["flat"]):
             self._blend_opening_edges(out, edge, layer_image)
         covered = np.zeros(h * w, dtype=bool)
         covered[warp.flat] = True
         return out.reshape(h, w, 3), covered.reshape(h, w), lab
+
+    def _follow_surround(self, out, warp, dst):
+        """Displace the neutral photo beyond the warp with the face (in place on flat ``out``).
+
+        A pixel at distance ``t`` (pixels) from the nearest warped pixel
+        ``q``, with ``t`` under ``F = surround * face width``, samples the
+        neutral photo at its centre minus ``s(t / F) * (q - q_n)``, where
+        ``q_n`` is where ``q`` lies in the neutral photo (the warp's
+        triangle map onto the neutral's geometry) and ``s`` falls smoothly
+        from 1 to 0 (``1 - 3u^2 + 2u^3``). At the margin the photo then
+        continues the warped face without a step, and far from it it lies
+        as it was. A position beyond the photo's edge is mirrored back into it.
+        """
+        w, h = self.width, self.height
+        ring = dst[np.asarray(self.layout.outline)]
+        reach = self.surround * float(np.ptp(ring[:, 0]))
+        if reach <= 0 or not len(warp.flat):
+            return
+        rows, cols = np.divmod(warp.flat, w)
+        g = int(np.ceil(reach)) + 1
+        y0, y1 = max(int(rows.min()) - g, 0), min(int(rows.max()) + g + 1, h)
+        x0, x1 = max(int(cols.min()) - g, 0), min(int(cols.max()) + g + 1, w)
+        sub = warp.covered[y0:y1, x0:x1]
+        dist, (ri, ci) = ndimage.distance_transform_edt(~sub, return_indices=True)
+        sel = ~sub & (dist < reach)
+        if not sel.any():
+            return
+        tr, tc = np.nonzero(sel)
+        near = (ri[sel] + y0) * w + (ci[sel] + x0)
+        at = np.searchsorted(warp.flat, near)
+        uniq, inv = np.unique(at, return_inverse=True)
+        q = pixel_centres(warp.flat[uniq], w)
+        shift = (q - warp.positions(self.neutral_m, rows=uniq))[inv]
+        u = dist[sel] / reach
+        shift *= (1.0 - u * u * (3.0 - 2.0 * u))[:, None]
+        target = (tr + y0) * w + (tc + x0)
+        src = pixel_centres(target, w) - shift
+        # beyond the photo's edge, its mirror image (hair and collar), not its edge pixels drawn out in streaks
+        for d, size in ((0, w), (1, h)):
+            src[:, d] = np.abs(src[:, d])
+            src[:, d] = size - np.abs(size - src[:, d])
+        scatter_rows(out, target, self._sample(self.neutral_photo, src))
 
     def _opening_edges(self, dst, centre, piece_map):
         """The pixels an opening's contour crosses, with the opening's share of each (supersampled).

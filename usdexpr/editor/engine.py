@@ -137,6 +137,8 @@ class SubjectEngine(EditorEngine):
         from .propagation_map import AffinePropagation
 
         settings = DEFAULTS if settings is None else settings
+        if settings.inference == "auto":  # drags follow the paper's hierarchical propagation (sec. 13)
+            settings = settings.replace(inference="hierarchical")
         self.subject = subject
         self.settings = settings
         self.layout = subject.layout

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, StageError
+from .points import check_fps
 from .stages import export_layer, open_stage, set_stage_units
 from .trackers import USD_EXTENSIONS, Track, fill_lost, read_track, to_layout, with_overrides
 
@@ -78,6 +79,7 @@ def write_driver(path, track, neutral_frame, neutral_choice="given"):
     nums = [int(n) for n in track.frame_numbers]
     layer = Sdf.Layer.CreateAnonymous(".usda")
     stage = Usd.Stage.Open(layer)
+    check_fps(track.fps, f"{track.source}: fps")
     stage.SetTimeCodesPerSecond(float(track.fps))
     stage.SetFramesPerSecond(float(track.fps))
     stage.SetStartTimeCode(nums[0])
@@ -185,7 +187,10 @@ def read_driver(path, require_neutral=True):
         v = a.Get() if a else None
         return default if v is None else v
 
-    return Track(frames=frames, indices=indices, fps=float(stage.GetTimeCodesPerSecond()),
+    if not np.isfinite(frames).all():
+        raise StageError(f"{path}: expr:points has NaN or infinite values; re-import the driver")
+    fps = check_fps(stage.GetTimeCodesPerSecond(), f"{path}: timeCodesPerSecond")
+    return Track(frames=frames, indices=indices, fps=fps,
                  frame_numbers=np.array(times, dtype=np.int64), source_layout=get("expr:sourceLayout") or None,
                  layout=get("expr:layoutName") or get("expr:layout") or None, source=str(path), fps_given=True,
                  lost_frames=int(get("expr:lostFrames", 0)), lost_points=int(get("expr:lostPoints", 0)),

@@ -103,17 +103,33 @@ def layout_from_dict(data, source="<dict>"):
             contour_indices=np.asarray(data.get("contour_points", {}).get("indices", []), np.int64).reshape(-1, 4),
             contour_weights=np.asarray(data.get("contour_points", {}).get("weights", []), np.float64).reshape(-1, 4),
         )
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError) as exc:
+        what = f"missing key {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"
+        raise LayoutError(f"{source}: not a valid layout file ({what}); valid: the JSON tools/make_layouts.py "
+                          "writes (name, point_names, triangles, regions, feature_sets, ...)") from None
+    try:
+        check_layout(layout, source, n)
+    except (TypeError, ValueError, IndexError) as exc:  # a value of the wrong shape (an edge of one name)
         raise LayoutError(f"{source}: not a valid layout file ({type(exc).__name__}: {exc})") from None
-    check_layout(layout, source, n)
     return layout
 
 
+#: Largest layout file read (bytes): the shipped mediapipe478.json is well under 1 MiB.
+MAX_LAYOUT_FILE_BYTES = 32 << 20
+
+
 def _parse(path):
+    size = path.stat().st_size
+    if size > MAX_LAYOUT_FILE_BYTES:
+        raise LayoutError(f"{path}: layout file is {size} bytes; at most {MAX_LAYOUT_FILE_BYTES} are read")
     try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except RecursionError:
+        raise LayoutError(f"{path}: layout JSON nests too deep") from None
+    except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
         raise LayoutError(f"{path}: cannot read layout JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise LayoutError(f"{path}: a layout file is a JSON object, got {type(data).__name__}")
     return layout_from_dict(data, str(path))
 
 
@@ -123,8 +139,13 @@ def _copy(layout):
     return copy.deepcopy(layout)
 
 
-def check_layout(layout, source, n=None):
-    """Raise :class:`LayoutError` when indices are out of range or the hierarchy is wrong."""
+def check_layout(layout, source, n=None, hierarchy=True):
+    """Raise :class:`LayoutError` when indices are out of range or (with ``hierarchy``) the feature sets
+    lack the paper's levels 0, 1 and 2.
+
+    ``hierarchy=False`` checks only what indexing needs (every index in range, a mirror involution,
+    unique region names), what a recorded subject must meet to be opened at all.
+    """
     n = layout.n if n is None else n
     q = len(layout.margin_outline)
     ci, cw = layout.contour_indices, layout.contour_weights
@@ -165,7 +186,7 @@ def check_layout(layout, source, n=None):
         if a not in names or b not in names:
             raise LayoutError(f"{source}: natural edge ({a}, {b}) names an unknown region; valid: {names}")
     levels = [s.level for s in layout.feature_sets]
-    if sorted(set(levels)) != [0, 1, 2] or levels.count(0) != 1:
+    if hierarchy and (sorted(set(levels)) != [0, 1, 2] or levels.count(0) != 1):
         raise LayoutError(f"{source}: feature sets need one level-0 set and sets at levels 1 and 2, got levels {levels}")
     for s in layout.feature_sets:
         if s.points.size == 0 or s.points.min() < 0 or s.points.max() >= n:
@@ -173,6 +194,12 @@ def check_layout(layout, source, n=None):
     for k, v in layout.subsets.items():
         if v.size and (v.min() < 0 or v.max() >= n):
             raise LayoutError(f"{source}: subset {k!r} indices must be in [0, {n})")
+    for k, v in (layout.correspondences or {}).items():
+        idx = np.asarray(v["indices"])
+        if idx.size and (idx.min() < -1 or idx.max() >= n):
+            raise LayoutError(f"{source}: correspondence {k!r} indices must be in [0, {n}) (-1: no counterpart)")
+    if len(layout.point_names) != n:
+        raise LayoutError(f"{source}: {len(layout.point_names)} point names for {n} points")
 
 
 def subset_indices(layout, spec):

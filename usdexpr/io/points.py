@@ -559,13 +559,15 @@ def read_known_points(path, layout, known=None):
             raise PointsFormatError(f"{path}: points are for layout {named!r}, the subject's layout is "
                                     f"{layout.name!r}; valid: {layout.name!r}"
                                     + "".join(f" or {k!r}" for k in sorted(layout.correspondences or {})))
-        rows = np.asarray(corr["indices"], dtype=np.int64)
+        rows = np.asarray(corr["indices"], dtype=np.int64)   # -1: a point without a counterpart
         if fidx is not None:          # a subset of the other layout's points
             fidx = rows[fidx]
         elif len(pts) == len(rows):
             fidx = rows
         else:
             raise PointsFormatError(f"{path}: layout {named!r} has {len(rows)} points, the file {len(pts)}")
+        mapped = fidx >= 0
+        fidx, pts = fidx[mapped], pts[mapped]
     if fidx is not None:
         if len(fidx) != len(pts):
             raise PointsFormatError(f"{path}: 'indices' lists {len(fidx)} points but the file has {len(pts)} rows")

@@ -11,6 +11,9 @@ Layout (the shot stage contract; ``usdexpr.render.shot`` reads it)::
                                            time-sampled float4 expr:similarity = (a, b, tx, ty)
             def Mesh "Face"                subject's neutral face mesh (cm), or a card; primvars:st;
                                            time-sampled points/normals in 3D cases
+        (with ``map --mesh``, "Head" is a SkelRoot: Skeleton, SkelAnimation with time-sampled
+         blendShapeWeights, and "Face" bound to one sparse BlendShape per region and example,
+         see usdexpr.io.skel)
         def Scope "Looks"
             def Material "Face"
                 def Shader "Surface"       UsdPreviewSurface
@@ -62,6 +65,7 @@ from ..errors import InputError, StageError
 from .atomic import atomic_path
 from .images import write_image
 from .stages import export_layer, open_stage, set_stage_units
+from .skel import BlendShapeRig
 
 __all__ = ["ShotWriter", "stitch", "chunk_path", "clip_files", "find_chunks", "parse_frames", "parse_frame_list",
            "FRAME_LIST_FORMS", "chunk_frames", "read_shot", "describe_shot", "shot_summary", "check_shot",
@@ -215,11 +219,22 @@ class ShotWriter:
         Recorded as asset paths on ``/Shot``.
     chunk : (int, int) or None
         Recorded as ``expr:chunk`` when the stage is one chunk of a shot.
+    blend_shapes : list of usdexpr.core.blendshapes.BlendShape or None
+        With ``mesh``: ``/Shot/Head`` becomes a SkelRoot and the face mesh is
+        bound to these blend shapes (:class:`usdexpr.io.skel.BlendShapeRig`),
+        driven by each frame's ``blend_shape_weights``. The rig (skeleton,
+        animation, the shapes' offsets) is bulk data written once into the
+        crate layer ``rig_path``, which the stage sublayers; the stage keeps
+        the per-frame weights.
+    rig_path : str or Path or None
+        Where the rig layer goes (default ``<stage stem>.rig.usdc`` beside the
+        stage); the chunks of one shot share their shot's.
     """
 
     def __init__(self, path, size, fps, frames, region_names, example_names,
-                 texture_dir=None, camera=None, mesh=None, subject=None, driver=None, chunk=None):
-        from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, Vt
+                 texture_dir=None, camera=None, mesh=None, subject=None, driver=None, chunk=None,
+                 blend_shapes=None, rig_path=None):
+        from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, UsdSkel, Vt
 
         self.path = Path(path)
         self.size = (int(size[0]), int(size[1]))
@@ -249,7 +264,9 @@ class ShotWriter:
                                  variability=Sdf.VariabilityUniform).Set(Gf.Vec2i(int(chunk[0]), int(chunk[1])))
         _usd_camera(st, "/Shot/Camera", self.camera)
 
-        head = UsdGeom.Xform.Define(st, "/Shot/Head")
+        if blend_shapes is not None and mesh is None:
+            raise StageError(f"{self.path}: blend shapes need the subject's face mesh")
+        head = (UsdSkel.Root if blend_shapes is not None else UsdGeom.Xform).Define(st, "/Shot/Head")
         self.op_t = head.AddTranslateOp()
         self.op_r = head.AddOrientOp()
         self.op_s = head.AddScaleOp()
@@ -280,6 +297,13 @@ class ShotWriter:
         self.face = face
         self.points_attr = face.GetPointsAttr()
         self.normals_attr = None
+        self.rig = self.rig_layer = None
+        if blend_shapes:
+            self.rig_path = Path(rig_path) if rig_path is not None else self.path.with_suffix(".rig.usdc")
+            self.rig_layer = Sdf.Layer.CreateAnonymous(".usdc")
+            self.layer.subLayerPaths.append(self.rig_layer.identifier)
+            with Usd.EditContext(st, self.rig_layer):
+                self.rig = BlendShapeRig(st, "/Shot/Head", "/Shot/Head/Face", blend_shapes)
 
         mat = UsdShade.Material.Define(st, "/Shot/Looks/Face")
         surf = UsdShade.Shader.Define(st, "/Shot/Looks/Face/Surface")
@@ -288,7 +312,7 @@ class ShotWriter:
         surf.CreateInput("useSpecularWorkflow", Sdf.ValueTypeNames.Int).Set(0)
         reader = UsdShade.Shader.Define(st, "/Shot/Looks/Face/st")
         reader.CreateIdAttr("UsdPrimvarReader_float2")
-        reader.CreateInput("varname", Sdf.ValueTypeNames.Token).Set("st")
+        reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
         tex = UsdShade.Shader.Define(st, "/Shot/Looks/Face/Texture")
         tex.CreateIdAttr("UsdUVTexture")
         tex.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(reader.ConnectableAPI(), "result")
@@ -324,7 +348,7 @@ class ShotWriter:
             return p.as_posix()
 
     def write_frame(self, frame, image, points, weights, similarity, head_xform=None, subject_similarity=None,
-                    mesh_points=None, mesh_normals=None):
+                    mesh_points=None, mesh_normals=None, blend_shape_weights=None):
         """Write one frame: its texture file and its time samples.
 
         Parameters
@@ -348,6 +372,8 @@ class ShotWriter:
         mesh_points : (V, 3) float64 or None
             Per-frame face mesh points (3D synthesis); time-samples ``points``.
         mesh_normals : (V, 3) float64 or None
+        blend_shape_weights : (K,) float64 or None
+            The frame's weight of each blend shape (with ``blend_shapes``).
         """
         from pxr import Gf, Sdf, Usd, Vt
 
@@ -372,6 +398,10 @@ class ShotWriter:
         self.op_s.Set(Gf.Vec3f(xf.GetScale()), t)
         if mesh_points is not None:
             self.points_attr.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(mesh_points, dtype=np.float32)), t)
+        if blend_shape_weights is not None:
+            if self.rig is None:
+                raise StageError(f"{self.path}: blend-shape weights for a shot written without blend shapes")
+            self.rig.write_frame(int(frame), blend_shape_weights)
         if mesh_normals is not None:
             if self.normals_attr is None:
                 self.normals_attr = self.face.CreateNormalsAttr()
@@ -382,6 +412,9 @@ class ShotWriter:
         """Write the stage file (atomically, last)."""
         if self.closed:
             return self.path
+        if self.rig_layer is not None:
+            export_layer(self.rig_layer, self.rig_path, "shot's blend-shape rig")
+            self.layer.subLayerPaths[0] = self._rel(self.rig_path)
         export_layer(self.layer, self.path, "shot stage")
         self.closed = True
         return self.path

@@ -15,7 +15,9 @@ A driving sequence is a performer's tracked feature points over frames
 (:func:`usdexpr.io.driver.read_driving_sequence` reads these and USD driver
 stages). :func:`to_layout` re-indexes a track into a target layout (the
 subject's): a source layout that is a subset of the target maps through the
-target's named correspondence (``layout.correspondences[source]["indices"]``).
+target's named correspondence (``layout.correspondences[source]["indices"]``:
+ict134 has ``ibug68``, its points 0-67, and ``mediapipe478``, MediaPipe Face
+Mesh's 478 points onto 112 of ict134's, derived by ``tools/make_correspondence.py``).
 :func:`fill_lost` fills lost frames and points by linear interpolation over
 time (edges held) and refuses a sequence that is mostly lost.
 """
@@ -29,7 +31,8 @@ import numpy as np
 
 from ..errors import InputError, LayoutError, PointsFormatError
 from ..tolerances import MAX_LOST_FRACTION
-from .points import POINTS_EXTENSIONS, read_points, read_sequence
+from .points import (MAX_POINT_ROWS, MAX_SEQUENCE_FRAMES, POINTS_EXTENSIONS, check_fps, load_npy, read_npy_header,
+                     read_points, read_sequence)
 
 #: Frame rate assumed when a source carries none and ``--fps`` is not given.
 DEFAULT_FPS = 24.0
@@ -39,6 +42,10 @@ USD_EXTENSIONS = (".usda", ".usdc", ".usd")
 
 #: Point count of the iBUG/Multi-PIE 68-point markup (OpenFace, dlib, face-alignment).
 IBUG68_N = 68
+
+#: Point counts of MediaPipe Face Mesh with the irises (refine_landmarks) and without.
+MEDIAPIPE_N = 478
+MEDIAPIPE_MESH_N = 468
 
 
 @dataclass
@@ -160,9 +167,7 @@ def with_overrides(track, path, fps=None, source_layout=None):
                               f"but {source_layout!r} was given")
         track.source_layout = source_layout
     if fps is not None:
-        if not fps > 0:
-            raise InputError(f"fps must be positive, got {fps}")
-        track.fps = float(fps)
+        track.fps = check_fps(fps, "--fps")
         track.fps_given = True
     if track.frames.shape[0] == 0:
         raise InputError(f"{path}: the driving sequence has no frames")
@@ -191,6 +196,9 @@ def _read_folder(path):
     if dup:
         raise InputError(f"{path}: frame number {dup[0]} appears in more than one file; each frame needs one file")
     first, last = nums[0], nums[-1]
+    if last - first + 1 > len(nums):  # gaps: the lost frames are allocated too
+        pts, _ = read_points(numbered[0][1])
+        check_frame_span(path, first, last, len(nums), pts.nbytes)
     layouts = set()
     pts0 = None
     frames = None
@@ -213,17 +221,36 @@ def _read_folder(path):
                  source_layout=layouts.pop() if layouts else None, source=str(path), fps_given=False)
 
 
+#: Bytes of lost frames a reader allocates before refusing a sequence that :func:`fill_lost` would refuse
+#: anyway (more than MAX_LOST_FRACTION of it lost): frame numbers 1 and 1000000 in one folder must not
+#: make the reader fill a gigabyte with NaN first. Below this a mostly lost sequence is still read.
+MAX_LOST_BYTES = 64 << 20
+
+
+def check_frame_span(path, first, last, tracked, frame_bytes):
+    """Refuse, before anything is allocated, frame numbers ``first..last`` of which only ``tracked`` frames
+    are in the source: more than :data:`~usdexpr.io.points.MAX_SEQUENCE_FRAMES` frames, or more than
+    :data:`~usdexpr.tolerances.MAX_LOST_FRACTION` of the span lost (what :func:`fill_lost` refuses) where
+    the lost frames (``frame_bytes`` each) would take more than :data:`MAX_LOST_BYTES`."""
+    span = last - first + 1
+    if span > MAX_SEQUENCE_FRAMES:
+        raise InputError(f"{path}: frame numbers {first}..{last} span {span} frames; at most "
+                         f"{MAX_SEQUENCE_FRAMES} are read")
+    lost = span - tracked
+    if lost > MAX_LOST_FRACTION * span and lost * frame_bytes > MAX_LOST_BYTES:
+        raise InputError(f"{path}: frame numbers {first}..{last} span {span} frames, {tracked} of them in the "
+                         f"source: {lost} ({100 * lost / span:.0f}%) are lost; at most "
+                         f"{100 * MAX_LOST_FRACTION:.0f}% may be lost for interpolation to be meaningful")
+
+
 def _read_npy(path):
-    try:
-        arr = np.load(path, allow_pickle=False)
-    except (ValueError, OSError) as exc:
-        raise PointsFormatError(f"{path}: cannot read .npy ({exc})") from None
-    if arr.ndim != 3 or arr.shape[2] not in (2, 3):
+    shape, _ = read_npy_header(path, MAX_SEQUENCE_FRAMES * 3 * 478, "driving sequence")
+    if len(shape) != 3 or shape[2] not in (2, 3) or shape[1] > MAX_POINT_ROWS:
         raise PointsFormatError(f"{path}: a .npy driving sequence must have shape (frames, points, 2 or 3), "
-                                f"got {arr.shape}")
-    if not np.issubdtype(arr.dtype, np.number):
-        raise PointsFormatError(f"{path}: .npy must hold numbers, got dtype {arr.dtype}")
-    frames = arr.astype(np.float64)
+                                f"got {shape}")
+    if shape[0] == 0 or shape[1] == 0:
+        raise PointsFormatError(f"{path}: the .npy driving sequence is empty (shape {shape})")
+    frames = load_npy(path, MAX_SEQUENCE_FRAMES * 3 * 478, "driving sequence")
     return Track(frames=frames, indices=np.arange(frames.shape[1], dtype=np.int64), fps=DEFAULT_FPS,
                  frame_numbers=np.arange(1, frames.shape[0] + 1, dtype=np.int64), source=str(path),
                  fps_given=False)
@@ -234,6 +261,7 @@ def _read_json(path):
     frames = seq["frames"]
     k = frames.shape[1]
     indices = seq["indices"]
+    given = indices is not None
     if indices is None:
         indices = np.arange(k, dtype=np.int64)
     elif len(indices) != k:
@@ -242,7 +270,8 @@ def _read_json(path):
     return Track(frames=frames, indices=np.asarray(indices, dtype=np.int64),
                  fps=float(fps) if fps else DEFAULT_FPS,
                  frame_numbers=np.arange(1, frames.shape[0] + 1, dtype=np.int64),
-                 source_layout=seq["layout"], source=str(path), fps_given=bool(fps))
+                 source_layout=seq["layout"], source=str(path), fps_given=bool(fps),
+                 extra={"indices_given": given})
 
 
 def read_openface_csv(path, face_id=None):
@@ -284,21 +313,36 @@ def read_openface_csv(path, face_id=None):
     if not body:
         raise PointsFormatError(f"{path}: the CSV has no data rows")
 
+    if len(body) > MAX_SEQUENCE_FRAMES:
+        raise PointsFormatError(f"{path}: has {len(body)} rows; at most {MAX_SEQUENCE_FRAMES} frames are read")
+
     def num(row, c, line):
         try:
-            return float(row[c])
+            v = float(row[c])
         except (ValueError, IndexError):
             raise PointsFormatError(f"{path}: row {line}: column {header[c]!r} is not a number: "
-                                    f"{row[c] if c < len(row) else '(missing)'!r}") from None
+                                    f"{row[c][:40] if c < len(row) else '(missing)'!r}") from None
+        if not np.isfinite(v):
+            raise PointsFormatError(f"{path}: row {line}: column {header[c]!r} is {row[c].strip()[:40]!r}; "
+                                    "valid: a finite number")
+        return v
+
+    def frame_number(row, line):
+        v = num(row, col["frame"], line)
+        if v != int(v) or not 0 <= v <= MAX_SEQUENCE_FRAMES:
+            raise PointsFormatError(f"{path}: row {line}: frame {row[col['frame']].strip()[:40]!r}; valid: a "
+                                    f"whole number 0..{MAX_SEQUENCE_FRAMES}")
+        return int(v)
 
     if "frame" in col:
-        nums = [int(num(r, col["frame"], i + 2)) for i, r in enumerate(body)]
+        nums = [frame_number(r, i + 2) for i, r in enumerate(body)]
     else:
         nums = list(range(1, len(body) + 1))
     if len(set(nums)) != len(nums):
         raise PointsFormatError(f"{path}: frame numbers repeat; pass one face per file or a face_id")
     order = np.argsort(nums, kind="stable")
     first, last = min(nums), max(nums)
+    check_frame_span(path, first, last, len(nums), IBUG68_N * 2 * 8)
     frames = np.full((last - first + 1, IBUG68_N, 2), np.nan)
     stamps = []
     for j in order:
@@ -316,7 +360,7 @@ def read_openface_csv(path, face_id=None):
         # over the whole span: OpenFace rounds timestamps to milliseconds
         span = (st[-1, 1] - st[0, 1]) / (st[-1, 0] - st[0, 0])
         if span > 0:
-            fps, fps_given = round(1.0 / span, 3), True
+            fps, fps_given = check_fps(round(1.0 / span, 3), f"{path}: the frame rate of its timestamps"), True
     return Track(frames=frames, indices=np.arange(IBUG68_N, dtype=np.int64), fps=fps,
                  frame_numbers=np.arange(first, last + 1, dtype=np.int64), source_layout="ibug68",
                  source=str(path), fps_given=fps_given)
@@ -350,7 +394,8 @@ def to_layout(track, layout):
     """Re-index ``track`` into ``layout`` (the subject's), through a named correspondence.
 
     The source layout is the track's own (from its file), else ``layout``
-    itself when the point count matches, else ibug68 for 68 rows. Source
+    itself when the point count matches, else ibug68 for 68 rows and
+    mediapipe478 for 478 (or 468, without the irises) rows. Source
     points without a counterpart in ``layout`` are dropped.
 
     Parameters
@@ -371,10 +416,21 @@ def to_layout(track, layout):
             src = layout.name
         elif k == IBUG68_N and (layout.name == "ibug68" or "ibug68" in layout.correspondences):
             src = "ibug68"
+        elif k in (MEDIAPIPE_N, MEDIAPIPE_MESH_N) and "mediapipe478" in layout.correspondences:
+            src = "mediapipe478"
         else:
             raise LayoutError(f"{track.source}: cannot tell which layout its {k} points are in; pass the source "
                               f"layout (--source-layout); valid: {', '.join(sorted([layout.name, *layout.correspondences]))}")
     corr = correspondence(layout, src)
+    if track.layout is None and not track.extra.get("indices_given"):
+        # rows numbered 0..k-1 without 'indices': the file must hold every point of its layout
+        valid = {len(corr)}
+        if src == layout.name and layout.derived is not None:
+            valid.add(int(layout.derived["given"]))
+        if k not in valid:
+            raise LayoutError(f"{track.source}: has {k} points per frame, layout {src!r} has "
+                              f"{' or '.join(str(v) for v in sorted(valid))}; valid: every point of the layout, "
+                              "or a JSON sequence with 'indices' naming its rows")
     if track.indices.size and (track.indices.min() < 0 or track.indices.max() >= len(corr)):
         bad = int(track.indices[(track.indices < 0) | (track.indices >= len(corr))][0])
         raise LayoutError(f"{track.source}: point index {bad} is outside layout {src!r} "

@@ -155,8 +155,9 @@ def check_layout(stage, out):
 
 def check_examples(stage, out):
     """The neutral exists, at least two face examples, points finite and inside the image, textures
-    readable at the subject's size, and no example's triangles fold against the standard shape."""
-    from ..core.standard import standard_folds
+    readable at the subject's size, and no example's triangles fold against the standard shape beyond
+    what a small relaxation repairs (a warning when they fold at all, as the build warns)."""
+    from ..core.standard import repair_folds
     from .examples import check_in_image
     from .images import image_spec
 
@@ -196,10 +197,17 @@ def check_examples(stage, out):
         except UsdExprError as exc:
             out.error(str(exc), path)
         if len(std) == layout.n:
-            f = standard_folds(layout, pts, std)
-            if len(f):
-                out.error(f"example {name!r}: {len(f)} triangles fold against the standard shape "
-                          f"(first: points {layout.triangles[f[0]].tolist()})", path)
+            fix = repair_folds(layout, pts, std)
+            if not fix.usable:
+                out.error(f"example {name!r}: {len(fix.folded)} triangles fold against the standard shape "
+                          f"(first: points {layout.triangles[fix.folded[0]].tolist()}) and relaxing them would "
+                          f"move a point by {fix.moved:.1f} px: its points cross each other; rebuild without it",
+                          path)
+            elif len(fix.folded):
+                # what build accepts: a turned head's silhouette, a blink (aligned through relaxed points)
+                out.warn(f"example {name!r}: {len(fix.folded)} triangles fold against the standard shape "
+                         f"(first: points {layout.triangles[fix.folded[0]].tolist()}); the build aligned it "
+                         f"through points relaxed by at most {fix.moved:.1f} px", path)
         attrs = [("expr:texture", "texture", 3)]
         if layout.layered_regions():
             attrs += [("expr:layerTexture", "layer texture", 4), ("expr:lowerLayerTexture", "lower layer texture", 4)]

@@ -14,10 +14,17 @@
    so the upper face is exactly the neutral and the mouth exactly the teeth
    standard; where the face outline would leave the frame (an open jaw's
    chin below the photo), the whole shape is moved, and if need be shrunk,
-   into it (:func:`~usdexpr.core.standard.fit_standard`);
+   into it (:func:`~usdexpr.core.standard.fit_standard`). Triangles of the
+   standard that fold against the layout's reference shape (a real neutral's
+   head turned a few degrees presses the points behind the cheek's silhouette
+   over it) are relaxed (:func:`~usdexpr.core.standard.repair_folds`), with a
+   warning;
 3. aligns every example photo to the standard shape with the layout's
    piecewise-affine warp (pixels beyond the margin keep the photo's own
-   pixels) and rejects examples whose triangles fold; for a layout with
+   pixels); an example whose triangles fold (a turned head's silhouette, a
+   blink) is aligned through its relaxed points, with a warning naming it
+   and the triangles; only folds that a small move cannot relax (points that
+   cross each other) refuse the example; for a layout with
    layered regions (ict134: the teeth and the eyeballs) it also samples each
    example's layers through their anchor maps onto the standard frame, with
    visibility (:func:`usdexpr.core.layers.layer_texture`);
@@ -30,7 +37,11 @@
    prior``, beyond the paper).
 
 :func:`usdexpr.io.subject.write_subject` writes the result as a USD asset.
+:func:`build` returns the subject with the build's warnings
+(:class:`BuildResult`); :func:`build_subject` the subject alone.
 """
+
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -38,16 +49,39 @@ from ..core import regions
 from ..core.layers import layer_texture
 from ..core.model import Example, Layout, Subject
 from ..core.pca import fit_bases, prior_basis
-from ..core.standard import align_examples, aligned_displacements, fit_standard, standard_folds, standard_shape
+from ..core.standard import (align_examples, aligned_displacements, exposure_gains, fit_standard, repair_folds,
+                             standard_shape)
 from ..errors import GeometryError, InputError
 from ..io.examples import read_example_set, read_meshes, read_training_points
 from ..io.layouts import load_layout
 
-__all__ = ["build_subject"]
+__all__ = ["BuildResult", "build", "build_subject"]
+
+
+@dataclass
+class BuildResult:
+    """What :func:`build` made.
+
+    Attributes
+    ----------
+    subject : Subject
+    warnings : list of str
+        One line per repaired input (an example or the standard shape whose
+        folded triangles were relaxed), naming the file and the triangles.
+    """
+
+    subject: Subject
+    warnings: list = field(default_factory=list)
 
 
 def build_subject(examples_dir, layout, teeth_dir=None, training_dir=None, neutral="neutral", size=None,
                   meshes_dir=None):
+    """The :class:`Subject` of :func:`build` (its warnings dropped); same parameters."""
+    return build(examples_dir, layout, teeth_dir, training_dir, neutral, size, meshes_dir).subject
+
+
+def build(examples_dir, layout, teeth_dir=None, training_dir=None, neutral="neutral", size=None, meshes_dir=None,
+          match_exposure=False):
     """Build a :class:`Subject` from the raw input format (see the module docstring).
 
     Parameters
@@ -60,10 +94,14 @@ def build_subject(examples_dir, layout, teeth_dir=None, training_dir=None, neutr
         Name of the neutral example in ``examples_dir``.
     size : (int, int) or None
         Resample the examples to (width, height), points scaled alike.
+    match_exposure : bool
+        Scale every example's aligned texture (and layers) per channel so its
+        mean colour over the skin regions is the neutral's
+        (:func:`~usdexpr.core.standard.exposure_gains`).
 
     Returns
     -------
-    Subject
+    BuildResult
     """
     if not isinstance(layout, Layout):
         layout = load_layout(layout)
@@ -82,14 +120,30 @@ def build_subject(examples_dir, layout, teeth_dir=None, training_dir=None, neutr
     neutral_item = face[names.index(neutral)]
     std, _ = standard_shape(layout, neutral_item["points"], [t["points"] for t in teeth])
     std = fit_standard(layout, std, size)
-    bad = standard_folds(layout, std, layout.reference) if layout.reference is not None else []
-    if len(bad):
-        raise GeometryError(f"{neutral_item['points_path']}: the standard shape (neutral with the teeth standard's "
-                            f"mouth) folds {len(bad)} triangles of layout {layout.name}; check the points")
+    warnings = []
+    if layout.reference is not None:
+        fix = repair_folds(layout, std, layout.reference)
+        if not fix.usable:
+            t = layout.triangles[fix.folded[0]]
+            raise GeometryError(f"{neutral_item['points_path']}: the standard shape (neutral with the teeth standard's "
+                                f"mouth) folds {len(fix.folded)} triangles of layout {layout.name} (first: points "
+                                f"{t.tolist()}) and relaxing them would move a point by {fix.moved:.1f} px; the "
+                                f"points are not in layout {layout.name}'s order, or the neutral is not a face "
+                                "seen from the front: check --layout, or choose another --neutral")
+        if len(fix.folded):
+            warnings.append(fix.describe(layout, f"{neutral_item['points_path']}: the standard shape"))
+            std = fix.points
     items = face + teeth
-    textures = align_examples(layout, std, [it["image"] for it in items], [it["points"] for it in items], size,
-                              labels=[str(it["points_path"]) for it in items])
+    textures, more = align_examples(layout, std, [it["image"] for it in items], [it["points"] for it in items], size,
+                                    labels=[str(it["points_path"]) for it in items])
+    warnings += more
     mask = regions.rasterize_mask(std, layout, size)
+    gains = None
+    if match_exposure:
+        openings = [k + 1 for k, r in enumerate(layout.regions) if r.teeth or len(r.anchors)]
+        skin = (mask > 0) & ~np.isin(mask, openings)
+        gains = exposure_gains(textures, textures[names.index(neutral)], skin).astype(np.float32)
+        textures = [t * g for t, g in zip(textures, gains)]
     r, a, b = regions.boundary_weights(mask, layout)
     shapes = [it["points"] for it in items]
     if training_dir:
@@ -109,9 +163,12 @@ def build_subject(examples_dir, layout, teeth_dir=None, training_dir=None, neutr
     for it, tex in zip(items, textures):
         p3 = None if meshes is None else meshes["points"][it["name"]][layout.vertex_ids].astype(np.float64)
         lt = layer_texture(layout, std, it["image"], it["points"], size) if layout.layered_regions() else None
+        if lt is not None and gains is not None:
+            lt[..., :3] *= gains[len(examples)]
         examples.append(Example(name=it["name"], role=it["role"], points=it["points"], texture=tex, points3d=p3,
                                 layer_texture=lt))
     bits = max(it["bits"] for it in items)
-    return Subject(layout=layout, size=size, standard=std, neutral=neutral, neutral_image=neutral_item["image"],
-                   examples=examples, mask=mask, blend_weight=r, blend_a=a, blend_b=b, bases=bases,
-                   training_neutral=tn.copy(), meshes=meshes, camera=camera, source_bits=bits, prior=prior)
+    subject = Subject(layout=layout, size=size, standard=std, neutral=neutral, neutral_image=neutral_item["image"],
+                      examples=examples, mask=mask, blend_weight=r, blend_a=a, blend_b=b, bases=bases,
+                      training_neutral=tn.copy(), meshes=meshes, camera=camera, source_bits=bits, prior=prior)
+    return BuildResult(subject=subject, warnings=warnings)

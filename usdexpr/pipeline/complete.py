@@ -14,7 +14,7 @@ import numpy as np
 from ..core.propagation import MotionPropagation, infer_points, prior_fit
 from ..errors import InputError
 from ..io.points import check_points
-from .settings import DEFAULTS
+from .settings import DEFAULTS, resolve_inference
 
 __all__ = ["Completer", "require_prior", "is_full_set"]
 
@@ -53,6 +53,8 @@ class Completer:
         self.settings = settings
         self.source = source
         self.layout = subject.layout
+        #: The method used: the settings' inference, 'auto' resolved for this subject.
+        self.inference = resolve_inference(settings.inference, subject)
         self._propagation = propagation
 
     def prepare(self):
@@ -65,7 +67,7 @@ class Completer:
         SolverError
             Hierarchical inference on a subject without PCA bases.
         """
-        if self.settings.inference == "prior":
+        if self.inference == "prior":
             require_prior(self.subject, self.source)
         elif self._propagation is None:
             mp = MotionPropagation(self.layout, self.subject.bases)
@@ -104,10 +106,10 @@ class Completer:
             return full, None
         self._require_bases(len(idx), source)
         s = self.settings
-        if s.inference == "prior":
+        if self.inference == "prior":
             require_prior(self.subject, self.source)
         full, res, _ = infer_points(idx, pts, self.layout, self.subject.bases, self.subject.training_neutral,
-                                    max_iter=s.iterations, tol=s.tolerance, inference=s.inference,
+                                    max_iter=s.iterations, tol=s.tolerance, inference=self.inference,
                                     prior=self.subject.prior, noise=s.prior_noise)
         return full, res
 
@@ -127,7 +129,7 @@ class Completer:
             put their own positions back).
         """
         s = self.settings
-        if s.inference == "prior":
+        if self.inference == "prior":
             return prior_fit(idx, disp, self.subject.prior, float(s.prior_noise))
         if self._propagation is None:
             self.prepare()

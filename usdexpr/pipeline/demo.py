@@ -36,7 +36,9 @@ import numpy as np
 from ..sample.generate import SampleConfig
 
 __all__ = ["DEMO_SAMPLE", "QUICK_SAMPLE", "DemoConfig", "head_size_cm", "pose_errors", "mesh_evaluation",
-           "sample_mesh_evaluation", "read_true_poses", "sample_pose_evaluation", "write_side_by_side", "run_demo"]
+           "sample_mesh_evaluation", "read_true_poses", "sample_pose_evaluation", "write_side_by_side", "run_demo",
+           "REAL_ACTRESS", "REAL_PERFORMER", "ACTRESS_HANDS", "default_real_data", "RealBenchmarkConfig", "pooled_regions",
+           "propagation_known_points", "real_benchmark", "run_real_demo"]
 
 #: The sample the demo generates: smaller than ``usdexpr sample``'s default, no recombined expressions.
 DEMO_SAMPLE = SampleConfig(width=360, height=480, training=200, heldout=12, novel=0, performer_frames=72)
@@ -432,4 +434,432 @@ def run_demo(out, cfg=None, progress=None, log=None):
            "files": ["shot.usda", "shot.mp4", "side_by_side.mp4", "report.html", "report.json", "report.png"]}
     write_json(out / "report.json", res)
     write_text(out / "report.html", _html(res))
+    return res
+
+
+# ------------------------------------------------------------------ real faces (usdexpr demo --real)
+
+#: The actress clip of ``../shared/data/real`` (472 frames, 640x360, 23.976 fps): sad 0-63, hands 64-231, smiles.
+REAL_ACTRESS = "WolfgangLanger_Pexels.mp4"
+
+#: The webcam performer clip (72 frames, 640x360, 30 fps): neutral to a broad smile.
+REAL_PERFORMER = "single_face.mp4"
+
+def default_real_data():
+    """Where the real clips are by default: the first of ``$USDEXPR_REAL_DATA``, ``../shared/data/real``
+    beside the repository checkout and ``~/.cache/usdexpr/real`` (``tools/fetch_real_data.py``) that has
+    both clips, else the second."""
+    import os
+
+    places = ([Path(os.environ["USDEXPR_REAL_DATA"])] if os.environ.get("USDEXPR_REAL_DATA") else []) + [
+        Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real",
+        Path.home() / ".cache" / "usdexpr" / "real"]
+    for place in places:
+        if all((place / clip).is_file() for clip in (REAL_ACTRESS, REAL_PERFORMER)):
+            return place
+    return places[-2]
+
+
+#: The actress frames where her hands cover the face (by eye).
+ACTRESS_HANDS = (64, 231)
+
+#: Face regions of the benchmark's ``mouth`` and ``upper`` masks.
+MOUTH_REGIONS = ("mouth", "teeth")
+UPPER_REGIONS = ("forehead_r", "forehead_l", "brow_r", "brow_l", "glabella", "eye_r", "eye_l")
+
+
+@dataclass
+class RealBenchmarkConfig:
+    """How :func:`real_benchmark` splits a tracked video.
+
+    Attributes
+    ----------
+    count, teeth : int
+        Examples (the neutral included) and teeth examples.
+    heldout : int
+        Held-out frames, spread over the clip.
+    gap : int
+        A held-out frame is more than ``gap`` frames from every example, a
+        training frame more than ``gap`` from every held-out one.
+    exclude : tuple of (int, int)
+        Inclusive frame ranges left out (hands over the face).
+    """
+
+    count: int = 15
+    teeth: int = 5
+    heldout: int = 40
+    gap: int = 2
+    exclude: tuple = (ACTRESS_HANDS,)
+
+    def excluded(self):
+        """The excluded frame numbers, a set."""
+        return {k for a, b in self.exclude for k in range(a, b + 1)}
+
+
+def pooled_regions(per_frame, regions):
+    """PSNR (squared error pooled over frames) and pixel-weighted SSIM of the union of ``regions``.
+
+    Parameters
+    ----------
+    per_frame : list of dict
+        :func:`usdexpr.core.evaluation.evaluate`'s per-frame entries of one
+        method (``regions``: name -> ``psnr``, ``ssim``, ``pixels``).
+    regions : sequence of str
+
+    Returns
+    -------
+    dict
+        ``psnr`` (dB), ``ssim``, ``pixels`` (mean per frame).
+    """
+    sse = count = 0.0
+    ssim, pixels = [], []
+    for entry in per_frame:
+        got = [entry["regions"][r] for r in regions if r in entry["regions"]]
+        if not got:
+            continue
+        px = sum(g["pixels"] for g in got)
+        for g in got:
+            sse += 3 * g["pixels"] * 10 ** (-g["psnr"] / 10)
+            count += 3 * g["pixels"]
+        ssim.append(sum(g["ssim"] * g["pixels"] for g in got) / px)
+        pixels.append(px)
+    return {"psnr": float(10 * np.log10(count / sse)) if sse > 0 else float("inf"),
+            "ssim": float(np.mean(ssim)) if ssim else float("nan"),
+            "pixels": float(np.mean(pixels)) if pixels else 0.0}
+
+
+def propagation_known_points(layout):
+    """The 17 known points of the propagation benchmark, and where they come from.
+
+    ``layout``'s own ``track17`` subset, else ict134's ``track17`` (brows,
+    eye corners, nose tip, mouth corners and lip middles) carried onto
+    ``layout`` by ict134's correspondence from it (mediapipe478).
+
+    Returns
+    -------
+    (17,) int64
+    str
+    """
+    from ..io.layouts import load_layout
+
+    if "track17" in layout.subsets:
+        return np.asarray(layout.subsets["track17"], dtype=np.int64), f"{layout.name} track17"
+    ict = load_layout("ict134")
+    corr = np.asarray(ict.correspondences[layout.name]["indices"])
+    rows = [int(np.flatnonzero(corr == i)[0]) for i in ict.subsets["track17"]]
+    return np.asarray(rows, dtype=np.int64), f"ict134 track17 through ict134's {layout.name} correspondence"
+
+
+def real_benchmark(frames_dir, out, cfg=None, settings=None, log=None):
+    """Select, build and measure a subject from the tracked frames of a video.
+
+    1. select: ``cfg.count`` examples and ``cfg.teeth`` teeth examples by
+       subregion cover among the frames outside ``cfg.exclude``, the neutral
+       the frame nearest the median shape; ``cfg.heldout`` held-out frames
+       more than ``cfg.gap`` from every example; the training points the
+       frames more than ``cfg.gap`` from every held-out one
+       (:func:`usdexpr.pipeline.select.select_capture`, into OUT/split);
+    2. build (:func:`usdexpr.pipeline.build.build`), OUT/subject/subject.usda;
+    3. synthesis of every held-out frame at its points by usdexpr, global and
+       warp_only (:func:`usdexpr.pipeline.evaluate.evaluate_synthesis`), PSNR
+       and SSIM over the ``face`` mask (the convex hull of the outline at the
+       frame's points) and the ``mouth`` and ``upper`` masks (the subject's
+       region masks warped to the frame's points: mouth and teeth; forehead,
+       brows, glabella and eyes), see :func:`pooled_regions`;
+    4. propagation from 17 known points (:func:`propagation_known_points`):
+       the mean error (px) of the other points for the default inference,
+       hierarchical and prior, the neutral and one global PCA fit, and the
+       face PSNR of synthesis from the inferred points
+       (:func:`usdexpr.pipeline.evaluate.evaluate_propagation`).
+
+    Parameters
+    ----------
+    frames_dir : str or Path
+        ``frame.NNNN.png`` beside ``frame.NNNN.json`` (``usdexpr track``).
+    out : str or Path
+        Folder for OUT/split and OUT/subject (replaced).
+    cfg : RealBenchmarkConfig or None
+    settings : SynthesisSettings or None
+    log : callable(str) or None
+
+    Returns
+    -------
+    dict
+        ``frames``, ``methods`` (method -> face/mouth/upper -> psnr, ssim),
+        ``propagation``, ``seconds`` (per stage), ``selection``, ``masks``,
+        ``build_warnings``; and under the key ``subject`` the Subject itself
+        (not JSON: callers pop it).
+    """
+    import shutil
+
+    from ..io.examples import read_heldout
+    from ..io.layouts import load_layout
+    from ..io.points import read_points
+    from ..io.subject import write_subject
+    from . import build as building
+    from .evaluate import evaluate_propagation, evaluate_synthesis, read_propagation_frames
+    from .select import select_capture
+    from .settings import DEFAULTS, resolve_inference
+
+    cfg = cfg or RealBenchmarkConfig()
+    settings = settings or DEFAULTS
+    log = log or (lambda msg: None)
+    out = Path(out)
+    frames_dir = Path(frames_dir)
+    seconds = {}
+
+    first = next(iter(sorted(frames_dir.glob("*.json"))), None)
+    if first is None:
+        from ..errors import InputError
+
+        raise InputError(f"{frames_dir}: no tracked frames (frame.NNNN.json); track the video with usdexpr track")
+    layout = load_layout(read_points(first)[1] or "mediapipe478")
+    t0 = time.perf_counter()
+    split = out / "split"
+    if split.exists():
+        shutil.rmtree(split)
+    sel = select_capture(frames_dir, layout, count=cfg.count, teeth=cfg.teeth, out=split, exclude=cfg.excluded(),
+                         heldout_gap=cfg.gap, heldout=cfg.heldout)
+    seconds["select"] = time.perf_counter() - t0
+    log(f"real benchmark: chose {len(sel.examples)} examples and {len(sel.teeth)} teeth examples, "
+        f"{len(sel.heldout())} held out, {len(sel.training)} training frames ({seconds['select']:.1f} s)")
+    nums = sel.frames
+    used = nums[sel.examples + sel.teeth]
+    held_nums = nums[sel.heldout()]
+
+    t0 = time.perf_counter()
+    if hasattr(building, "build"):
+        built = building.build(split / "examples", layout, teeth_dir=split / "teeth", training_dir=split / "training")
+        subject, warnings = built.subject, list(built.warnings)
+    else:
+        subject = building.build_subject(split / "examples", layout, teeth_dir=split / "teeth",
+                                         training_dir=split / "training")
+        warnings = []
+    write_subject(subject, out / "subject" / "subject.usda")
+    seconds["build"] = time.perf_counter() - t0
+    log(f"real benchmark: built {out / 'subject' / 'subject.usda'} ({seconds['build']:.1f} s)")
+
+    t0 = time.perf_counter()
+    frames = read_heldout(split / "heldout", layout, subject.size)
+    ev, _ = evaluate_synthesis(subject, frames, settings)
+    methods = {m: {"face": {"psnr": v["psnr"], "ssim": v["ssim"]},
+                   "mouth": pooled_regions(v["per_frame"], MOUTH_REGIONS),
+                   "upper": pooled_regions(v["per_frame"], UPPER_REGIONS)} for m, v in ev["methods"].items()}
+    seconds["synthesis"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    known, known_from = propagation_known_points(layout)
+    pframes = read_propagation_frames(split / "heldout", layout, subject.size, with_images=True)
+    prop = evaluate_propagation(subject, pframes, known, settings.replace(inference="hierarchical"))
+    hier, prior = prop["error_unknown_px_at_stop"], prop["prior"]["error_unknown_px"]
+    propagation = {
+        "known": int(len(known)), "known_points": known.tolist(), "known_from": known_from,
+        "default_inference": resolve_inference(settings.inference, subject),
+        "usdexpr_px": hier if resolve_inference(settings.inference, subject) == "hierarchical" else prior,
+        "neutral_px": prop["baselines"]["neutral"], "global_pca_px": prop["baselines"]["global_pca"],
+        "hierarchical_px": hier, "prior_px": prior,
+        "synthesis_face_psnr": {"all_points": prop["synthesis_psnr_all_points"],
+                                "hierarchical": prop["synthesis_psnr_known_only"],
+                                "prior": prop["prior"]["synthesis_psnr_known_only"],
+                                "warp_only": prop["warp_only_psnr_known_only"]},
+    }
+    seconds["propagation"] = time.perf_counter() - t0
+    return {"frames": len(frames), "methods": methods, "propagation": propagation,
+            "seconds": {k: round(v, 2) for k, v in seconds.items()},
+            "masks": "face: convex hull of the layout outline at each held-out frame's points; mouth, upper: the "
+                     "subject's region masks warped to the frame's points (mouth = mouth + teeth; upper = "
+                     "forehead_r/l, brow_r/l, glabella, eye_r/l)",
+            "selection": {"neutral": sel.neutral, "examples": [int(nums[i]) for i in sel.examples],
+                          "teeth": [int(nums[i]) for i in sel.teeth], "heldout": [int(h) for h in held_nums],
+                          "training": len(sel.training), "excluded": [list(r) for r in cfg.exclude],
+                          "heldout_gap": cfg.gap,
+                          "nearest_example_gap": int(min(np.abs(used - h).min() for h in held_nums))
+                          if len(held_nums) else None},
+            "build_warnings": len(warnings), "subject": subject}
+
+
+def _real_html(res):
+    def f(v, p=2):
+        return f"{v:.{p}f}" if isinstance(v, float) else str(v)
+
+    b = res["benchmark"]
+    rows = "".join(f"<tr><td>{m}</td>" + "".join(f"<td>{f(v[k]['psnr'])}</td><td>{f(v[k]['ssim'], 3)}</td>"
+                                                  for k in ("face", "mouth", "upper")) + "</tr>"
+                   for m, v in b["methods"].items())
+    p = b["propagation"]
+    s = p["synthesis_face_psnr"]
+    sel = b["selection"]
+    mp = res["map"]
+    parts = [
+        "<!doctype html><meta charset='utf-8'><title>usdexpr demo --real</title>",
+        "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;background:#fafafa}"
+        "table{border-collapse:collapse;margin:0.5em 0 1.5em}td,th{border:1px solid #bbb;padding:3px 8px;"
+        "text-align:right}th{background:#eee}video,img{max-width:100%}</style>",
+        "<h1>usdexpr demo --real</h1>",
+        f"<p>The actress clip ({REAL_ACTRESS}) tracked with MediaPipe Face Mesh (478 points), "
+        f"{len(sel['examples'])} examples and {len(sel['teeth'])} teeth examples chosen by subregion cover outside "
+        f"the frames where her hands cover the face ({', '.join(f'{a}-{z}' for a, z in sel['excluded'])}), "
+        f"the neutral {sel['neutral']}; the performer ({REAL_PERFORMER}, {mp['frames']} frames, neutral frame "
+        f"{res['performer_neutral_frame']}) mapped onto her (motion compensation, expression mapping, synthesis; "
+        "2D head motion) and rendered headless.</p>",
+        "<h2>Result</h2><video src='side_by_side.mp4' controls loop muted autoplay></video>",
+        "<p><img src='report.png'></p>",
+        f"<h2>Synthesis on {b['frames']} held-out frames</h2>"
+        f"<p>Held out: more than {sel['heldout_gap']} frames from every example (nearest: "
+        f"{sel['nearest_example_gap']}); {sel['training']} further frames are training points.</p><table>"
+        "<tr><th>method</th><th>face PSNR</th><th>SSIM</th><th>mouth PSNR</th><th>SSIM</th><th>upper PSNR</th>"
+        f"<th>SSIM</th></tr>{rows}</table><p>{b['masks']}.</p>",
+        f"<h2>Motion propagation from {p['known']} points</h2><table>"
+        "<tr><th>inference</th><th>unknown-point error (px)</th><th>face PSNR from the inferred points</th></tr>"
+        f"<tr><td>prior{' (default)' if p['default_inference'] == 'prior' else ''}</td><td>{f(p['prior_px'])}</td>"
+        f"<td>{f(s['prior'])}</td></tr>"
+        f"<tr><td>hierarchical (paper){' (default)' if p['default_inference'] == 'hierarchical' else ''}</td>"
+        f"<td>{f(p['hierarchical_px'])}</td><td>{f(s['hierarchical'])}</td></tr>"
+        f"<tr><td>global PCA</td><td>{f(p['global_pca_px'])}</td><td></td></tr>"
+        f"<tr><td>neutral (none)</td><td>{f(p['neutral_px'])}</td><td>{f(s['warp_only'])} (warp_only)</td></tr>"
+        f"</table><p>Known points: {p['known_from']}. All points given: {f(s['all_points'])} dB.</p>",
+        f"<h2>Mapping</h2><p>{mp['frames']} frames, {mp['folded_frames']} with folded triangles, face scale "
+        f"{mp['scale']:.3f}, rotation {mp['rotation_deg']:.1f} deg.</p>",
+        "<h2>Timings (s)</h2><table><tr><th>phase</th><th>seconds</th></tr>"
+        + "".join(f"<tr><td>{k}</td><td>{v:.1f}</td></tr>" for k, v in res["timings"].items()) + "</table>",
+        "<p>Files: <a href='shot.usda'>shot.usda</a>, <a href='shot.mp4'>shot.mp4</a>, "
+        "<a href='side_by_side.mp4'>side_by_side.mp4</a>, <a href='report.json'>report.json</a>, frames/, "
+        "textures/, subject/, driver.usda, actress/, performer/, split/.</p>",
+    ]
+    return "\n".join(parts) + "\n"
+
+
+def _neutral_unfolds(subject):
+    """Whether the shot's fold repair can start from the subject's neutral (it must not fold itself)."""
+    from ..core.warp import folded_triangles
+
+    lay = subject.layout
+    neutral = np.asarray(subject.example(subject.neutral).points, dtype=np.float64)
+    folded = folded_triangles(lay.with_margin(neutral), lay.triangles, lay.with_margin(subject.standard))
+    return not len(np.setdiff1d(folded, lay.collapsible))
+
+
+def run_real_demo(out, data, smooth=1.5, cfg=None, progress=None, log=None):
+    """The real-face demo: track both clips, build the actress, map the performer onto her, render, report.
+
+    Phases (each timed):
+
+    1. track: MediaPipe Face Mesh on ``data/`` :data:`REAL_ACTRESS` and
+       :data:`REAL_PERFORMER` (:func:`usdexpr.pipeline.track.track`) into
+       OUT/actress, OUT/performer (frame.NNNN.{png,json}) and their JSON sequences;
+    2. benchmark: select, build and measure the actress subject
+       (:func:`real_benchmark`): OUT/subject/subject.usda;
+    3. import: the performer's track -> OUT/driver.usda, its first frame the
+       neutral (the clip starts at rest);
+    4. map: expression mapping and synthesis onto the actress, 2D head motion
+       -> OUT/shot.usda (:func:`usdexpr.pipeline.map.map_shot`);
+    5. render: OUT/frames, OUT/shot.mp4, OUT/side_by_side.mp4 (performer | actress);
+    6. report: OUT/report.html, OUT/report.json, OUT/report.png.
+
+    Parameters
+    ----------
+    out : str or Path
+    data : str or Path
+        The folder with the two clips.
+    smooth : float
+        Gaussian sigma (frames) of the performer's track.
+    cfg : RealBenchmarkConfig or None
+    progress : callable(phase, iterable, total) -> iterable, optional
+    log : callable(str), optional
+
+    Returns
+    -------
+    dict
+        ``out``, ``timings``, ``benchmark`` (:func:`real_benchmark`'s numbers),
+        ``map``, ``performer_neutral_frame``, ``files``.
+    """
+    import shutil
+
+    from ..errors import InputError
+    from ..io.atomic import write_text
+    from ..io.driver import import_curves, read_driver
+    from ..io.images import read_image
+    from ..io.report import fit_height, write_contact_sheet, write_json
+    from ..render.shot import render_shot
+    from .map import map_shot
+    from .track import track
+
+    out = Path(out)
+    data = Path(data)
+    for clip in (REAL_ACTRESS, REAL_PERFORMER):
+        if not (data / clip).is_file():
+            raise InputError(f"--data {data}: no {clip}; valid: the folder of the real clips "
+                             "(../shared/data/real, or what tools/fetch_real_data.py fetches)")
+    out.mkdir(parents=True, exist_ok=True)
+    log = log or (lambda msg: None)
+    timings = {}
+    t_all = time.perf_counter()
+
+    def wrap(name):
+        return (lambda it, n: progress(name, it, n)) if progress else None
+
+    t0 = time.perf_counter()
+    numbers = {}
+    for name, clip in (("actress", REAL_ACTRESS), ("performer", REAL_PERFORMER)):
+        folder, seq, stamp = out / name, out / f"{name}.json", out / f"{name}.track.json"
+        st = (data / clip).stat()
+        want = {"video": str((data / clip).resolve()), "bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
+        try:
+            reuse = json.loads(stamp.read_text()) == want and seq.is_file() and folder.is_dir()
+        except (OSError, json.JSONDecodeError):
+            reuse = False
+        if reuse:
+            log(f"demo: reusing the tracked {folder}")
+            numbers[name] = json.loads(seq.read_text()).get("frame_numbers")
+            continue
+        for stale in (stamp, seq):
+            if stale.exists():
+                stale.unlink()
+        if folder.exists():
+            shutil.rmtree(folder)
+        summary = track(data / clip, seq, images_out=folder, progress=wrap(f"track {name}"))
+        numbers[name] = list(summary.frame_numbers)
+        write_text(stamp, json.dumps(want) + "\n")
+        log(f"demo: tracked {clip}: {summary.tracked} of {summary.frames} frames")
+    timings["track"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    bench = real_benchmark(out / "actress", out, cfg, log=log)
+    subject = bench.pop("subject")
+    timings["benchmark"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    import_curves(out / "performer.json", subject.layout, out / "driver.usda", neutral_frame=1)
+    driver = read_driver(out / "driver.usda")
+    timings["import"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    mres = map_shot(subject, driver, out / "shot.usda", smooth=smooth, texture_dir=out / "textures",
+                    subject_path=out / "subject" / "subject.usda", driver_path=out / "driver.usda",
+                    progress=wrap("map"), repair=_neutral_unfolds(subject))
+    timings["map"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    frames = render_shot(out / "shot.usda", out / "frames", movie=out / "shot.mp4", progress=wrap("render"))
+    nums = numbers["performer"] or list(range(len(frames)))
+    performer = [out / "performer" / f"frame.{int(n):04d}.png" for n in nums]
+    pairs = [(a, b) for a, b in zip(performer, frames) if a.is_file()]
+    write_side_by_side([a for a, _ in pairs], [b for _, b in pairs], out / "side_by_side.mp4", driver.fps)
+    timings["render"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    pick = sorted({0, len(pairs) // 2, len(pairs) - 1})
+    rows = []
+    for k in pick:
+        ren = read_image(pairs[k][1])
+        rows.append([fit_height(read_image(pairs[k][0]), ren.shape[0]), ren])
+    write_contact_sheet(out / "report.png", rows, ["performer", "actress (rendered shot)"],
+                        [f"frame {k + 1}" for k in pick], scale=1.0)
+    timings["report"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_all
+    res = {"out": str(out), "timings": timings, "benchmark": bench, "performer_neutral_frame": 1,
+           "map": {k: (str(v) if isinstance(v, Path) else v) for k, v in mres.items()},
+           "files": ["shot.usda", "shot.mp4", "side_by_side.mp4", "report.html", "report.json", "report.png"]}
+    write_json(out / "report.json", res)
+    write_text(out / "report.html", _real_html(res))
     return res

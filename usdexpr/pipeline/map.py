@@ -26,7 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.blendshapes import blend_shape_weights, mesh_blend_shapes
 from ..core.mapping import map_expression, unfold
+from ..core.mesh_synthesis import subject_mesh_synthesizer
 from ..core.similarity import compose_similarity, invert_similarity, similarity
 from ..core.warp import folded_triangles
 from ..errors import InputError, LayoutError, StageError
@@ -35,7 +37,7 @@ from .complete import Completer, is_full_set
 from .settings import DEFAULTS
 
 __all__ = ["check_compatible", "frame_selection", "subject_mesh", "performer_camera", "head_pose_hook",
-           "ShotMapping", "prepare_mapping", "complete_frame", "repair_folds", "map_shot"]
+           "subject_blend_shapes", "ShotMapping", "prepare_mapping", "complete_frame", "repair_folds", "map_shot"]
 
 #: The intrinsics a camera.json must give (pixels).
 CAMERA_KEYS = ("width", "height", "fx", "fy", "cx", "cy")
@@ -169,6 +171,30 @@ def head_pose_hook(subject, track, camera=None, subject_path=None, smooth=0.0):
     return hook
 
 
+def subject_blend_shapes(subject, face_mesh, subject_path=None):
+    """The subject's mesh synthesizer and its blend shapes over the shot's face mesh.
+
+    Returns
+    -------
+    synth : usdexpr.core.mesh_synthesis.MeshSynthesizer
+    shapes : list of usdexpr.core.blendshapes.BlendShape
+
+    Raises
+    ------
+    InputError
+        The subject has no meshes and camera (built without ``--meshes``).
+    """
+    if face_mesh is None:
+        raise InputError(f"{subject_path or 'the subject'}: --mesh needs a subject built with --meshes "
+                         "(example meshes and meshes/camera.json)")
+    synth = subject_mesh_synthesizer(subject)
+    rest, shapes = mesh_blend_shapes(synth, subject.neutral)
+    if not np.array_equal(rest, face_mesh["points"]):
+        raise InputError(f"{subject_path or 'the subject'}: the neutral example's mesh differs from the "
+                         "subject's face mesh; rebuild the subject")
+    return synth, shapes
+
+
 @dataclass
 class ShotMapping:
     """The whole driver mapped into the subject (before completion and synthesis).
@@ -278,7 +304,7 @@ def repair_folds(pts, neutral, layout, reference, collapsible, repair=True):
 
 
 def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, texture_dir=None, subject_path=None,
-             driver_path=None, progress=None, frame_hook=None, repair=True):
+             driver_path=None, progress=None, frame_hook=None, repair=True, mesh=False):
     """Map a driver onto a subject and write the shot stage (or one chunk of it).
 
     Only one frame's image is held at a time.
@@ -310,6 +336,11 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
         passed to :meth:`usdexpr.io.shot.ShotWriter.write_frame` (e.g. :func:`head_pose_hook`).
     repair : bool
         Repair folded triangles of the mapped geometry (:func:`repair_folds`).
+    mesh : bool
+        Write the deforming face as UsdSkel blend shapes (the region-weighted
+        mesh synthesis of sec. 9, :func:`usdexpr.core.blendshapes.mesh_blend_shapes`):
+        the shapes once, one weight vector per frame. Needs a subject built
+        with meshes.
 
     Returns
     -------
@@ -332,14 +363,18 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
         completer = Completer(subject, settings, source=subject_path or "the subject")
         completer.prepare()
     syn = settings.synthesizer(subject)
-    mesh, camera = subject_mesh(subject)
+    face_mesh, camera = subject_mesh(subject)
+    synth3d = shapes = None
+    if mesh:
+        synth3d, shapes = subject_blend_shapes(subject, face_mesh, subject_path)
     ref = lay.with_margin(np.asarray(subject.standard, dtype=np.float64))
     collapsible = set(np.asarray(lay.collapsible, dtype=np.int64).tolist())
     folded_frames = left_folded = 0
     writer = ShotWriter(path, subject.size, track.fps, (first, last), [r.name for r in lay.regions],
-                        syn.example_names, texture_dir=texture_dir, camera=camera, mesh=mesh,
+                        syn.example_names, texture_dir=texture_dir, camera=camera, mesh=face_mesh,
                         subject=subject_path, driver=driver_path,
-                        chunk=(first, last) if frames is not None else None)
+                        chunk=(first, last) if frames is not None else None, blend_shapes=shapes,
+                        rig_path=Path(out).with_suffix(".rig.usdc"))
     it = progress(sel, len(sel)) if progress is not None else sel
     res = mapping.result
     for f in it:
@@ -348,9 +383,12 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
         folded_frames += folded
         left_folded += still
         out_res = syn.synthesize(pts, method=settings.method)
-        extra = frame_hook(int(nums[f]), pts, out_res, f) if frame_hook is not None else None
+        extra = dict(frame_hook(int(nums[f]), pts, out_res, f) or {}) if frame_hook is not None else {}
+        if shapes is not None:
+            extra["blend_shape_weights"] = blend_shape_weights(synth3d, shapes, out_res.weights,
+                                                               out_res.example_names)
         writer.write_frame(int(nums[f]), out_res.image, pts, out_res.weights, res.similarity[f],
-                           subject_similarity=mapping.subject_similarity(f), **(extra or {}))
+                           subject_similarity=mapping.subject_similarity(f), **extra)
         del out_res
     writer.close()
     return {"path": path, "frames": len(sel), "first": first, "last": last, "folded_frames": folded_frames,

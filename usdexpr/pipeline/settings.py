@@ -15,7 +15,18 @@ from ..core.propagation import INFERENCE
 from ..core.synthesis import INTERPOLATIONS, METHODS, TEETH_FROM
 from ..errors import InputError
 
-__all__ = ["SynthesisSettings", "DEFAULTS", "SettingsError", "validate"]
+__all__ = ["SynthesisSettings", "DEFAULTS", "SettingsError", "validate", "INFERENCE_CHOICES", "resolve_inference"]
+
+#: The values of ``SynthesisSettings.inference``: 'auto' or one of the methods.
+INFERENCE_CHOICES = ("auto",) + tuple(INFERENCE)
+
+
+def resolve_inference(inference, subject):
+    """The inference method ``inference`` means for ``subject``: 'auto' is 'prior' where the
+    subject carries a shape prior, else 'hierarchical'; the others stand for themselves."""
+    if inference != "auto":
+        return inference
+    return "prior" if subject.prior is not None else "hierarchical"
 
 
 class SettingsError(InputError):
@@ -64,7 +75,7 @@ VALIDATORS = {
     "locality": _finite(positive=False),
     "interpolation": _choice(INTERPOLATIONS),
     "teeth_from": _choice(TEETH_FROM),
-    "inference": _choice(INFERENCE),
+    "inference": _choice(INFERENCE_CHOICES),
     "prior_noise": _finite(positive=True),
     "iterations": _count(1),
     "tolerance": _finite(positive=False),
@@ -92,9 +103,12 @@ class SynthesisSettings:
         How the warp to the target geometry samples.
     teeth_from : {'all', 'teeth'}
         The examples the teeth region is composited from.
-    inference : {'hierarchical', 'prior'}
-        How missing points are inferred: the paper's hierarchical PCA
-        propagation (sec. 10.1) or the subject's shape prior.
+    inference : {'auto', 'prior', 'hierarchical'}
+        How missing points are inferred: the subject's shape prior, the
+        paper's hierarchical PCA propagation (sec. 10.1), or ``'auto'`` (the
+        default): the prior where the subject has one (its error is lower
+        on the sample and on real tracks, docs/measurements.md), else
+        hierarchical. :func:`resolve_inference` decides.
     prior_noise : float
         With ``inference='prior'``: the known points' error variance, px^2.
     iterations : int
@@ -108,7 +122,7 @@ class SynthesisSettings:
     locality: float = tolerances.QP_LOCALITY
     interpolation: str = "cubic"
     teeth_from: str = "all"
-    inference: str = "hierarchical"
+    inference: str = "auto"
     prior_noise: float = tolerances.PRIOR_NOISE_PX2
     iterations: int = tolerances.PROPAGATION_MAX_ITER
     tolerance: float = tolerances.PROPAGATION_TOL

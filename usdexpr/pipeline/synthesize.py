@@ -25,6 +25,8 @@ class Synthesis:
     known : int
         How many points were given.
     settings : SynthesisSettings
+    inference : str
+        The inference method the settings resolved to for the subject.
     """
 
     result: object
@@ -32,13 +34,16 @@ class Synthesis:
     completion: object
     known: int
     settings: object
+    inference: str
 
 
 def synthesize_points(subject, idx, pts, settings=DEFAULTS, source="points", subject_source="the subject"):
     """Complete known points ``(idx (k,) int64, pts (k, 2) float64)`` and synthesize the subject's image there."""
-    full, completion = Completer(subject, settings, source=subject_source).points(idx, pts, source=source)
+    completer = Completer(subject, settings, source=subject_source)
+    full, completion = completer.points(idx, pts, source=source)
     result = settings.synthesizer(subject).synthesize(full, method=settings.method)
-    return Synthesis(result=result, points=full, completion=completion, known=int(len(idx)), settings=settings)
+    return Synthesis(result=result, points=full, completion=completion, known=int(len(idx)), settings=settings,
+                     inference=completer.inference)
 
 
 def weights_record(synthesis, subject_path, points_path):
@@ -55,7 +60,7 @@ def weights_record(synthesis, subject_path, points_path):
         "weights": {k: [round(float(v), 9) for v in w] for k, w in out.weights.items()},
         "similarity": [float(v) for v in out.similarity],
         "propagated": propagated,
-        "inference": s.inference if propagated else None,
+        "inference": synthesis.inference if propagated else None,
         "known": synthesis.known,
     }
 
