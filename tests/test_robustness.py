@@ -385,3 +385,25 @@ def test_open_stage_of_a_folder_or_garbage_is_a_stage_error(tmp_path):
     with pytest.raises(StageError, match="x.usdc: cannot open as a USD stage") as exc:
         open_stage(tmp_path / "x.usdc")
     assert "pxrInternal" not in str(exc.value) and "line" not in str(exc.value)
+
+
+@pytest.mark.parametrize("command", [["map", "--subject", "s.usda", "--driver", "d.usda", "--out", "o.usda"],
+                                     ["demo", "--out", "o"],
+                                     ["job", "--subject", "s.usda", "--driver", "d.usda", "--out", "o",
+                                      "--chunk", "4"]])
+@pytest.mark.parametrize("sigma", ["nan", "inf", "1e9", "-1", "fast"])
+def test_smooth_is_checked_before_allocating(command, sigma, capsys):
+    """--smooth nan or 1e9 asked for a 60 GiB kernel: any value outside 0..MAX_SMOOTH frames is a usage error."""
+    with pytest.raises(SystemExit) as e:
+        main([*command, "--smooth", sigma])
+    assert e.value.code == 2
+    assert "--smooth" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", [["render", "shot.usda", "--out", "frames"], ["sample", "--out", "o"],
+                                     ["build", "examples", "--layout", "ict134", "--out", "s.usda"]])
+def test_size_is_bounded_before_allocating(command, capsys):
+    with pytest.raises(SystemExit) as e:
+        main([*command, "--size", "100000x100000"])
+    assert e.value.code == 2
+    assert "--size" in capsys.readouterr().err

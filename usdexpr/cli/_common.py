@@ -10,7 +10,16 @@ def require_usd_out(args):
         args._parser.error(f"--out must be a .usda, .usdc or .usd file, got {args.out}")
 
 
-def size_type(minimum=1, maximum=None):
+#: The largest width or height ``--size`` takes: an 8192 x 8192 RGB float32 frame is 805 MB, and synthesis
+#: and rendering hold several buffers of that size.
+MAX_SIZE = 8192
+
+#: The largest ``--smooth`` sigma, in frames: the Gaussian spans 8 sigma, and a sigma past a few hundred
+#: frames smooths a whole shot flat while costing memory in proportion.
+MAX_SMOOTH = 500.0
+
+
+def size_type(minimum=1, maximum=MAX_SIZE):
     """An argparse ``type`` for ``--size WxH``: ``"600x800"`` -> ``(600, 800)``.
 
     A malformed value or one outside ``minimum..maximum`` is a usage error
@@ -18,18 +27,33 @@ def size_type(minimum=1, maximum=None):
     """
     import argparse
 
-    limits = f"{minimum}..{maximum}" if maximum is not None else f">= {minimum}"
+    limits = f"{minimum}..{maximum}"
 
     def parse(text):
         try:
             w, h = (int(v) for v in str(text).lower().split("x"))
         except ValueError:
             raise argparse.ArgumentTypeError(f"invalid size {text!r}; valid: WxH, e.g. 600x800") from None
-        if min(w, h) < minimum or (maximum is not None and max(w, h) > maximum):
+        if min(w, h) < minimum or max(w, h) > maximum:
             raise argparse.ArgumentTypeError(f"invalid size {text!r}; width and height must be {limits}")
         return w, h
 
     return parse
+
+
+def smooth_type(text):
+    """An argparse ``type`` for ``--smooth SIGMA``: a finite number in 0..MAX_SMOOTH frames, else a usage error."""
+    import argparse
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid sigma {text!r}; valid: a number of frames in 0..{MAX_SMOOTH:g}") \
+            from None
+    if not (math.isfinite(v) and 0.0 <= v <= MAX_SMOOTH):
+        raise argparse.ArgumentTypeError(f"sigma must be a number of frames in 0..{MAX_SMOOTH:g}, got {text}")
+    return v
 
 
 def setting_type(name):

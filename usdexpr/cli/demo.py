@@ -14,7 +14,7 @@ minutes on two cores).
 
 import sys
 
-from ._common import size_type
+from ._common import size_type, smooth_type
 
 NAME = "demo"
 HELP = "the whole pipeline on the sample: shot.usda, shot.mp4, side_by_side.mp4, report.html"
@@ -39,7 +39,7 @@ def add_arguments(p):
     p.add_argument("--data", default=None, metavar="DIR",
                    help="with --real: the folder of WolfgangLanger_Pexels.mp4 and single_face.mp4 "
                         "(default ../shared/data/real beside the repository)")
-    p.add_argument("--smooth", type=float, default=1.5, metavar="SIGMA",
+    p.add_argument("--smooth", type=smooth_type, default=1.5, metavar="SIGMA",
                    help="Gaussian smoothing of the track and the head pose, sigma in frames (default 1.5)")
 
 
@@ -48,8 +48,6 @@ def main(args):
 
     from ..pipeline.demo import DemoConfig, default_real_data, run_demo, run_real_demo
 
-    if args.smooth < 0:
-        args._parser.error(f"--smooth must be >= 0, got {args.smooth}")
     if args.real and (args.quick or args.size is not None or args.frames is not None):
         args._parser.error("--real runs on the real clips; --quick, --size and --frames are for the sample")
     if args.data is not None and not args.real:

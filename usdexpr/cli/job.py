@@ -34,7 +34,7 @@ EXAMPLES = (
 
 
 def add_arguments(p):
-    from ._common import add_json_argument, size_type
+    from ._common import add_json_argument, size_type, smooth_type
 
     p.add_argument("--subject", required=True, help="subject asset (usdexpr build)")
     p.add_argument("--driver", required=True, help="driver stage (usdexpr import-curves)")
@@ -47,7 +47,7 @@ def add_arguments(p):
     p.add_argument("--usdexpr", default="usdexpr", metavar="EXE",
                    help="how the workers run usdexpr (the Usdexpr job parameter's default; default %(default)s)")
     g = p.add_argument_group("passed to every usdexpr map / render task")
-    g.add_argument("--smooth", type=float, default=None, metavar="SIGMA", help="map --smooth")
+    g.add_argument("--smooth", type=smooth_type, default=None, metavar="SIGMA", help="map --smooth")
     g.add_argument("--head-pose", choices=("3d", "2d"), default=None, help="map --head-pose")
     g.add_argument("--method", default=None, help="map --method")
     g.add_argument("--camera", default=None, metavar="FILE.json", help="map --camera (made absolute)")
@@ -68,8 +68,6 @@ def main(args):
     refuse_stdio(args, "subject", "driver", "out", "camera")
     if args.chunk < 1:
         args._parser.error(f"--chunk {args.chunk}: valid: a number of frames >= 1")
-    if args.smooth is not None and args.smooth < 0:
-        args._parser.error(f"--smooth must be >= 0, got {args.smooth}")
     if not Path(args.subject).is_file():
         raise InputError(f"{args.subject}: subject asset does not exist; make one with usdexpr build")
     track = read_driver(args.driver)

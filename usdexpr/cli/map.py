@@ -51,7 +51,7 @@ def add_arguments(p):
     from ..core.synthesis import METHODS
     from ..pipeline.settings import DEFAULTS
     from ._common import (add_inference_arguments, add_json_argument, add_progress_argument, add_synthesis_arguments,
-                          frames_type)
+                          frames_type, smooth_type)
 
     p.add_argument("--subject", required=True, help="subject asset (usdexpr build)")
     p.add_argument("--driver", required=True, help="driver stage (usdexpr import-curves)")
@@ -59,7 +59,7 @@ def add_arguments(p):
     p.add_argument("--frames", type=frames_type, default=None, metavar="SPEC",
                    help="only these frames, into the chunk OUT.FIRST-LAST.usda: A-B, A-BxN (every Nth), A:B, "
                         "A,B,C or mixtures (1-24,30-48x2)")
-    p.add_argument("--smooth", type=float, default=0.0, metavar="SIGMA",
+    p.add_argument("--smooth", type=smooth_type, default=0.0, metavar="SIGMA",
                    help="Gaussian smoothing of trajectories, sigma in frames (default 0: none)")
     p.add_argument("--textures", default=None, metavar="DIR",
                    help="folder for the per-frame textures (default: textures/ beside OUT)")
@@ -90,8 +90,6 @@ def main(args):
     from ..pipeline.map import check_compatible, head_pose_hook, map_shot
     from ._common import print_json, progress_for, refuse_stdio, require_usd_out, settings_from_args
 
-    if args.smooth < 0:
-        args._parser.error(f"--smooth must be >= 0, got {args.smooth}")
     refuse_stdio(args, "subject", "driver", "out", "textures", "camera")
     require_usd_out(args)
     settings = settings_from_args(args)
