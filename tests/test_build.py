@@ -114,7 +114,7 @@ def test_inspect_json_counts(built, capsys):
     assert info["size"] == list(SIZE) and info["neutral"] == "neutral"
     assert all(1 <= c <= 15 for c in info["components"].values())
     assert info["mask_pixels"]["teeth"] > 0 and info["mask_pixels"]["forehead_r"] > 0
-    assert list(info["layers"]) == ["eye_r", "eye_l", "teeth"] and len(info["layers"]["teeth"]["split"]) == 5
+    assert sorted(info["layers"]) == ["eye_l", "eye_r", "teeth"] and len(info["layers"]["teeth"]["split"]) == 5
     assert info["layers"]["eye_r"]["anchors"] == info["layers"]["eye_l"]["anchors"] and not info["layers"]["eye_r"]["split"]
 
 
@@ -329,8 +329,8 @@ def test_bad_input(case, raw, tmp_path, capsys):
         pass
 
     expect = {"count": ("ex1.json", "has 133 points, the layout needs 134"),
-              "nan": ("ex2.json", "NaN"),
-              "outside": ("ex0.json", "point 0 at (200.0, 10.0) is outside the 150x200 image", "x <= 157.5"),
+              "nan": ("ex2.json", "is null"),
+              "outside": ("ex0.json", "point 0 at (200, 10) is outside the 150x200 image", "x <= 157.5"),
               "unreadable": ("ex3.png", "cannot read image"),
               "sizes": ("t0.png", "150x198"),
               "fold": ("ex1.json", "fold over"),

@@ -101,7 +101,6 @@ def main():
     ap.add_argument("--ring", type=float, default=0.25, help="ring width outside the face, fraction of its width")
     ap.add_argument("--sheet", default=None, help="write PNGs of some held-out frames (gt | usdexpr | global) here")
     ap.add_argument("--json", default=None, help="write the numbers here")
-    ap.add_argument("--match-exposure", action="store_true", help="build(match_exposure=True)")
     ap.add_argument("--surround", type=float, default=tolerances.SURROUND_FADE,
                     help="Synthesizer(surround=): how far the neutral photo follows the face (0: not at all)")
     ap.add_argument("--relax-limit", type=float, default=None,
@@ -134,8 +133,7 @@ def main():
             os.symlink(Path(p).resolve(), cap / f"{stem}{Path(p).suffix}")
             os.symlink(Path(img).resolve(), cap / f"{stem}{Path(img).suffix}")
         sel = select_capture(cap, layout, count=args.count, teeth=args.teeth, out=Path(tmp) / "split")
-        res = build(Path(tmp) / "split" / "examples", layout, teeth_dir=Path(tmp) / "split" / "teeth",
-                    match_exposure=args.match_exposure)
+        res = build(Path(tmp) / "split" / "examples", layout, teeth_dir=Path(tmp) / "split" / "teeth")
     t_build = time.perf_counter() - t0
     subject = res.subject
     by_name = {("neutral" if k == k0 else n): k for k, (n, _, _) in enumerate(items)}

@@ -183,3 +183,8 @@ FOLD_RELAX_MAX_FRACTION = 0.065
 #: turned or tilted head instead of standing cut off at the margin.
 #: Measured by tools/measure_real_synthesis.py (the ring outside the face on real frames).
 SURROUND_FADE = 0.5
+#: The expression's own displacement at the margin (beyond the head's similarity motion: a
+#: dropped jaw pulling at the neck) fades this many times faster than the head's motion beyond
+#: the warped face (``Synthesizer(surround=)``): the neck and collar do not stretch with the chin.
+#: Measured by tools/measure_real_synthesis.py and on the sample's held-out frames.
+SURROUND_EXPRESSION_RATIO = 20.0

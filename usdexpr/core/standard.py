@@ -23,7 +23,7 @@ from .warp import Warp, folded_triangles
 
 __all__ = ["stable_similarity", "own_points", "standard_shape", "fit_standard", "standard_folds",
            "FoldRepair", "face_size", "repair_folds", "align_examples",
-           "exposure_gains", "aligned_displacements"]
+           "aligned_displacements"]
 
 
 def stable_similarity(layout, src, dst):
@@ -279,35 +279,6 @@ def align_examples(layout, standard, images, points, size, labels=None):
         img[~covered] = image[~covered]
         out.append(img)
     return out, warnings
-
-
-def exposure_gains(textures, reference, skin):
-    """Per texture, the per-channel gain that matches its mean colour on ``skin`` to ``reference``'s.
-
-    Real example photos differ in exposure and white balance (auto exposure,
-    a head turned towards or away from the light); aligned to the standard
-    shape, the mean of each channel over the skin pixels measures it.
-
-    Parameters
-    ----------
-    textures : sequence of (H, W, 3) float32
-        Aligned to the standard shape.
-    reference : (H, W, 3) float32
-        The neutral's aligned texture.
-    skin : (H, W) bool
-        The pixels compared (the face regions without the openings).
-
-    Returns
-    -------
-    (m, 3) float64
-        ``mean(reference) / mean(texture)`` per channel (1 where a texture is black there).
-    """
-    ref = np.asarray(reference, dtype=np.float64)[skin].mean(axis=0)
-    out = []
-    for t in textures:
-        mean = np.asarray(t, dtype=np.float64)[skin].mean(axis=0)
-        out.append(np.where(mean > 0, ref / np.maximum(mean, 1e-12), 1.0))
-    return np.asarray(out, dtype=np.float64).reshape(len(out), 3)
 
 
 def aligned_displacements(layout, neutral, shapes):

@@ -562,10 +562,16 @@ class Synthesizer:
         uniq, inv = np.unique(at, return_inverse=True)
         q = pixel_centres(warp.flat[uniq], w)
         shift = (q - warp.positions(self.neutral_m, rows=uniq))[inv]
-        u = dist[sel] / reach
-        shift *= (1.0 - u * u * (3.0 - 2.0 * u))[:, None]
         target = (tr + y0) * w + (tc + x0)
-        src = pixel_centres(target, w) - shift
+        xy = pixel_centres(target, w)
+        # the head's motion (the stable points' similarity to the neutral) fades over the whole reach, the
+        # expression's own displacement at the margin (a dropped jaw) much sooner
+        head = xy - apply_similarity(similarity(dst[self.stable], self.neutral_points[self.stable]), xy)
+        u = dist[sel] / reach
+        slow = 1.0 - u * u * (3.0 - 2.0 * u)
+        v = np.minimum(u * tolerances.SURROUND_EXPRESSION_RATIO, 1.0)
+        fast = 1.0 - v * v * (3.0 - 2.0 * v)
+        src = xy - slow[:, None] * head - fast[:, None] * (shift - head)
         # beyond the photo's edge, its mirror image (hair and collar), not its edge pixels drawn out in streaks
         for d, size in ((0, w), (1, h)):
             src[:, d] = np.abs(src[:, d])

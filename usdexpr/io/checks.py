@@ -9,12 +9,16 @@ size), so a corrupted subject gives ``usdexpr validate``'s findings as one
 :class:`~usdexpr.errors.StageError` instead of a traceback deep in synthesis.
 The costly checks (the mask against the layout's regions, the weight map's
 bands) stay with ``usdexpr validate``.
+
+A subject opened with its textures is kept in its cache
+(:mod:`usdexpr.io.cache`): the next :func:`open_subject` of the unchanged
+asset maps the decoded arrays instead of opening the stage, checking and
+decoding again (the checks passed on exactly these files), and imports no USD.
 """
 
 import numpy as np
 
 from ..errors import StageError, UsdExprError
-from .stages import open_stage
 
 __all__ = ["STRUCTURAL_CHECKS", "MAX_IMAGE_SIDE", "structural_errors", "open_subject"]
 
@@ -140,7 +144,7 @@ def structural_errors(stage):
     return [msg for sev, msg, _ in out.rows if sev == "error"]
 
 
-def open_subject(path, load_textures=True):
+def open_subject(path, load_textures=True, cache=True):
     """Read the subject asset at ``path`` after its structural checks.
 
     Parameters
@@ -148,6 +152,11 @@ def open_subject(path, load_textures=True):
     path : str or Path
     load_textures : bool
         As :func:`usdexpr.io.subject.read_subject`.
+    cache : bool
+        With ``load_textures``: take the subject from its fresh cache beside
+        the stage when there is one, else read it and write the cache
+        (:mod:`usdexpr.io.cache`; ``USDEXPR_SUBJECT_CACHE=0`` turns it off
+        everywhere). The subject is the same either way.
 
     Returns
     -------
@@ -159,6 +168,14 @@ def open_subject(path, load_textures=True):
         ``"{path}: not a usable subject asset: FIRST FINDING (and N more; usdexpr validate PATH lists
         them)"`` when a structural check fails, or when the file is not a USD stage.
     """
+    from . import cache as subject_cache
+
+    cache = cache and load_textures and subject_cache.cache_enabled()
+    if cache:
+        subject = subject_cache.load_subject(path)
+        if subject is not None:
+            return subject
+    from .stages import open_stage
     from .subject import read_subject, stage_kind
 
     stage = open_stage(path, "subject asset")
@@ -172,9 +189,12 @@ def open_subject(path, load_textures=True):
         raise StageError(f"{path}: not a usable subject asset: {errors[0]}{more}; `usdexpr validate {path}` "
                          "lists every finding")
     try:
-        return read_subject(path, load_textures=load_textures)
+        subject = read_subject(path, load_textures=load_textures)
     except UsdExprError:
         raise
     except (ValueError, TypeError, IndexError, KeyError) as exc:
         raise StageError(f"{path}: not a usable subject asset: a malformed value ({type(exc).__name__}: {exc}); "
                          f"`usdexpr validate {path}` lists the findings") from None
+    if cache:
+        subject_cache.store_subject(path, subject, stage)
+    return subject

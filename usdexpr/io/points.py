@@ -139,10 +139,11 @@ def _point_rows(rows, path, where, dim=None, allow_null=True):
                                     f"[x, y{', z' if dim == 3 else ''}] (numbers) or null for a lost point")
         for c, v in enumerate(r):
             if not _is_num(v):
-                kind = "a string" if isinstance(v, str) else "true/false" if isinstance(v, bool) else \
-                    type(v).__name__
-                raise PointsFormatError(f"{path}: {where} point {i} coordinate {'xyz'[c]} is {kind} "
-                                        f"({json.dumps(v)[:40]}); valid: a finite number")
+                kind = ("null" if v is None else "a string" if isinstance(v, str) else
+                        "true/false" if isinstance(v, bool) else type(v).__name__)
+                shown = "" if v is None else f" ({json.dumps(v)[:40]})"
+                raise PointsFormatError(f"{path}: {where} point {i} coordinate {'xyz'[c]} is {kind}{shown}; "
+                                        "valid: a finite number (a lost point is null as a whole)")
             try:
                 f = float(v)
             except OverflowError:

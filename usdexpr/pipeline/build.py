@@ -49,8 +49,7 @@ from ..core import regions
 from ..core.layers import layer_texture
 from ..core.model import Example, Layout, Subject
 from ..core.pca import fit_bases, prior_basis
-from ..core.standard import (align_examples, aligned_displacements, exposure_gains, fit_standard, repair_folds,
-                             standard_shape)
+from ..core.standard import align_examples, aligned_displacements, fit_standard, repair_folds, standard_shape
 from ..errors import GeometryError, InputError
 from ..io.examples import read_example_set, read_meshes, read_training_points
 from ..io.layouts import load_layout
@@ -80,8 +79,7 @@ def build_subject(examples_dir, layout, teeth_dir=None, training_dir=None, neutr
     return build(examples_dir, layout, teeth_dir, training_dir, neutral, size, meshes_dir).subject
 
 
-def build(examples_dir, layout, teeth_dir=None, training_dir=None, neutral="neutral", size=None, meshes_dir=None,
-          match_exposure=False):
+def build(examples_dir, layout, teeth_dir=None, training_dir=None, neutral="neutral", size=None, meshes_dir=None):
     """Build a :class:`Subject` from the raw input format (see the module docstring).
 
     Parameters
@@ -94,10 +92,6 @@ def build(examples_dir, layout, teeth_dir=None, training_dir=None, neutral="neut
         Name of the neutral example in ``examples_dir``.
     size : (int, int) or None
         Resample the examples to (width, height), points scaled alike.
-    match_exposure : bool
-        Scale every example's aligned texture (and layers) per channel so its
-        mean colour over the skin regions is the neutral's
-        (:func:`~usdexpr.core.standard.exposure_gains`).
 
     Returns
     -------
@@ -138,12 +132,6 @@ def build(examples_dir, layout, teeth_dir=None, training_dir=None, neutral="neut
                                     labels=[str(it["points_path"]) for it in items])
     warnings += more
     mask = regions.rasterize_mask(std, layout, size)
-    gains = None
-    if match_exposure:
-        openings = [k + 1 for k, r in enumerate(layout.regions) if r.teeth or len(r.anchors)]
-        skin = (mask > 0) & ~np.isin(mask, openings)
-        gains = exposure_gains(textures, textures[names.index(neutral)], skin).astype(np.float32)
-        textures = [t * g for t, g in zip(textures, gains)]
     r, a, b = regions.boundary_weights(mask, layout)
     shapes = [it["points"] for it in items]
     if training_dir:
@@ -163,8 +151,6 @@ def build(examples_dir, layout, teeth_dir=None, training_dir=None, neutral="neut
     for it, tex in zip(items, textures):
         p3 = None if meshes is None else meshes["points"][it["name"]][layout.vertex_ids].astype(np.float64)
         lt = layer_texture(layout, std, it["image"], it["points"], size) if layout.layered_regions() else None
-        if lt is not None and gains is not None:
-            lt[..., :3] *= gains[len(examples)]
         examples.append(Example(name=it["name"], role=it["role"], points=it["points"], texture=tex, points3d=p3,
                                 layer_texture=lt))
     bits = max(it["bits"] for it in items)

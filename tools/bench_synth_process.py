@@ -1,0 +1,130 @@
+"""Benchmark ``usdexpr synth`` of one frame as a whole process: wall, CPU, peak memory, and the split.
+
+Runs, interleaved, ``--repeat`` times each:
+
+- ``baseline``: ``python -m usdexpr synth`` of another source tree
+  (``--baseline-tree``, e.g. ``git archive HEAD usdexpr schemas | tar -x -C /tmp/base``),
+  put first on ``PYTHONPATH``;
+- ``no-cache``: this tree with ``USDEXPR_SUBJECT_CACHE=0`` (the stage opened, checked and
+  decoded every time);
+- ``cached``: this tree with a fresh subject cache (``.subject.usda.cache/``);
+
+plus, once, ``cold``: this tree right after the cache is removed (the run that writes it).
+The split of a ``cached`` run: the interpreter's start (``python -c pass``), the imports
+the command needs (``python -c 'import ...'``, the same modules), the synthesis itself (the
+milliseconds ``usdexpr synth`` reports on stderr) and the rest (reading the points, opening
+the cache, the Synthesizer's set-up, writing the PNG). Wall and CPU times are medians;
+peak memory is the child's ``ru_maxrss``.
+
+    python tools/bench_synth_process.py /tmp/t23a/subject/subject.usda /tmp/t23a/S/heldout/h01_grimace.json \\
+        --baseline-tree /tmp/t23a/base --repeat 7
+
+The outputs of every run are compared byte for byte (same inputs, same code: same PNG).
+"""
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+IMPORTS = ("import usdexpr.cli.main, usdexpr.cli.synth, usdexpr.io.checks, usdexpr.io.cache, "
+           "usdexpr.pipeline.synthesize, usdexpr.pipeline.complete, OpenImageIO")
+
+
+def run(cmd, env):
+    """``(wall s, cpu s, peak rss MiB, stderr)`` of one child process."""
+    t = time.perf_counter()
+    p = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    err = p.stderr.read().decode()
+    _, status, ru = os.wait4(p.pid, 0)
+    wall = time.perf_counter() - t
+    p.returncode = os.waitstatus_to_exitcode(status)
+    if p.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed ({p.returncode}): {err}")
+    return wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024.0, err
+
+
+def synth_ms(err):
+    m = re.search(r" in (\d+) ms", err)
+    return float(m.group(1)) if m else float("nan")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("subject")
+    parser.add_argument("points")
+    parser.add_argument("--baseline-tree", help="a source tree (with usdexpr/) to compare against")
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--json", help="also write the numbers here")
+    args = parser.parse_args(argv)
+
+    from usdexpr.io.cache import CACHE_ENV, clear_cache
+
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", CACHE_ENV)}
+    envs = {"cached": dict(env), "no-cache": dict(env, **{CACHE_ENV: "0"})}
+    if args.baseline_tree:
+        envs = {"baseline": dict(env, PYTHONPATH=str(Path(args.baseline_tree).resolve()), **{CACHE_ENV: "0"}),
+                **envs}
+    py = sys.executable
+    res = {k: [] for k in envs}
+    outputs = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        def synth(kind, name):
+            out = Path(tmp) / f"{name}.png"
+            r = run([py, "-m", "usdexpr", "synth", args.subject, args.points, "--out", str(out)], envs[kind])
+            outputs.setdefault(kind, out.read_bytes())
+            if outputs[kind] != out.read_bytes():
+                raise SystemExit(f"{kind}: two runs gave different images")
+            return r
+
+        clear_cache(args.subject)
+        cold = synth("cached", "cold")
+        for i in range(args.repeat):
+            for kind in envs:
+                res[kind].append(synth(kind, f"{kind}{i}"))
+        start = [run([py, "-c", "pass"], env)[:3] for _ in range(args.repeat)]
+        imports = [run([py, "-c", IMPORTS], env)[:3] for _ in range(args.repeat)]
+        same = outputs["cached"] == outputs["no-cache"]
+
+    def med(rows, i):
+        return float(np.median([r[i] for r in rows]))
+
+    out = {"subject": args.subject, "points": args.points, "repeat": args.repeat, "cpus": os.cpu_count(),
+           "load_average": os.getloadavg()[0], "cached_equals_uncached": same,
+           "cold": {"wall_s": cold[0], "cpu_s": cold[1], "peak_mib": cold[2], "synthesis_ms": synth_ms(cold[3])}}
+    for kind, rows in res.items():
+        out[kind] = {"wall_s": med(rows, 0), "cpu_s": med(rows, 1), "peak_mib": med(rows, 2),
+                     "synthesis_ms": float(np.median([synth_ms(r[3]) for r in rows])),
+                     "wall_all": [round(r[0], 3) for r in rows]}
+    c = out["cached"]
+    split = {"interpreter_s": med(start, 0), "imports_s": med(imports, 0) - med(start, 0),
+             "synthesis_s": c["synthesis_ms"] / 1e3}
+    split["rest_s"] = c["wall_s"] - split["interpreter_s"] - split["imports_s"] - split["synthesis_s"]
+    split["beyond_synthesis_s"] = c["wall_s"] - split["synthesis_s"]
+    split["imports_cpu_s"] = med(imports, 1) - med(start, 1)
+    out["cached_split"] = split
+    for kind in res:
+        o = out[kind]
+        print(f"{kind:9s} wall {o['wall_s']:.2f} s  cpu {o['cpu_s']:.2f} s  peak {o['peak_mib']:.0f} MiB  "
+              f"(synthesis {o['synthesis_ms']:.0f} ms, beyond it {o['wall_s'] - o['synthesis_ms'] / 1e3:.2f} s)")
+    o = out["cold"]
+    print(f"{'cold':9s} wall {o['wall_s']:.2f} s  cpu {o['cpu_s']:.2f} s  peak {o['peak_mib']:.0f} MiB  "
+          "(the run that writes the cache)")
+    print(f"cached split: interpreter {split['interpreter_s']:.3f} s, imports {split['imports_s']:.3f} s "
+          f"(cpu {split['imports_cpu_s']:.3f} s), synthesis {split['synthesis_s']:.3f} s, "
+          f"rest {split['rest_s']:.3f} s; load average {out['load_average']:.1f} on {os.cpu_count()} CPUs")
+    print(f"cached image equals uncached: {same}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+    return 0 if same else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,195 @@
+"""The face mesh's texture space: what of a subject-image texture a fixed-``st`` mesh may show.
+
+A face mesh's ``primvars:st`` is its rest (neutral) vertices projected
+through the subject's camera, so a texture in the subject's image space maps
+onto it. Two things go wrong when that mesh is seen from elsewhere or
+deforms:
+
+* texels whose surface the camera sees edge-on or not at all (the sides of
+  the head, the neck under the jaw, a vertex hidden behind another) hold
+  whatever the photo has there, the backdrop included;
+* a deforming mesh (blend shapes) carries its fixed ``st`` with it, while a
+  frame's synthesized image has the expression's geometry: its lips are
+  where the deformed mesh projects, not where the rest mesh does, and a
+  fixed-``st`` mesh shows them twice.
+
+:class:`TextureSpace` fixes both: it rasterizes the rest mesh's projection
+once (nearest surface wins), marks the texels whose surface faces the camera
+(:data:`FACING_COS`) as seen, and :meth:`TextureSpace.apply` turns a frame's
+image into a texture for the fixed ``st``: each seen texel is read where its
+surface point projects in that frame (the deformed mesh's projection, when
+given), and every other texel takes the nearest seen texel's colour (skin,
+never the backdrop). Vertices hidden at rest (:meth:`TextureSpace.hidden_st`)
+get the ``st`` of the nearest texel that is not seen, so their triangles
+show that skin instead of the surface in front of them.
+"""
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .warp import raster_ids, sample_remap
+
+__all__ = ["FACING_COS", "TextureSpace", "texture_space", "mesh_st"]
+
+#: A texel is seen when its surface's normal is within acos(FACING_COS) (about 72 degrees) of the view ray.
+FACING_COS = 0.3
+
+
+def mesh_st(uv, size):
+    """Texture coordinates of pixel positions: (V, 2) float64, ``s = u / W``, ``t = 1 - v / H``."""
+    uv = np.asarray(uv, dtype=np.float64)
+    return np.stack([uv[:, 0] / size[0], 1.0 - uv[:, 1] / size[1]], axis=1)
+
+
+@dataclass
+class TextureSpace:
+    """The rest mesh's projection rasterized over the texture (see the module docstring).
+
+    Attributes
+    ----------
+    size : (int, int)
+        (width, height) of the texture.
+    triangles : (t, 3) int64
+    texel_triangle : (P,) int64
+        For each seen texel (flat row-major index in ``texels``), its triangle.
+    texel_bary : (P, 3) float64
+        Its barycentrics in that triangle.
+    texels : (P,) int64
+        Flat indices of the seen texels.
+    nearest : (H*W,) int64
+        For every texel, the flat index of the nearest seen texel (itself when seen).
+    hidden : (V,) bool
+        Vertices no seen texel's triangle uses (hidden or edge-on at rest).
+    """
+
+    size: tuple
+    triangles: np.ndarray
+    texel_triangle: np.ndarray
+    texel_bary: np.ndarray
+    texels: np.ndarray
+    nearest: np.ndarray
+    hidden: np.ndarray
+
+    @property
+    def seen(self):
+        """(H, W) bool: the seen texels."""
+        w, h = self.size
+        out = np.zeros(h * w, dtype=bool)
+        out[self.texels] = True
+        return out.reshape(h, w)
+
+    def apply(self, image, uv=None):
+        """A frame's image as a texture for the rest mesh's fixed ``st``.
+
+        Parameters
+        ----------
+        image : (H, W, C) float32
+            The frame's image in the subject's image space.
+        uv : (V, 2) float64 or None
+            Where the mesh's vertices project in this frame (the deformed
+            mesh), pixels; None: where they project at rest (no resampling).
+
+        Returns
+        -------
+        (H, W, C) float32
+            Seen texels read at their surface point's position in the frame,
+            the others the colour of the nearest seen texel.
+        """
+        w, h = self.size
+        img = np.ascontiguousarray(image, dtype=np.float32)
+        c = 1 if img.ndim == 2 else img.shape[2]
+        flat = img.reshape(h * w, c)
+        if uv is not None:
+            src = np.einsum("pk,pkd->pd", self.texel_bary,
+                            np.asarray(uv, dtype=np.float64)[self.triangles[self.texel_triangle]])
+            out = flat.copy()
+            out[self.texels] = sample_remap(img, src, cubic=False).reshape(-1, c)
+        else:
+            out = flat
+        out = out[self.nearest]
+        return out.reshape(img.shape)
+
+    def hidden_st(self, st):
+        """``st`` (V, 2) with every hidden vertex moved to the nearest texel that is not seen.
+
+        The texel is looked up from the vertex's own position; hidden vertices
+        then sample the skin :meth:`apply` puts on unseen texels. Returns a copy.
+        """
+        w, h = self.size
+        st = np.array(st, dtype=np.float64)
+        if not self.hidden.any():
+            return st
+        unseen = ~self.seen
+        if not unseen.any():
+            return st
+        # nearest unseen texel of every texel (distance to the nearest zero of `seen`)
+        _, labels = cv2.distanceTransformWithLabels(self.seen.astype(np.uint8), cv2.DIST_L2, 5,
+                                                    labelType=cv2.DIST_LABEL_PIXEL)
+        zeros = np.flatnonzero(unseen.reshape(-1))
+        lab_of = np.zeros(int(labels.max()) + 1, dtype=np.int64)
+        lab_of[labels.reshape(-1)[zeros]] = zeros
+        idx = np.flatnonzero(self.hidden)
+        px = np.clip((st[idx, 0] * w).astype(np.int64), 0, w - 1)
+        py = np.clip(((1.0 - st[idx, 1]) * h).astype(np.int64), 0, h - 1)
+        target = lab_of[labels[py, px]]
+        ty, tx = np.divmod(target, w)
+        st[idx, 0] = (tx + 0.5) / w
+        st[idx, 1] = 1.0 - (ty + 0.5) / h
+        return st
+
+
+def texture_space(uv, depth, normals_cos, triangles, size, facing_cos=FACING_COS):
+    """The :class:`TextureSpace` of a rest mesh seen through the subject's camera.
+
+    Parameters
+    ----------
+    uv : (V, 2) float64
+        The rest vertices' projections, pixels.
+    depth : (V,) float64
+        Their camera-space depth (larger is farther).
+    normals_cos : (V,) float64
+        Cosine between each vertex normal and the ray towards the camera
+        (1 facing it, <= 0 facing away).
+    triangles : (t, 3) int
+    size : (int, int)
+        (width, height).
+    facing_cos : float
+        A texel is seen when its triangle's mean cosine exceeds this.
+
+    Returns
+    -------
+    TextureSpace
+    """
+    w, h = int(size[0]), int(size[1])
+    tris = np.asarray(triangles, dtype=np.int64)
+    uv = np.asarray(uv, dtype=np.float64)
+    # painter's order: the farthest triangle first, so the nearest one covers a texel last (the highest id wins)
+    order = np.argsort(-np.asarray(depth, dtype=np.float64)[tris].mean(axis=1), kind="stable")
+    ids, coef = raster_ids(uv, tris[order], w, h)
+    texels = np.flatnonzero(ids >= 0)
+    tri = order[ids[texels]]
+    facing = np.asarray(normals_cos, dtype=np.float64)[tris].mean(axis=1) > facing_cos
+    keep = facing[tri]
+    texels, tri, local = texels[keep], tri[keep], ids[texels][keep]
+    x = (texels % w).astype(np.float64) + 0.5
+    y = (texels // w).astype(np.float64) + 0.5
+    k = coef[local]
+    l1 = k[:, 0, 0] * x + k[:, 0, 1] * y + k[:, 0, 2]
+    l2 = k[:, 1, 0] * x + k[:, 1, 1] * y + k[:, 1, 2]
+    bary = np.stack([1.0 - l1 - l2, l1, l2], axis=1)
+    seen = np.zeros(h * w, dtype=np.uint8)
+    seen[texels] = 1
+    if len(texels):
+        _, labels = cv2.distanceTransformWithLabels((1 - seen).reshape(h, w), cv2.DIST_L2, 5,
+                                                    labelType=cv2.DIST_LABEL_PIXEL)
+        lab_of = np.zeros(int(labels.max()) + 1, dtype=np.int64)
+        lab_of[labels.reshape(-1)[texels]] = texels
+        nearest = lab_of[labels.reshape(-1)]
+    else:
+        nearest = np.arange(h * w, dtype=np.int64)
+    used = np.zeros(len(uv), dtype=bool)
+    used[tris[np.unique(tri)].reshape(-1)] = True
+    return TextureSpace(size=(w, h), triangles=tris, texel_triangle=tri, texel_bary=bary, texels=texels,
+                        nearest=nearest, hidden=~used)

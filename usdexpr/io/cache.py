@@ -1,0 +1,354 @@
+"""A subject's decoded arrays in one memory-mapped file beside its stage, rebuilt when stale.
+
+Reading a subject asset means opening its USD stage, running its structural
+checks and decoding every texture and map (PNG or EXR) into float arrays: for
+the 600x800 sample most of a second and most of a short command's time. The
+cache keeps the result, the :class:`~usdexpr.core.model.Subject` exactly as
+:func:`usdexpr.io.subject.read_subject` returns it, in a folder beside the
+stage::
+
+    subject.usda
+    .subject.usda.cache/
+        current.json        what the data was made from, and the Subject's structure
+        d-<key>/arrays.bin  every array of the Subject, raw, 64-byte aligned
+
+:func:`load_subject` maps ``arrays.bin`` copy-on-write (``mmap.ACCESS_COPY``):
+the arrays are ordinary writable numpy arrays whose pages are read from disk
+only when touched and never written back, so opening costs microseconds and
+memory is spent only on what a command reads. Nothing but numpy and the
+standard library is imported, so a fresh cache is opened without loading USD
+or an image library at all.
+
+Staleness: ``current.json`` lists every file the subject was read from: each
+layer of the stage with its size, modification time and SHA-256, and each
+asset (textures, maps, meshes) with its size, modification time (ns) and
+inode; and a hash of the source of the modules that read and check a subject.
+:func:`load_subject` gives None unless every one still matches, and then the
+caller reads the stage and :func:`store_subject` writes a new cache. A
+changed stage, a rewritten texture (an atomic write is a new inode), a moved
+or deleted file, or another usdexpr all make it stale. Editing a texture in
+place keeping its size and modification time (``touch -r``) is the one change
+it cannot see; ``USDEXPR_SUBJECT_CACHE=0`` turns the cache off.
+
+Writes go through :mod:`usdexpr.io.atomic`: the data file first, then
+``current.json``, which names it; a reader sees the old cache or the new one,
+never a mixture. A folder that cannot be written (a read-only asset library)
+just has no cache.
+"""
+
+import hashlib
+import json
+import mmap
+import os
+import shutil
+from dataclasses import fields, is_dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..core import model
+from ..errors import UsdExprError
+
+__all__ = ["CACHE_ENV", "FORMAT", "cache_enabled", "cache_folder", "load_subject", "store_subject",
+           "subject_dependencies", "clear_cache"]
+
+#: Environment variable: ``0``, ``off``, ``no`` or ``false`` turn the subject cache off.
+CACHE_ENV = "USDEXPR_SUBJECT_CACHE"
+
+#: Version of the cache's layout; a cache of another version is stale.
+FORMAT = 1
+
+#: Alignment (bytes) of every array in ``arrays.bin``.
+ALIGN = 64
+
+#: Modules whose code decides what a subject read from its stage is (their source is part of the key).
+_READER_MODULES = ("io/cache.py", "io/subject.py", "io/checks.py", "io/validation.py", "io/images.py",
+                   "io/usdattrs.py", "io/stages.py", "io/layouts.py", "core/model.py")
+
+#: The dataclasses a Subject is made of, by name.
+_CLASSES = {c.__name__: c for c in (model.Subject, model.Layout, model.Region, model.FeatureSet, model.Example,
+                                    model.FeatureBasis)}
+
+_HASH_CHUNK = 1 << 20
+
+
+def cache_enabled():
+    """Whether the subject cache is on (:data:`CACHE_ENV` is not ``0``/``off``/``no``/``false``)."""
+    return os.environ.get(CACHE_ENV, "1").strip().lower() not in ("0", "off", "no", "false")
+
+
+def cache_folder(path):
+    """The cache folder of the stage at ``path``: ``.NAME.cache`` beside it, ``Path``."""
+    path = Path(path)
+    return path.parent / f".{path.name}.cache"
+
+
+# ------------------------------------------------------------------ dependencies
+
+def _sha256(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(_HASH_CHUNK):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _stamp(path, content):
+    """``[size, mtime_ns, inode]`` of a file, plus its SHA-256 when ``content``; None when it is gone."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    stamp = [int(st.st_size), int(st.st_mtime_ns), int(st.st_ino)]
+    if content:
+        stamp.append(_sha256(path))
+    return stamp
+
+
+def _code_hash():
+    """SHA-256 of the source of the modules that read and check a subject (:data:`_READER_MODULES`)."""
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256(f"format {FORMAT}".encode())
+    for rel in _READER_MODULES:
+        h.update(rel.encode())
+        try:
+            h.update((root / rel).read_bytes())
+        except OSError:
+            h.update(b"missing")
+    return h.hexdigest()
+
+
+def _rel(path, base):
+    """``path`` relative to ``base`` when inside it (the cache survives moving the asset folder), else absolute."""
+    path = Path(os.path.abspath(path))
+    try:
+        return path.relative_to(base).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def subject_dependencies(stage):
+    """The files a subject stage's data comes from: its layers and every asset its attributes name.
+
+    Parameters
+    ----------
+    stage : Usd.Stage
+
+    Returns
+    -------
+    layers : list of Path
+        The stage's used layers that are files (the root layer first).
+    assets : list of Path
+        Every file an asset-valued attribute resolves to, sorted, without repeats.
+    """
+    from pxr import Sdf, Usd
+
+    from .usdattrs import stage_folder
+
+    base = stage_folder(stage)
+    layers = []
+    for layer in stage.GetUsedLayers():
+        if layer.anonymous or not layer.realPath:
+            continue
+        p = Path(layer.realPath)
+        if p not in layers:
+            layers.append(p)
+    root = Path(stage.GetRootLayer().realPath)
+    layers.sort(key=lambda p: (p != root, str(p)))
+    assets = set()
+    for prim in stage.Traverse(Usd.PrimAllPrimsPredicate):
+        for attr in prim.GetAttributes():
+            if attr.GetTypeName() not in (Sdf.ValueTypeNames.Asset, Sdf.ValueTypeNames.AssetArray):
+                continue
+            value = attr.Get()
+            for v in (value if isinstance(value, (list, tuple)) or hasattr(value, "__len__") and
+                      not isinstance(value, Sdf.AssetPath) else [value]):
+                if v is not None and v.path:
+                    assets.add(Path(v.resolvedPath) if v.resolvedPath else base / v.path)
+    return layers, sorted(assets)
+
+
+def _dependency_record(stage_path, layers, assets):
+    base = Path(os.path.abspath(stage_path)).parent
+    deps = []
+    for kind, files in (("layer", layers), ("asset", assets)):
+        for p in files:
+            stamp = _stamp(p, content=kind == "layer")
+            if stamp is None:
+                raise FileNotFoundError(p)
+            deps.append([kind, _rel(p, base), stamp])
+    return deps
+
+
+def _fresh(record, stage_path):
+    """Whether every dependency in ``record`` still has the stamp it was cached with."""
+    base = Path(os.path.abspath(stage_path)).parent
+    deps = record.get("deps")
+    if not isinstance(deps, list) or not deps:
+        return False
+    if deps[0][0] != "layer" or os.path.abspath(base / deps[0][1]) != os.path.abspath(stage_path):
+        return False  # the root layer is not the stage asked for (a copied cache folder)
+    # cheap checks (stat) of every file first, the layers' contents last
+    for kind, rel, stamp in deps:
+        now = _stamp(base / rel, content=False)
+        if now is None or now[:2] != stamp[:2] or (kind == "asset" and now[2] != stamp[2]):
+            return False
+    return all(_sha256(base / rel) == stamp[3] for kind, rel, stamp in deps if kind == "layer")
+
+
+# ------------------------------------------------------------------ the Subject as JSON + arrays
+
+def _encode(obj, arrays):
+    """A JSON-ready tree of ``obj`` whose arrays are appended to ``arrays`` and named by index."""
+    if isinstance(obj, np.ndarray):
+        if obj.dtype.hasobject:
+            raise TypeError("object arrays are not cached")
+        arrays.append(obj)
+        return {"$a": len(arrays) - 1}
+    if is_dataclass(obj) and type(obj).__name__ in _CLASSES and _CLASSES[type(obj).__name__] is type(obj):
+        return {"$c": type(obj).__name__, "f": {f.name: _encode(getattr(obj, f.name), arrays) for f in fields(obj)}}
+    if isinstance(obj, dict):
+        return {"$d": [[_encode(k, arrays), _encode(v, arrays)] for k, v in obj.items()]}
+    if isinstance(obj, tuple):
+        return {"$t": [_encode(v, arrays) for v in obj]}
+    if isinstance(obj, list):
+        return [_encode(v, arrays) for v in obj]
+    if isinstance(obj, np.generic):
+        return {"$s": obj.dtype.str, "v": obj.item()}
+    if obj is None or isinstance(obj, (bool, int, float, str)):
+        return obj
+    raise TypeError(f"a {type(obj).__name__} is not cached")
+
+
+def _decode(tree, arrays):
+    if isinstance(tree, list):
+        return [_decode(v, arrays) for v in tree]
+    if not isinstance(tree, dict):
+        return tree
+    if "$a" in tree:
+        return arrays[tree["$a"]]
+    if "$c" in tree:
+        return _CLASSES[tree["$c"]](**{k: _decode(v, arrays) for k, v in tree["f"].items()})
+    if "$d" in tree:
+        return {_decode(k, arrays): _decode(v, arrays) for k, v in tree["$d"]}
+    if "$t" in tree:
+        return tuple(_decode(v, arrays) for v in tree["$t"])
+    if "$s" in tree:
+        return np.dtype(tree["$s"]).type(tree["v"])
+    raise ValueError(f"unknown node {sorted(tree)}")
+
+
+def _layout_arrays(arrays):
+    """``(specs, total bytes)``: each array's ``{"dtype", "shape", "offset"}`` in ``arrays.bin``."""
+    specs, offset = [], 0
+    for a in arrays:
+        offset = -(-offset // ALIGN) * ALIGN
+        specs.append({"dtype": a.dtype.str, "shape": list(a.shape), "offset": offset})
+        offset += a.nbytes
+    return specs, offset
+
+
+def _write_arrays(path, arrays, specs):
+    from .atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            pos = 0
+            for a, spec in zip(arrays, specs):
+                f.write(b"\0" * (spec["offset"] - pos))
+                data = np.ascontiguousarray(a)
+                if data.nbytes:
+                    f.write(memoryview(data).cast("B"))
+                pos = spec["offset"] + data.nbytes
+            f.flush()
+            os.fsync(f.fileno())
+
+
+# ------------------------------------------------------------------ public API
+
+def load_subject(path):
+    """The cached Subject of the stage at ``path``, or None when there is no fresh cache.
+
+    Parameters
+    ----------
+    path : str or Path
+        The subject stage (``subject.usda``).
+
+    Returns
+    -------
+    usdexpr.core.model.Subject or None
+        Equal, array by array (values, dtypes, shapes), to what
+        :func:`usdexpr.io.subject.read_subject` returns with its textures; its
+        arrays are copy-on-write views of the mapped cache file. None when
+        the cache is off, missing, unreadable, or any dependency changed.
+    """
+    if not cache_enabled():
+        return None
+    folder = cache_folder(path)
+    try:
+        record = json.loads((folder / "current.json").read_text(encoding="utf-8"))
+        if record.get("format") != FORMAT or record.get("code") != _code_hash() or not _fresh(record, path):
+            return None
+        data = folder / record["data"] / "arrays.bin"
+        with open(data, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            if size != record["bytes"]:
+                return None
+            mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_COPY) if size else b""
+        arrays = []
+        for spec in record["arrays"]:
+            dtype = np.dtype(spec["dtype"])
+            shape = tuple(spec["shape"])
+            count = int(np.prod(shape, dtype=np.int64))
+            arrays.append(np.frombuffer(mm, dtype=dtype, count=count, offset=spec["offset"]).reshape(shape)
+                          if count else np.zeros(shape, dtype))
+        subject = _decode(record["subject"], arrays)
+    except (OSError, ValueError, KeyError, TypeError, IndexError):
+        return None  # a missing, partial or foreign cache is only a cache miss
+    return subject if isinstance(subject, model.Subject) else None
+
+
+def store_subject(path, subject, stage):
+    """Write the cache of the stage at ``path`` holding ``subject`` (read from ``stage`` with textures).
+
+    Best effort: returns False (and leaves any previous cache as it was)
+    when the folder cannot be written or the subject holds something the
+    cache cannot represent; True when written. Caches of other contents in
+    the cache folder are removed.
+
+    Parameters
+    ----------
+    path : str or Path
+    subject : usdexpr.core.model.Subject
+    stage : Usd.Stage
+        The stage ``subject`` was read from (its layers and assets are the dependencies).
+    """
+    if not cache_enabled():
+        return False
+    from .atomic import write_text
+
+    folder = cache_folder(path)
+    try:
+        deps = _dependency_record(path, *subject_dependencies(stage))
+        arrays = []
+        tree = _encode(subject, arrays)
+        specs, total = _layout_arrays(arrays)
+        record = {"format": FORMAT, "code": _code_hash(), "deps": deps}
+        key = hashlib.sha256(json.dumps([record, tree, specs]).encode()).hexdigest()[:20]
+        name = f"d-{key}"
+        record.update(data=name, bytes=total, arrays=specs, subject=tree)
+        data = folder / name / "arrays.bin"
+        if not (data.is_file() and data.stat().st_size == total):
+            _write_arrays(data, arrays, specs)
+        write_text(folder / "current.json", json.dumps(record, separators=(",", ":")) + "\n")
+    except (UsdExprError, OSError, TypeError, ValueError):
+        return False
+    for old in folder.glob("d-*"):
+        if old.name != name:
+            shutil.rmtree(old, ignore_errors=True)  # a reader that still maps it keeps its pages
+    return True
+
+
+def clear_cache(path):
+    """Remove the cache folder of the stage at ``path`` (nothing happens when there is none)."""
+    shutil.rmtree(cache_folder(path), ignore_errors=True)
