@@ -218,3 +218,40 @@ def test_warp_keeps_channel_count(channels):
     img = np.random.default_rng(7).random((16, 16, channels)).astype(np.float32)
     out, _ = warp_image(img, pts, pts, tris)
     assert out.shape == (16, 16, channels)
+
+
+def test_whole_image_remap_matches_per_pixel_sampling_bit_for_bit():
+    """Warp.maps holds sample_remap's float32 positions exactly; Warp.remap gives its pixels whatever the
+    thread split; pixels() and positions_at() agree with the per-pixel lists."""
+    from usdexpr.core.warp import sample_remap
+
+    rng = np.random.default_rng(8)
+    w, h = 70, 53
+    a = _grid_geometry(w, h, rng, 0.0)
+    b = _grid_geometry(w, h, np.random.default_rng(9), 3.0)
+    b[0] += (6.0, 4.0)                                   # a corner pulled in: some centres stay uncovered
+    tris = Delaunay(a).simplices
+    img = rng.random((h, w, 3)).astype(np.float32)
+    warp = Warp(b, tris, (w, h))
+    assert 0 < warp.covered.sum() < w * h
+    pos = warp.positions(a)
+    mx, my = warp.maps(a)
+    np.testing.assert_array_equal(mx.reshape(-1)[warp.flat], (pos[:, 0] - 0.5).astype(np.float32))
+    np.testing.assert_array_equal(my.reshape(-1)[warp.flat], (pos[:, 1] - 0.5).astype(np.float32))
+    top, bottom = warp.maps(a, rows=(10, 30))
+    np.testing.assert_array_equal(top, mx[10:30])
+    for cubic in (True, False):
+        want = sample_remap(img, pos, cubic)
+        for threads in (1, 2, 5):
+            got = warp.remap(img, a, cubic=cubic, threads=threads)
+            assert got.shape == (h, w, 3)
+            np.testing.assert_array_equal(got.reshape(-1, 3)[warp.flat], want)
+    assert warp.remap(img[:, :, 0], a).shape == (h, w)
+    flag = np.arange(len(tris)) % 3 == 0
+    np.testing.assert_array_equal(warp.pixels(flag), warp.flat[flag[warp.tri]])
+    assert warp.pixels(np.zeros(len(tris), bool)).size == 0
+    some = warp.flat[::7]
+    np.testing.assert_array_equal(warp.positions_at(a, some), pos[::7])
+    x0, y0, x1, y1 = warp.bounds()
+    rows, cols = np.nonzero(warp.covered)
+    assert (x0, y0, x1, y1) == (cols.min(), rows.min(), cols.max() + 1, rows.max() + 1)

@@ -11,8 +11,25 @@ pixels from a 4 x 4 supersampled raster of the whole image. Both run in the
 same process on the same frame; the script prints the per-stage medians, the ratio and the
 largest pixel difference between the two outputs.
 
+The dense implementation moves the neutral photo beyond the triangulation
+with the face as synthesis does (``Synthesizer(surround=)``), from a
+distance transform of the whole image.
+
+The memory-traffic floor is the time the bytes a frame must touch take at
+the machine's memory bandwidth, measured in the same run (a large array
+copy): the face pixels of every example that keeps a weight in each region
+(and of both regions in a blend), the layers' texels and visibility of the
+examples with weight over the pixels the warp samples, the standard image
+the warp reads, and the output written once.
+
+``--sweep`` then times frames of the subject resampled to other sizes
+(``--sizes``, OpenCV area/linear resampling of every image, nearest for the
+region maps, points scaled) and of subsets of its examples
+(``--counts``; counts above the subject's own take further subjects given
+with ``--subjects``), and says which stage dominates each.
+
     python tools/bench_synthesis.py /tmp/s600/subject/subject.usda [--points P.json] [--repeat 7] \
-        [--interpolation cubic|linear]
+        [--interpolation cubic|linear] [--sweep [--sizes 300x400,600x800,1200x1600] [--counts 5,10,20,40]]
 """
 
 import argparse
@@ -152,9 +169,157 @@ def dense_frame(subject, points, syn):
                     skin[j] = np.mean(vals, axis=0)
             sh = share[ys_, xs_][:, None]
             out[ys_, xs_] = sh * layer_val + (1 - sh) * skin
+    if syn.surround > 0:
+        dense_surround(out, cov, dst, syn, subject)
     tm["warp"] = time.perf_counter() - t4
     tm["total"] = time.perf_counter() - t0
     return out, tm
+
+
+def dense_surround(out, cov, dst, syn, subject):
+    """The surround of ``Synthesizer._follow_surround`` from a distance transform of the whole image (in place)."""
+    from scipy import ndimage
+
+    from usdexpr import tolerances
+    from usdexpr.core.similarity import apply_similarity, similarity
+    from usdexpr.core.warp import raster_triangles, sample_remap
+
+    lay = subject.layout
+    w, h = subject.size
+    reach = syn.surround * float(np.ptp(dst[np.asarray(lay.outline)][:, 0]))
+    dist, (ri, ci) = ndimage.distance_transform_edt(~cov, return_indices=True)
+    sel = ~cov & (dist < reach)
+    ys, xs = np.nonzero(sel)
+    xy = np.stack([xs + 0.5, ys + 0.5], axis=1)
+    q = np.stack([ci[sel] + 0.5, ri[sel] + 0.5], axis=1)          # the nearest warped pixel's centre
+    tri, bary = raster_triangles(dst, syn.triangles, subject.size)
+    tq = tri[ri[sel], ci[sel]]
+    # the nearest pixel's place in the neutral photo, from the destination triangle's affine map in float64
+    p = dst[syn.triangles[tq]]
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    d = q - p[:, 0]
+    l1 = (e2[:, 1] * d[:, 0] - e2[:, 0] * d[:, 1]) / det
+    l2 = (-e1[:, 1] * d[:, 0] + e1[:, 0] * d[:, 1]) / det
+    nv = syn.neutral_m[syn.triangles[tq]]
+    qn = (1 - l1 - l2)[:, None] * nv[:, 0] + l1[:, None] * nv[:, 1] + l2[:, None] * nv[:, 2]
+    shift = q - qn
+    head = xy - apply_similarity(similarity(dst[syn.stable], syn.neutral_points[syn.stable]), xy)
+    u = dist[sel] / reach
+    slow = 1.0 - u * u * (3.0 - 2.0 * u)
+    v = np.minimum(u * tolerances.SURROUND_EXPRESSION_RATIO, 1.0)
+    fast = 1.0 - v * v * (3.0 - 2.0 * v)
+    src = xy - slow[:, None] * head - fast[:, None] * (shift - head)
+    src[:, 0] = w - np.abs(w - np.abs(src[:, 0]))
+    src[:, 1] = h - np.abs(h - np.abs(src[:, 1]))
+    out[sel] = sample_remap(subject.neutral_image, src, syn.interpolation == "cubic")
+
+
+def bandwidth_gbs(mb=256, repeat=5):
+    """Memory bandwidth in GB/s: bytes read plus written by the fastest of ``repeat`` copies of ``mb`` MB."""
+    a = np.ones(mb * 2 ** 20 // 4, np.float32)
+    b = np.empty_like(a)
+    best = min(_timed(np.copyto, b, a) for _ in range(repeat))
+    return 2 * a.nbytes / best / 1e9
+
+
+def _timed(fn, *args):
+    t = time.perf_counter()
+    fn(*args)
+    return time.perf_counter() - t
+
+
+def frame_bytes(syn, pts):
+    """Bytes one frame must read and write at the least (see the module docstring), by stage."""
+    from usdexpr.core.qp import kept_weights
+
+    W, _ = syn.region_weight_matrix(pts)
+    kept = [len(kept_weights(W[k])[0]) for k in range(len(syn.regions))]
+    px = 12                                                  # float32 RGB
+    comp = sum(kept[k] * (hi - lo) * px for k, lo, hi in syn.pure_slices)
+    comp += sum((kept[a] + kept[b]) * (hi - lo) * px for a, b, lo, hi, _ in syn.blend_slices)
+    layers = sum(kept[k] * len(flat) * 16 for k, _, flat, *_ in syn.layers)   # RGB + visibility
+    w, h = syn.width, syn.height
+    res = syn.synthesize(pts)
+    warp = int(res.covered.sum()) * px + w * h * px          # the standard image's face once, the output once
+    return {"composite+blend": comp, "layers": layers, "warp": warp}
+
+
+def bench(subject, pts, interpolation, repeat, dense=True):
+    """Median stage timings (ms) of usdexpr's frame and the dense one, the CPU times and the largest difference."""
+    from usdexpr.core.synthesis import Synthesizer
+
+    t = time.perf_counter()
+    syn = Synthesizer(subject, interpolation=interpolation)
+    setup = time.perf_counter() - t
+    fast, dense_t, cpu_fast, cpu_dense = [], [], [], []
+    img_d = None
+    for _ in range(repeat):
+        c0 = time.process_time()
+        fast.append(syn.synthesize(pts).timings)
+        c1 = time.process_time()
+        cpu_fast.append(c1 - c0)
+        if dense:
+            img_d, td = dense_frame(subject, pts, syn)
+            cpu_dense.append(time.process_time() - c1)
+            dense_t.append(td)
+    img_f = syn.synthesize(pts).image
+    keys = ["weights", "composite", "blend", "layers", "warp", "total"]
+    med = {k: 1000 * np.median([t[k] for t in fast]) for k in keys}
+    medd = {k: 1000 * np.median([t[k] for t in dense_t]) for k in keys} if dense else None
+    return {"syn": syn, "setup": setup, "fast": med, "dense": medd, "cpu_fast": 1000 * np.median(cpu_fast),
+            "cpu_dense": 1000 * np.median(cpu_dense) if dense else None,
+            "maxdiff": float(np.abs(img_f - img_d).max()) if dense else None}
+
+
+def resampled(subject, size):
+    """``subject`` resampled to ``size`` (width, height): images area/linear, region maps nearest, points scaled."""
+    import copy
+    import dataclasses
+
+    import cv2
+
+    w0, h0 = subject.size
+    w, h = size
+    sx, sy = w / w0, h / h0
+    scale = np.array([sx, sy])
+    interp = cv2.INTER_AREA if w < w0 else cv2.INTER_LINEAR
+
+    def img(a):
+        return None if a is None else np.ascontiguousarray(cv2.resize(np.asarray(a, np.float32), (w, h),
+                                                                       interpolation=interp))
+
+    def lab(a):
+        return cv2.resize(np.asarray(a), (w, h), interpolation=cv2.INTER_NEAREST)
+
+    exs = []
+    for e in subject.examples:
+        e2 = copy.copy(e)
+        e2.points = np.asarray(e.points, np.float64) * scale
+        e2.texture = img(e.texture)
+        if e.layer_texture is not None:
+            e2.layer_texture = np.stack([img(p) for p in e.layer_texture])
+        exs.append(e2)
+    return dataclasses.replace(
+        subject, size=(w, h), standard=np.asarray(subject.standard) * scale, neutral_image=img(subject.neutral_image),
+        examples=exs, mask=lab(subject.mask), blend_weight=img(subject.blend_weight), blend_a=lab(subject.blend_a),
+        blend_b=lab(subject.blend_b), training_neutral=np.asarray(subject.training_neutral) * scale)
+
+
+def subset(subject, count):
+    """``subject`` with its first ``count`` examples (the neutral and, where there are any, 5 teeth examples kept)."""
+    import dataclasses
+
+    face = [e for e in subject.face_examples() if e.name != subject.neutral]
+    teeth = subject.teeth_examples()
+    nt = min(len(teeth), max(0, min(5, count // 4)))
+    keep = [subject.example(subject.neutral)] + face[:count - 1 - nt] + teeth[:nt]
+    return dataclasses.replace(subject, examples=keep)
+
+
+def default_points(subject):
+    f = subject.face_examples()
+    return 0.5 * (f[1].points + f[min(2, len(f) - 1)].points)
 
 
 def main(argv=None):
@@ -164,53 +329,78 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--interpolation", choices=("cubic", "linear"), default="cubic",
                     help="the warp's sampling, for both implementations (default cubic, synthesis' default)")
+    ap.add_argument("--sweep", action="store_true", help="also time other sizes and example counts")
+    ap.add_argument("--sizes", default="300x400,600x800,1200x1600")
+    ap.add_argument("--counts", default="5,10,20,40")
+    ap.add_argument("--subjects", nargs="*", default=[],
+                    help="further subjects (same size) for example counts beyond the first subject's")
     args = ap.parse_args(argv)
 
-    from usdexpr.core.synthesis import Synthesizer
     from usdexpr.io.points import read_points
     from usdexpr.io.subject import read_subject
 
     subject = read_subject(args.subject)
-    t = time.perf_counter()
-    syn = Synthesizer(subject, interpolation=args.interpolation)
-    setup = time.perf_counter() - t
-    if args.points:
-        pts = read_points(args.points)[0][:, :2]
-    else:
-        f = subject.face_examples()
-        pts = 0.5 * (f[1].points + f[min(2, len(f) - 1)].points)
-    fast, dense, cpu_fast, cpu_dense = [], [], [], []
-    for _ in range(args.repeat):
-        c0 = time.process_time()
-        fast.append(syn.synthesize(pts).timings)
-        c1 = time.process_time()
-        img_d, td = dense_frame(subject, pts, syn)
-        c2 = time.process_time()
-        dense.append(td)
-        cpu_fast.append(c1 - c0)
-        cpu_dense.append(c2 - c1)
-    img_f = syn.synthesize(pts).image
-    keys = ["weights", "composite", "blend", "layers", "warp", "total"]
-    med = {k: 1000 * np.median([t[k] for t in fast]) for k in keys}
-    medd = {k: 1000 * np.median([t[k] for t in dense]) for k in keys}
+    pts = read_points(args.points)[0][:, :2] if args.points else default_points(subject)
+    r = bench(subject, pts, args.interpolation, args.repeat)
+    syn, med, medd = r["syn"], r["fast"], r["dense"]
+    keys = list(med)
     w, h = subject.size
     print(f"subject {args.subject}: {w}x{h}, {len(subject.examples)} examples "
           f"({len(subject.face_examples())} face, {len(subject.teeth_examples())} teeth), "
-          f"{len(subject.layout.regions)} regions, {len(syn.flat)} face pixels; setup {setup * 1000:.0f} ms; "
+          f"{len(subject.layout.regions)} regions, {len(syn.flat)} face pixels; setup {r['setup'] * 1000:.0f} ms; "
           f"{syn.interpolation} warp")
     print(f"{'stage':<10} {'usdexpr ms':>11} {'dense ms':>10} {'ratio':>7}")
     for k in keys:
         print(f"{k:<10} {med[k]:>11.1f} {medd[k]:>10.1f} {medd[k] / max(med[k], 1e-9):>7.1f}")
-    cf, cd = 1000 * np.median(cpu_fast), 1000 * np.median(cpu_dense)
+    cf, cd = r["cpu_fast"], r["cpu_dense"]
     print(f"{'cpu total':<10} {cf:>11.1f} {cd:>10.1f} {cd / max(cf, 1e-9):>7.1f}   (process CPU time; wall times above)")
+    gbs = bandwidth_gbs()
+    nbytes = frame_bytes(syn, pts)
+    floor = sum(nbytes.values()) / gbs / 1e6
+    print(f"memory-traffic floor {floor:.2f} ms ({sum(nbytes.values()) / 1e6:.1f} MB at {gbs:.1f} GB/s: "
+          + ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in nbytes.items())
+          + f"); usdexpr's frame is {med['total'] / floor:.1f}x the floor")
     try:
         import os
         print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     except OSError:
         pass
-    print(f"max |usdexpr - dense| = {float(np.abs(img_f - img_d).max()):.2e} "
+    print(f"max |usdexpr - dense| = {r['maxdiff']:.2e} "
           f"(negligible-weight skipping and summation order); median of {args.repeat} runs")
+    if args.sweep:
+        sweep(subject, args)
     return 0
+
+
+def sweep(subject, args):
+    """Print ms a frame (and the dominant stage) against image size and against example count."""
+    from usdexpr.io.subject import read_subject
+
+    print(f"\n{'sweep':<22} {'total':>7} {'weights':>8} {'compos.':>8} {'blend':>7} {'layers':>7} {'warp':>7} "
+          f"{'floor':>6}  dominant")
+    gbs = bandwidth_gbs()
+    rows = []
+    for spec in args.sizes.split(","):
+        w, h = (int(v) for v in spec.lower().split("x"))
+        sub = subject if (w, h) == tuple(subject.size) else resampled(subject, (w, h))
+        rows.append((f"{w}x{h}, {len(sub.examples)} ex", sub))
+    pool = [subject] + [read_subject(p) for p in args.subjects]
+    for n in (int(v) for v in args.counts.split(",")):
+        src = next((s for s in pool if len(s.examples) >= n), None)
+        if src is None:
+            print(f"{n} examples: no subject with as many (give one with --subjects)")
+            continue
+        sub = src if len(src.examples) == n else subset(src, n)
+        rows.append((f"{sub.size[0]}x{sub.size[1]}, {len(sub.examples)} ex", sub))
+    for name, sub in rows:
+        pts = default_points(sub)
+        r = bench(sub, pts, args.interpolation, max(3, args.repeat // 2), dense=False)
+        m = r["fast"]
+        floor = sum(frame_bytes(r["syn"], pts).values()) / gbs / 1e6
+        stages = {k: v for k, v in m.items() if k != "total"}
+        top = max(stages, key=stages.get)
+        print(f"{name:<22} {m['total']:>7.1f} {m['weights']:>8.1f} {m['composite']:>8.1f} {m['blend']:>7.1f} "
+              f"{m['layers']:>7.1f} {m['warp']:>7.1f} {floor:>6.2f}  {top} ({100 * stages[top] / m['total']:.0f}%)")
 
 
 if __name__ == "__main__":

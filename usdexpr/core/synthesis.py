@@ -478,10 +478,9 @@ class Synthesizer:
         dst = self.layout.with_margin(points)
         src = self.std_m if src_points is None else src_points
         warp = Warp(dst, self.triangles, (w, h))
-        pos = warp.positions(src)
-        out = self.neutral_photo.reshape(-1, 3).copy()
-        lab = self._carry_mask(warp, pos) if labels else None
-        pieces = []                                   # (piece, indices into warp.flat)
+        lab = self._carry_mask(warp, warp.positions(src)) if labels else None
+        pieces = []                                   # (piece, flat pixel indices, layer-image positions)
+        layered = np.zeros(0, dtype=np.int64)          # flat pixels drawn from a layer
         edge = None
         if layer_image is not None:
             maps = {}                                 # (region, piece) -> anchor map, once per frame
@@ -493,42 +492,51 @@ class Synthesizer:
 
             centre = np.zeros(h * w, dtype=np.int16)  # layered region (k + 1) whose opening holds each centre
             for k, tri_in in self._layer_tris:
-                sel = np.flatnonzero(tri_in[warp.tri])
+                sel = warp.pixels(tri_in)
                 if not len(sel):
                     continue
-                centre[warp.flat[sel]] = k + 1
-                side, pos[sel] = self._layer_positions(k, dst, warp.flat[sel], piece_map)
-                pieces += [(int(piece), sel[side == piece]) for piece in np.unique(side)]
+                centre[sel] = k + 1
+                side, lpos = self._layer_positions(k, dst, sel, piece_map)
+                pieces += [(int(piece), sel[side == piece], lpos[side == piece]) for piece in np.unique(side)]
+            layered = np.flatnonzero(centre)
             if self.antialias:
                 edge = self._opening_edges(dst, centre, piece_map)
-        vals = self._sample(std_image.reshape(h, w, 3), pos)
+        out = warp.remap(std_image.reshape(h, w, 3), src, cubic=self.interpolation == "cubic").reshape(-1, 3)
         if (pieces or edge is not None) and callable(layer_image):
             want = {}
-            for q, i in pieces:
-                want.setdefault(q, []).append(pos[i])
+            for q, _, at in pieces:
+                want.setdefault(q, []).append(at)
             if edge is not None:
                 for q in np.unique(edge["piece"]):
                     want.setdefault(int(q), []).append(edge["pos"][edge["piece"] == q])
             layer_image = layer_image({p: self._footprint(np.concatenate(v), w, h) for p, v in want.items()})
-        for piece, idx in pieces:
-            vals[idx] = self._sample(layer_image[piece].reshape(h, w, 3), pos[idx])
         # Margin triangles can reach beyond the standard image (the neck below a
         # low chin); clamped samples there would smear its border row, and the
         # neutral photo as it lies would show the neutral's own jaw line below the
         # target's. Those pixels take the neutral photo warped to the target, as
-        # the standard image holds it inside the frame.
-        outside = np.flatnonzero((pos[:, 0] < 0) | (pos[:, 0] > w) | (pos[:, 1] < 0) | (pos[:, 1] > h))
+        # the standard image holds it inside the frame. Only a triangle with a
+        # source vertex beyond the image can hold such a pixel.
+        sv = src[self.triangles]
+        reach_out = ((sv < 0) | (sv > (w, h))).any(axis=(1, 2))
+        cand = warp.pixels(reach_out)
+        cand = cand[~np.isin(cand, layered, assume_unique=True)] if len(layered) else cand
+        flats, poss = [cand], [warp.positions_at(src, cand)]
+        for piece, fl, at in pieces:
+            scatter_rows(out, fl, self._sample(layer_image[piece].reshape(h, w, 3), at))
+            flats.append(fl)
+            poss.append(at)
+        cand, pos = np.concatenate(flats), np.concatenate(poss)
+        outside = cand[(pos[:, 0] < 0) | (pos[:, 0] > w) | (pos[:, 1] < 0) | (pos[:, 1] > h)]
         if len(outside):
-            back = warp.positions(self.neutral_m, rows=outside)
-            vals[outside] = self._sample(self.neutral_photo, back)
-        scatter_rows(out, warp.flat, vals)
+            outside.sort()
+            scatter_rows(out, outside, self._sample(self.neutral_photo, warp.positions_at(self.neutral_m, outside)))
+        covered = warp.covered
+        np.copyto(out.reshape(h, w, 3), self.neutral_photo, where=~covered[:, :, None])
         if self.surround > 0:
             self._follow_surround(out, warp, dst)
         if edge is not None and len(edge["flat"]):
             self._blend_opening_edges(out, edge, layer_image)
-        covered = np.zeros(h * w, dtype=bool)
-        covered[warp.flat] = True
-        return out.reshape(h, w, 3), covered.reshape(h, w), lab
+        return out.reshape(h, w, 3), covered, lab
 
     def _follow_surround(self, out, warp, dst):
         """Displace the neutral photo beyond the warp with the face (in place on flat ``out``).
@@ -545,29 +553,32 @@ class Synthesizer:
         w, h = self.width, self.height
         ring = dst[np.asarray(self.layout.outline)]
         reach = self.surround * float(np.ptp(ring[:, 0]))
-        if reach <= 0 or not len(warp.flat):
+        bx0, by0, bx1, by1 = warp.bounds()
+        if reach <= 0 or bx1 <= bx0:
             return
-        rows, cols = np.divmod(warp.flat, w)
         g = int(np.ceil(reach)) + 1
-        y0, y1 = max(int(rows.min()) - g, 0), min(int(rows.max()) + g + 1, h)
-        x0, x1 = max(int(cols.min()) - g, 0), min(int(cols.max()) + g + 1, w)
+        y0, y1 = max(by0 - g, 0), min(by1 + g, h)
+        x0, x1 = max(bx0 - g, 0), min(bx1 + g, w)
         sub = warp.covered[y0:y1, x0:x1]
-        dist, (ri, ci) = ndimage.distance_transform_edt(~sub, return_indices=True)
-        sel = ~sub & (dist < reach)
-        if not sel.any():
+        ri, ci = ndimage.distance_transform_edt(~sub, return_distances=False, return_indices=True)
+        tr, tc = np.nonzero(~sub)                  # distances only where needed, as scipy computes them
+        ri, ci = ri[tr, tc], ci[tr, tc]
+        dr, dc = (ri - tr).astype(np.float64), (ci - tc).astype(np.float64)
+        dist = np.sqrt(dr * dr + dc * dc)
+        keep = dist < reach
+        if not keep.any():
             return
-        tr, tc = np.nonzero(sel)
-        near = (ri[sel] + y0) * w + (ci[sel] + x0)
-        at = np.searchsorted(warp.flat, near)
-        uniq, inv = np.unique(at, return_inverse=True)
-        q = pixel_centres(warp.flat[uniq], w)
-        shift = (q - warp.positions(self.neutral_m, rows=uniq))[inv]
+        tr, tc, dist = tr[keep], tc[keep], dist[keep]
+        near = (ri[keep] + y0) * w + (ci[keep] + x0)
+        uniq, inv = np.unique(near, return_inverse=True)
+        q = pixel_centres(uniq, w)
+        shift = (q - warp.positions_at(self.neutral_m, uniq))[inv]
         target = (tr + y0) * w + (tc + x0)
         xy = pixel_centres(target, w)
         # the head's motion (the stable points' similarity to the neutral) fades over the whole reach, the
         # expression's own displacement at the margin (a dropped jaw) much sooner
         head = xy - apply_similarity(similarity(dst[self.stable], self.neutral_points[self.stable]), xy)
-        u = dist[sel] / reach
+        u = dist / reach
         slow = 1.0 - u * u * (3.0 - 2.0 * u)
         v = np.minimum(u * tolerances.SURROUND_EXPRESSION_RATIO, 1.0)
         fast = 1.0 - v * v * (3.0 - 2.0 * v)

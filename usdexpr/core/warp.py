@@ -26,6 +26,8 @@ Examples
 True
 """
 
+from concurrent.futures import ThreadPoolExecutor
+
 import cv2
 import numpy as np
 
@@ -482,8 +484,11 @@ def source_positions(tri_ids, bary, src_points, triangles):
 class Warp:
     """A piecewise-affine warp onto a fixed destination geometry.
 
-    The raster of the destination (triangle id and barycentrics per covered
-    pixel) is computed once; :meth:`apply` then only maps and samples.
+    The raster of the destination (the triangle id of every pixel centre) is
+    computed once; :meth:`apply`, :meth:`remap` and :meth:`positions` then
+    only map and sample. Per-pixel lists (``flat``, ``tri``) are made on
+    first use: the whole-image path (:meth:`maps`, :meth:`remap`) never needs
+    them.
 
     Parameters
     ----------
@@ -495,8 +500,11 @@ class Warp:
 
     Attributes
     ----------
+    ids : (H, W) int32
+        Triangle id of each destination pixel centre, -1 outside every
+        triangle (:func:`raster_ids`).
     flat : (P,) int64
-        Flat indices (row * W + column) of the covered destination pixels.
+        Flat indices (row * W + column) of the covered destination pixels, ascending.
     tri : (P,) int32
         Triangle id of each covered pixel.
     covered : (H, W) bool
@@ -506,25 +514,62 @@ class Warp:
         self.size = (int(size[0]), int(size[1]))
         self.triangles = np.asarray(triangles, dtype=np.int64)
         w, h = self.size
-        ids, coef = raster_ids(dst_points, self.triangles, w, h)
-        self.flat = np.flatnonzero(ids >= 0)
-        self.tri = ids[self.flat]
+        self._dst = np.asarray(dst_points, dtype=np.float64)
+        ids, coef = raster_ids(self._dst, self.triangles, w, h)
+        self.ids = ids.reshape(h, w)
         self._coef = coef
-        self._x = (self.flat % w).astype(np.float64) + 0.5
-        self._y = (self.flat // w).astype(np.float64) + 0.5
-        self.covered = (ids >= 0).reshape(h, w)
+        self._flat = None
+        self._covered = None
+
+    @property
+    def flat(self):
+        if self._flat is None:
+            self._flat = np.flatnonzero(self.covered)
+        return self._flat
+
+    @property
+    def tri(self):
+        return self.ids.reshape(-1)[self.flat]
+
+    @property
+    def covered(self):
+        if self._covered is None:
+            self._covered = self.ids >= 0
+        return self._covered
 
     @property
     def bary(self):
         """Barycentrics of each covered pixel, ``(P, 3) float64``."""
-        return _bary_at(self._coef[self.tri], self._x, self._y)
+        x, y = _centres(self.flat, self.size[0])
+        return _bary_at(self._coef[self.tri], x, y)
 
-    def positions(self, src_points, rows=None):
-        """Source position of each covered destination pixel, ``(P, 2) float64``.
+    def bounds(self):
+        """``(x0, y0, x1, y1)``: the half-open pixel box of the covered pixels (all 0 when none is)."""
+        cov = self.covered
+        rows = np.flatnonzero(cov.any(axis=1))
+        if not len(rows):
+            return 0, 0, 0, 0
+        cols = np.flatnonzero(cov[rows[0]:rows[-1] + 1].any(axis=0))
+        return int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1
 
-        Composes, per triangle, the destination-pixel -> barycentric map with
-        the barycentric -> source map into one affine map, then evaluates it.
-        ``rows`` (indices into ``flat``) restricts it to those pixels.
+    def pixels(self, triangle_mask):
+        """Ascending flat indices of the pixels whose triangle is flagged in ``triangle_mask`` ``(t,) bool``."""
+        mask = np.asarray(triangle_mask, dtype=bool)
+        if not mask.any():
+            return np.zeros(0, dtype=np.int64)
+        w, h = self.size
+        ys = self._dst[self.triangles[mask]][:, :, 1]            # only the rows the flagged triangles span
+        r0 = int(np.clip(np.floor(ys.min()) - 1, 0, h))
+        r1 = int(np.clip(np.ceil(ys.max()) + 1, r0, h))
+        lut = np.zeros(len(self.triangles) + 1, dtype=bool)      # id -1 (uncovered) reads the last slot
+        lut[:-1] = mask
+        return np.flatnonzero(lut[self.ids[r0:r1]]) + r0 * w
+
+    def affine(self, src_points):
+        """Per triangle, the affine map destination position -> source position, ``(t, 2, 3) float64``.
+
+        ``source = aff[t] @ (x, y, 1)``: the destination-pixel -> barycentric
+        map composed with the barycentric -> source map.
         """
         sv = np.asarray(src_points, dtype=np.float64)[self.triangles]          # (t, 3, 2)
         k = self._coef
@@ -533,14 +578,121 @@ class Warp:
         bmat[:, 1:] = k
         bmat[:, 0] = -k[:, 0] - k[:, 1]
         bmat[:, 0, 2] += 1.0
-        aff = np.einsum("tkd,tkj->tdj", sv, bmat)                              # (t, 2, 3)
-        tri, x, y = (self.tri, self._x, self._y) if rows is None else (self.tri[rows], self._x[rows], self._y[rows])
+        return np.einsum("tkd,tkj->tdj", sv, bmat)
+
+    def positions(self, src_points, rows=None):
+        """Source position of each covered destination pixel, ``(P, 2) float64``.
+
+        ``rows`` (indices into ``flat``) restricts it to those pixels.
+        """
+        return self.positions_at(src_points, self.flat if rows is None else self.flat[rows])
+
+    def positions_at(self, src_points, flat):
+        """Source positions ``(len(flat), 2) float64`` of the covered destination pixels ``flat`` (flat indices).
+
+        The same float64 arithmetic as :meth:`positions`, value for value.
+        """
+        aff = self.affine(src_points)
+        flat = np.asarray(flat, dtype=np.int64)
+        tri = self.ids.reshape(-1)[flat]
+        x, y = _centres(flat, self.size[0])
         out = np.empty((len(tri), 2))
         for d in range(2):
             out[:, d] = (np.take(aff[:, d, 0], tri) * x
                          + np.take(aff[:, d, 1], tri) * y
                          + np.take(aff[:, d, 2], tri))
         return out
+
+    def maps(self, src_points, rows=None):
+        """OpenCV remap maps of the destination: ``(mapx, mapy)``, each ``(H, W) float32``.
+
+        ``map[r, c]`` is the source position of pixel (r, c)'s centre minus
+        0.5 (OpenCV puts pixel centres at integers), evaluated with the
+        float64 arithmetic of :meth:`positions` and rounded to float32: the
+        values :func:`sample_remap` hands OpenCV for the same positions,
+        bit for bit. Uncovered pixels map onto themselves. ``rows``
+        ``(r0, r1)`` restricts the maps to those destination rows.
+        """
+        r0, r1 = (0, self.size[1]) if rows is None else rows
+        return self._maps_rows(self._map_table(src_points), r0, r1)
+
+    def _map_table(self, src_points):
+        """Per triangle (and a last identity column for uncovered pixels), ``aff`` as ``(2, 3, t + 1) float64``."""
+        t = len(self.triangles)
+        tab = np.zeros((2, 3, t + 1))
+        tab[:, :, :t] = self.affine(src_points).transpose(1, 2, 0)
+        tab[0, 0, t] = tab[1, 1, t] = 1.0
+        return tab
+
+    def _maps_rows(self, tab, r0, r1):
+        """:meth:`maps` of destination rows ``r0:r1`` from :meth:`_map_table`, in blocks that stay in cache."""
+        w = self.size[0]
+        xs = np.arange(w, dtype=np.float64) + 0.5
+        ys = np.arange(r0, r1, dtype=np.float64) + 0.5
+        out = np.empty((2, r1 - r0, w), dtype=np.float32)
+        step = max(1, _MAP_BLOCK // max(w, 1))
+        acc = np.empty((step, w))
+        tmp = np.empty((step, w))
+        for b0 in range(0, r1 - r0, step):
+            b1 = min(b0 + step, r1 - r0)
+            idb = self.ids[r0 + b0:r0 + b1]                      # -1 wraps onto the identity column
+            a, b = acc[:b1 - b0], tmp[:b1 - b0]
+            yb = ys[b0:b1, None]
+            for d in range(2):
+                # ((a x + b y) + c) - 0.5, as positions() and sample_remap() compute it
+                np.take(tab[d, 0], idb, out=a, mode="wrap")
+                a *= xs
+                np.take(tab[d, 1], idb, out=b, mode="wrap")
+                b *= yb
+                a += b
+                np.take(tab[d, 2], idb, out=b, mode="wrap")
+                a += b
+                a -= 0.5
+                out[d, b0:b1] = a
+        return out[0], out[1]
+
+    def remap(self, image, src_points, cubic=True, threads=None):
+        """Sample ``image`` (geometry ``src_points``) at every destination pixel with OpenCV's remap.
+
+        Pixel for pixel what :func:`sample_remap` gives at :meth:`positions`
+        (the same float32 maps, the same OpenCV kernel), for the whole
+        destination: the rows are split into ``threads`` bands (default
+        ``cv2.getNumThreads()``), each band's maps made and sampled on its
+        own thread (numpy and OpenCV release the GIL); the result does not
+        depend on the split.
+
+        Parameters
+        ----------
+        image : (H, W, C) float32, C <= 4
+        src_points : (N, 2) float64
+        cubic : bool
+            Bicubic (``INTER_CUBIC``) or bilinear (``INTER_LINEAR``).
+        threads : int or None
+
+        Returns
+        -------
+        (H', W', C) float32
+            At the destination size; uncovered pixels hold ``image``
+            sampled at their own centre (callers overwrite them).
+        """
+        img = np.ascontiguousarray(image, dtype=np.float32)
+        c = 1 if img.ndim == 2 else img.shape[2]
+        w, h = self.size
+        tab = self._map_table(src_points)
+        out = np.empty((h, w, c), dtype=np.float32)
+        interp = cv2.INTER_CUBIC if cubic else cv2.INTER_LINEAR
+
+        def band(r0, r1):
+            mx, my = self._maps_rows(tab, r0, r1)
+            out[r0:r1] = cv2.remap(img, mx, my, interp, borderMode=cv2.BORDER_REPLICATE).reshape(r1 - r0, w, c)
+
+        n = max(1, min(int(cv2.getNumThreads() if threads is None else threads), h))
+        cuts = [h * i // n for i in range(n + 1)]
+        if n == 1:
+            band(0, h)
+        else:
+            list(_pool(n).map(band, cuts[:-1], cuts[1:]))
+        return out if img.ndim == 3 else out[:, :, 0]
 
     def apply(self, image, src_points, fill=0.0, cubic=False):
         """Warp ``image`` (geometry ``src_points``) onto the destination geometry.
@@ -570,6 +722,25 @@ class Warp:
         scatter_rows(out, self.flat, sample(img, self.positions(src_points)))
         out = out.reshape(h, w, img.shape[2])
         return (out[:, :, 0] if squeeze else out), self.covered.copy()
+
+
+#: Pixels per block of :meth:`Warp.maps`: a block's ids and maps stay in cache.
+_MAP_BLOCK = 16384
+
+_POOLS = {}
+
+
+def _pool(n):
+    """A process-wide thread pool of ``n`` workers (made on first use)."""
+    if n not in _POOLS:
+        _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="usdexpr-warp")
+    return _POOLS[n]
+
+
+def _centres(flat, width):
+    """Pixel-centre coordinates ``(x, y)``, each ``(P,) float64``, of flat pixel indices."""
+    y, x = np.divmod(flat, width)
+    return x.astype(np.float64) + 0.5, y.astype(np.float64) + 0.5
 
 
 def warp_image(image, src_points, dst_points, triangles, out_size=None):
