@@ -330,3 +330,26 @@ def test_mediapipe478_warp_is_made_for_warping():
     assert 250 < len(L.triangles) < 500
     for k, inside in layer_triangles(L):                             # the eyeball layers still have their opening
         assert inside.sum() >= len(L.regions[k].polygon) - 2
+
+
+def test_mediapipe478_eyeballs_follow_the_iris_and_the_teeth_weights_see_the_whole_mouth():
+    """mediapipe478's eyeball layers are anchored on each eye's five iris points and two corners (so a gaze
+    moves them, a blink does not), and the mouth interior's convex weights range over the lips and the chin."""
+    from usdexpr.core.layers import layer_map
+
+    L = load_layout("mediapipe478")
+    assert L.region("eye_r").anchors.tolist() == [468, 469, 470, 471, 472, 33, 133]
+    assert L.region("eye_l").anchors.tolist() == [473, 474, 475, 476, 477, 263, 362]
+    std = np.asarray(L.reference, dtype=np.float64)
+    for name in ("eye_r", "eye_l"):
+        r = L.region(name)
+        lids = np.setdiff1d(r.polygon[r.polygon < L.n], r.anchors)
+        shut = std.copy()
+        shut[lids, 1] += 5.0                                          # the lids move, the anchors stay
+        assert np.allclose(layer_map(r, shut, std, 0, std), np.eye(3))
+        look = std.copy()
+        look[r.anchors] += (3.0, -1.0)                                # the eye and its iris move together
+        assert np.allclose(layer_map(r, look, std, 0, std)[:2, 2], (-3.0, 1.0))
+    teeth = set(L.region("teeth").points.tolist())
+    assert teeth >= set(L.region("mouth").points.tolist()) | set(L.region("chin").points.tolist())
+    assert not len(L.region("teeth").anchors)                         # no teeth points: the warp carries it

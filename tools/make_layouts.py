@@ -354,7 +354,7 @@ def insert_contour_points(poly, segments):
 def finish_layout(name, point_names, ref, *, skin, outline, region_polys, teeth_points, natural, sets,
                   subsets, stable, pose, mirror, pose_fallback=(), vertex_ids=None, correspondences=None, notice=None,
                   extra_constraints=(), derived=None, collapsible_pairs=(), collapsible_sets=(), layers=None,
-                  contours=()):
+                  contours=(), region_points=None):
     """Triangulate, compute region points and checks; return the JSON dict.
 
     ``layers`` maps a region name to ``{"anchors": [...]}`` (plus
@@ -365,6 +365,9 @@ def finish_layout(name, point_names, ref, *, skin, outline, region_polys, teeth_
     whose every segment is a constraint edge (see :func:`contour_stencils`):
     each segment gets a contour point, which splits the triangles on both
     sides of it and joins every region polygon that runs along it.
+
+    ``region_points`` maps a region name to the names of other regions whose
+    points its convex weights (its QP) also range over.
     """
     n = len(point_names)
     marg = margin_points(ref, outline, MARGIN_SCALE)
@@ -427,6 +430,11 @@ def finish_layout(name, point_names, ref, *, skin, outline, region_polys, teeth_
         if layers and rname in layers:
             for key, val in layers[rname].items():
                 regions[-1][key] = [int(i) for i in val]
+    if region_points:
+        by_name = {r["name"]: r for r in regions}
+        for rname, others in region_points.items():
+            more = set(by_name[rname]["points"]).union(*(by_name[o]["points"] for o in others))
+            by_name[rname]["points"] = sorted(int(i) for i in more)
     # collapsible triangles: all vertices on one closed natural contour (eye openings, mouth opening)
     collapsible = []
     loops = [set(region_polys[r]) for r in region_polys if r.startswith("eye_")] + [set(region_polys[teeth_name])]
@@ -1016,7 +1024,25 @@ def mediapipe478(model_path, obj_path):
         teeth_points=[], natural=natural, sets=sets, subsets=subsets, stable=stable, pose=pose, mirror=mirror,
         vertex_ids=None, correspondences={}, notice=MP_NOTICE,
         extra_constraints=[e for loop in MP_LOOPS.values() for e in polygon_edges(loop)],
-        collapsible_sets=[MP_LOOPS["lips_outer"] + MP_LOOPS["lips_inner"]], layers=eye_layers(pose))
+        collapsible_sets=[MP_LOOPS["lips_outer"] + MP_LOOPS["lips_inner"]],
+        layers=mediapipe_eye_layers(iris_idx),
+        # the mouth interior's weights from the whole mouth: the inner lip alone (no teeth points) is a few
+        # noisy pixels on a real track, the lips and the chin say how far the jaw is open
+        region_points={"teeth": ("mouth", "chin")})
+
+
+def mediapipe_eye_layers(iris):
+    """mediapipe478's eyeballs: layers moved by each eye's iris points and its two corners.
+
+    MediaPipe tracks the iris (``refine_landmarks``: a centre and four points
+    around it per eye, ``iris``: right eye first), so unlike the other
+    layouts' eyeballs (:func:`eye_layers`, moved by the skull) these follow the
+    gaze: every example's iris lands on the same pixels of the standard image
+    and the target's iris points place it in the target's opening. The eye
+    corners (bone-fixed) join the five iris points so that the map's scale
+    and rotation do not rest on the tracker's iris radius alone.
+    """
+    return {"eye_r": {"anchors": list(iris[:5]) + [33, 133]}, "eye_l": {"anchors": list(iris[5:]) + [263, 362]}}
 
 
 # ---------------------------------------------------------------- debug rendering

@@ -21,12 +21,13 @@ pixel (``sum w_i v_i T_i / sum w_i v_i``).
 Transforms: rigid parts, each a least-squares affine map of its anchors
 (exactly invertible, so aligning an example and warping back returns it):
 
-- one piece: a rigid part under three or more anchors. The eyeballs of the
-  bundled layouts: each eye's anchors are the layout's pose points (the
+- one piece: a rigid part under three or more anchors. The eyeballs of
+  ict134 and ibug68: each eye's anchors are the layout's pose points (the
   hairline and the inner eye corners, which move with the skull). Gaze is not
   in these layouts' points; an eyeball keeps the gaze of the examples it is
   composited from (the sample's eyeballs never turn: its gaze blendshapes move
-  only the lids);
+  only the lids). mediapipe478 tracks the iris: each eye's anchors are its
+  five iris points and its two corners, so the eyeball follows the gaze;
 - two pieces split by a curve (``Region.lower_anchors``, ``Region.split``):
   the upper teeth move with the skull, the lower teeth and the tongue with the
   jaw; a pixel above the upper incisal edge belongs to the upper piece.
