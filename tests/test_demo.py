@@ -26,12 +26,11 @@ def test_pose_errors_measure_rotation_and_translation():
     assert e["relative_to_neutral"]["translation_frac_max"] < 1e-9
 
 
-def test_mesh_layer_split_keeps_the_animation_and_projects_st(tmp_path):
+def test_a_point_cache_goes_to_the_frames_crate_and_renders(tmp_path):
+    """mesh_points (a point cache) are time samples of the frames crate layer, never of the text stage."""
     from pxr import Usd, UsdGeom
 
-    from usdexpr.core.camera import project
-    from usdexpr.io.meshlayer import split_mesh_layer
-    from usdexpr.io.shot import ShotWriter
+    from usdexpr.io.shot import ShotWriter, shot_frames_path
 
     cam = {"width": 40, "height": 60, "fx": 100.0, "fy": 100.0, "cx": 20.0, "cy": 30.0,
            "world_to_camera": [[1, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, 50], [0, 0, 0, 1]]}
@@ -41,21 +40,15 @@ def test_mesh_layer_split_keeps_the_animation_and_projects_st(tmp_path):
     with ShotWriter(tmp_path / "shot.usda", (40, 60), 24, (1, 2), ["a"], ["n"], camera=cam, mesh=mesh) as w:
         for f in (1, 2):
             w.write_frame(f, img, np.zeros((2, 2)), {"a": [1.0]}, (1, 0, 0, 0), mesh_points=pts * f)
-    assert split_mesh_layer(tmp_path / "shot.usda", cam) == 2
-    assert "point3f[] points.timeSamples" not in (tmp_path / "shot.usda").read_text()
-    assert (tmp_path / "shot.mesh.usdc").is_file()
+    assert "timeSamples" not in (tmp_path / "shot.usda").read_text()
+    assert shot_frames_path(tmp_path / "shot.usda").is_file()
     stage = Usd.Stage.Open(str(tmp_path / "shot.usda"))
     face = UsdGeom.Mesh(stage.GetPrimAtPath("/Shot/Head/Face"))
-    st = UsdGeom.PrimvarsAPI(face).GetPrimvar("st")
-    assert st.GetInterpolation() == UsdGeom.Tokens.vertex
     for f in (1, 2):
         assert np.allclose(np.asarray(face.GetPointsAttr().Get(f)), pts * f)
-        uv = project(cam, pts * f)
-        want = np.stack([uv[:, 0] / 40, 1 - uv[:, 1] / 60], axis=1)
-        assert np.allclose(np.asarray(st.Get(f)), want, atol=1e-6)
     from usdexpr.render.shot import render_shot
 
-    assert len(render_shot(tmp_path / "shot.usda", tmp_path / "r")) == 2   # the split stage renders
+    assert len(render_shot(tmp_path / "shot.usda", tmp_path / "r")) == 2
 
 
 def test_demo_on_small_sample(small_sample, tmp_path):

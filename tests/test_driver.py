@@ -30,8 +30,9 @@ def test_import_roundtrip_given_neutral(tmp_path):
     assert check_driver(tmp_path / "d.usda", lay) == []
     assert any("neutral: frame 2 (given)" in ln for ln in describe_driver(tmp_path / "d.usda"))
     # deterministic: same input, same bytes
-    import_curves(tmp_path / "s.json", lay, tmp_path / "d2.usda", neutral_frame=2)
-    assert (tmp_path / "d2.usda").read_bytes() == (tmp_path / "d.usda").read_bytes()
+    import_curves(tmp_path / "s.json", lay, tmp_path / "again" / "d.usda", neutral_frame=2)
+    for name in ("d.usda", "d.data.usdc"):
+        assert (tmp_path / "again" / name).read_bytes() == (tmp_path / name).read_bytes()
 
 
 def test_auto_neutral_finds_the_rest_frame_under_head_motion():

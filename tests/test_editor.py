@@ -572,3 +572,63 @@ def test_random_requests_never_crash_the_server_or_write_outside_out(client, eng
     outside = [p for p in tmp_path.rglob("*") if p.is_file() and (tmp_path / "out") not in p.parents]
     assert outside == []
     assert post(client, "state", sid)["points"]  # still serving this session
+
+
+def test_drag_reports_its_synthesis_time_and_a_repeat_is_cached(client, engine):
+    sid = new_session(client)
+    target = corner_target(engine, dx=-3.0, dy=2.0)
+    first = post(client, "drag", sid, **target)
+    again = post(client, "drag", sid, **target)
+    assert first["synthesis_ms"] > 0 and first["server_ms"] >= first["synthesis_ms"]
+    assert again["synthesis_ms"] == 0 and again["image"] == first["image"] and again["points"] == first["points"]
+    # the image sent is the JPEG of the exact 8-bit frame the PNG holds
+    from PIL import Image
+
+    jpeg = decode(base64.b64decode(first["image"].split(",", 1)[1]))
+    st = post(client, "release", sid, **target)
+    assert st["frames"] == 0
+    exact = decode(png(client, sid))
+    assert jpeg.shape == exact.shape and np.abs(jpeg - exact).mean() < 4.0  # JPEG q85 of the same pixels
+    assert Image.open(io.BytesIO(png(client, sid))).format == "PNG"
+
+
+def test_to_uint8_rounds_as_write_image_at_every_boundary(tmp_path):
+    """The editor's fast 8-bit conversion gives write_image's values: every k/255 and (k + 0.5)/255 and
+    their float32 neighbours, values outside [0, 1], float64 and 2D images."""
+    from usdexpr.editor.session import to_uint8
+    from usdexpr.io.images import read_image, write_image
+
+    k = np.arange(-2, 258, dtype=np.float64)
+    edges = np.concatenate([k / 255, (k + 0.5) / 255]).astype(np.float32)
+    vals = [edges]
+    for step in (np.float32(2), np.float32(-2)):
+        v = edges
+        for _ in range(3):
+            v = np.nextafter(v, step)
+            vals.append(v)
+    rng = np.random.default_rng(7)
+    x = np.concatenate(vals + [np.array([-1e9, -0.0, 0.0, 1.0, 1e9], np.float32),
+                               rng.uniform(-0.3, 1.3, 30000).astype(np.float32)])
+    x = x[:len(x) // 3 * 3]
+    img = x.reshape(-1, 1, 3)
+    write_image(tmp_path / "ref.png", img)
+    ref = np.rint(read_image(tmp_path / "ref.png") * 255.0).astype(np.uint8)
+    assert np.array_equal(to_uint8(img), ref)
+    assert np.array_equal(to_uint8(img.astype(np.float64)), ref)
+    assert np.array_equal(to_uint8(np.ascontiguousarray(img[:, 0, 0][:, None])), ref[:, 0, :1])
+    assert to_uint8(img).dtype == np.uint8 and to_uint8(img).shape == img.shape
+
+
+def test_quantize_points_is_pythons_round_to_six_places():
+    """The vectorised rounding equals ``round(v, 6)`` everywhere, ties and their neighbours included."""
+    rng = np.random.default_rng(3)
+    ties = (np.round(rng.uniform(-1000.0, 2000.0, (4000, 2)) * 1e6) + 0.5) / 1e6
+    cases = [rng.uniform(-1200.0, 2400.0, (4000, 2)), ties, np.nextafter(ties, 1e9), np.nextafter(ties, -1e9),
+             np.round(rng.uniform(0.0, 800.0, (4000, 2)), 6), np.arange(-512, 512).reshape(-1, 2) / 128.0,
+             np.array([[np.nan, np.inf], [-np.inf, 1e300], [5e-7, -5e-7], [0.0078125, -0.0]])]
+    for pts in cases:
+        want = np.array([[round(float(v), 6) for v in row] for row in pts]).reshape(pts.shape)
+        got = quantize_points(pts)
+        assert got.dtype == np.float64 and got.shape == pts.shape
+        assert np.array_equal(got, want, equal_nan=True)
+        assert np.array_equal(np.signbit(got), np.signbit(want))

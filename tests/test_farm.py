@@ -188,8 +188,8 @@ def test_inspect_json_is_structured_for_every_kind(inputs, capsys):
         if kind == "driver":
             assert d["frames"] == 10 and d["frame_range"] == [1, 10] and d["tracked_points"] == 9
     shot = json.loads((main(["inspect", str(out), "--json"]), capsys.readouterr().out)[1])
-    assert shot["frames"] == 10 and shot["sampled"] == "1-10" and shot["clips"] == ["./shot.1-5.usda",
-                                                                                    "./shot.6-10.usda"]
+    assert shot["frames"] == 10 and shot["sampled"] == "1-10" and shot["clips"] == ["./shot.1-5.frames.usdc",
+                                                                                    "./shot.6-10.frames.usdc"]
     assert [layer["role"] for layer in shot["stage"]["layers"]] == ["root", "sublayer", "clip", "clip"]
     assert shot["stage"]["time"] == {"start": 1.0, "end": 10.0, "fps": 24.0}
     assert shot["stage"]["assets"]["count"] == 12  # 10 textures, the subject and the driver

@@ -286,9 +286,13 @@ def test_self_mapping_all_points_matches_direct_synthesis(small_sample, small_su
     shot = read_shot(tmp_path / "shot.usda")
     syn = Synthesizer(subj)
     gaps, gains = [], []
+    # the shot's textures are the rest mesh's: beyond what the camera sees of it they hold skin
+    from usdexpr.io.subject import subject_face
+
+    kept = ~subject_face(subj)["space"].filled
     for k, n in enumerate(names):
         img = read_image(small_sample / "heldout" / f"{n}.png")
-        m = face_mask(gt[k], subj.layout, subj.size)
+        m = face_mask(gt[k], subj.layout, subj.size) & kept
         mapped = psnr(read_image(shot["textures"][k + 1])[m], img[m])
         direct = psnr(syn.synthesize(gt[k]).image[m], img[m])
         nothing = psnr(subj.neutral_image[m], img[m])
@@ -329,9 +333,13 @@ def test_cli_bad_input_exit_1_nothing_written(cross, small_subject, tmp_path, ca
     assert "not writable" in capsys.readouterr().err
     from pxr import Usd
 
-    st = Usd.Stage.Open(str(cross / "driver.usda"))
+    import shutil
+
+    for name in ("driver.usda", "driver.data.usdc"):   # a copy: the shared fixture's layers stay as they are
+        shutil.copy(cross / name, tmp_path / name)
+    st = Usd.Stage.Open(str(tmp_path / "driver.usda"))
     st.GetPrimAtPath("/Driver").GetAttribute("expr:neutralPoints").Clear()
-    st.Export(str(tmp_path / "noneutral.usda"))
+    st.GetRootLayer().Export(str(tmp_path / "noneutral.usda"))
     assert main(base_args + ["--driver", str(tmp_path / "noneutral.usda")]) == 1
     assert "no performer neutral" in capsys.readouterr().err
     assert not out.exists() and not (tmp_path / "o").exists()

@@ -185,7 +185,10 @@ def test_a_subject_from_a_layout_without_contour_points_is_told_what_it_misses(g
             r.GetAttribute("expr:polygon").Set([i for i in r.GetAttribute("expr:polygon").Get() if i < n])
 
     _edit(stage, drop)
-    assert main(["validate", str(stage)]) == 0
+    # the edit writes the triangles into the text layer, which the asset validator rightly fails (bulk in ASCII)
+    assert main(["validate", str(stage)]) == 1
+    assert "omniAssetValidator:UsdAsciiPerformanceChecker" in capsys.readouterr().out
+    assert main(["validate", str(stage), "--no-asset-validator"]) == 0
     out = capsys.readouterr().out
     assert "built with an older ict134 layout: its warp follows the eye openings' curves (12 contour points)" in out
 

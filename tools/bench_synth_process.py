@@ -9,7 +9,8 @@ Runs, interleaved, ``--repeat`` times each:
   decoded every time);
 - ``cached``: this tree with a fresh subject cache (``.subject.usda.cache/``);
 
-plus, once, ``cold``: this tree right after the cache is removed (the run that writes it).
+plus, once, ``cold``: the run that writes the cache (the second after it is removed: the first
+records the subject's files).
 The split of a ``cached`` run: the interpreter's start (``python -c pass``), the imports
 the command needs (``python -c 'import ...'``, the same modules), the synthesis itself (the
 milliseconds ``usdexpr synth`` reports on stderr) and the rest (reading the points, opening
@@ -38,10 +39,11 @@ IMPORTS = ("import usdexpr.cli.main, usdexpr.cli.synth, usdexpr.io.checks, usdex
            "usdexpr.pipeline.synthesize, usdexpr.pipeline.complete, OpenImageIO")
 
 
-def run(cmd, env):
-    """``(wall s, cpu s, peak rss MiB, stderr)`` of one child process."""
+def run(cmd, env, cwd="/"):
+    """``(wall s, cpu s, peak rss MiB, stderr)`` of one child process, run outside every source tree (``python -m``
+    puts the working folder first on ``sys.path``)."""
     t = time.perf_counter()
-    p = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    p = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     err = p.stderr.read().decode()
     _, status, ru = os.wait4(p.pid, 0)
     wall = time.perf_counter() - t
@@ -73,6 +75,14 @@ def main(argv=None):
         envs = {"baseline": dict(env, PYTHONPATH=str(Path(args.baseline_tree).resolve()), **{CACHE_ENV: "0"}),
                 **envs}
     py = sys.executable
+    args.subject, args.points = str(Path(args.subject).resolve()), str(Path(args.points).resolve())
+    trees = {}
+    for kind, e in envs.items():  # the tree each kind runs, checked
+        trees[kind] = subprocess.run([py, "-c", "import usdexpr; print(usdexpr.__file__)"], env=e, cwd="/",
+                                     capture_output=True, text=True, check=True).stdout.strip()
+        print(f"{kind:9s} runs {Path(trees[kind]).parent.parent}")
+    if args.baseline_tree and trees["baseline"] == trees["cached"]:
+        raise SystemExit(f"the baseline tree {args.baseline_tree} is not the one imported")
     res = {k: [] for k in envs}
     outputs = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -85,19 +95,24 @@ def main(argv=None):
             return r
 
         clear_cache(args.subject)
-        cold = synth("cached", "cold")
-        for i in range(args.repeat):
+        synth("cached", "first")  # records the subject's files
+        cold = synth("cached", "cold")  # the same files again: writes the cache
+        start, imports = [], []
+        for i in range(args.repeat):  # interleaved, so that a change of the machine's load hits every kind alike
             for kind in envs:
                 res[kind].append(synth(kind, f"{kind}{i}"))
-        start = [run([py, "-c", "pass"], env)[:3] for _ in range(args.repeat)]
-        imports = [run([py, "-c", IMPORTS], env)[:3] for _ in range(args.repeat)]
+            start.append(run([py, "-c", "pass"], env)[:3])
+            imports.append(run([py, "-c", IMPORTS], env)[:3])
         same = outputs["cached"] == outputs["no-cache"]
+        same_as_baseline = outputs.get("baseline") == outputs["cached"] if args.baseline_tree else None
 
     def med(rows, i):
         return float(np.median([r[i] for r in rows]))
 
     out = {"subject": args.subject, "points": args.points, "repeat": args.repeat, "cpus": os.cpu_count(),
+           "trees": trees,
            "load_average": os.getloadavg()[0], "cached_equals_uncached": same,
+           "cached_equals_baseline": same_as_baseline,
            "cold": {"wall_s": cold[0], "cpu_s": cold[1], "peak_mib": cold[2], "synthesis_ms": synth_ms(cold[3])}}
     for kind, rows in res.items():
         out[kind] = {"wall_s": med(rows, 0), "cpu_s": med(rows, 1), "peak_mib": med(rows, 2),
@@ -120,7 +135,8 @@ def main(argv=None):
     print(f"cached split: interpreter {split['interpreter_s']:.3f} s, imports {split['imports_s']:.3f} s "
           f"(cpu {split['imports_cpu_s']:.3f} s), synthesis {split['synthesis_s']:.3f} s, "
           f"rest {split['rest_s']:.3f} s; load average {out['load_average']:.1f} on {os.cpu_count()} CPUs")
-    print(f"cached image equals uncached: {same}")
+    print(f"cached image equals uncached: {same}" +
+          (f"; equals the baseline's: {same_as_baseline}" if args.baseline_tree else ""))
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
     return 0 if same else 1

@@ -44,6 +44,7 @@ EXAMPLES = (
     "usdexpr map --subject subject/subject.usda --driver driver.usda --out shot/shot.usda --frames 1-48x2 "
     "--progress json --json",
     "usdexpr map --subject subject/subject.usda --driver driver.usda --out shot/shot.usda --mesh",
+    "usdexpr map --subject subject/subject.usda --driver driver.usda --out shot/shot.usda --texture-format exr",
 )
 
 
@@ -73,6 +74,9 @@ def add_arguments(p):
     p.add_argument("--mesh", action="store_true",
                    help="write the deforming face as UsdSkel: the region x example blend shapes of the 3D "
                         "mesh synthesis (sec. 9) once, their weights per frame (a subject built with --meshes)")
+    p.add_argument("--texture-format", default="png", choices=("png", "exr"),
+                   help="per-frame textures: 8-bit sRGB PNG for review or half-float linear EXR for compositing "
+                        "(default %(default)s; recorded in the shot)")
     p.add_argument("--camera", default=None, metavar="FILE.json",
                    help="performer camera intrinsics (camera.json); default: the subject's camera")
     add_inference_arguments(p)
@@ -85,7 +89,7 @@ def main(args):
     from pathlib import Path
 
     from ..io.driver import read_driver
-    from ..io.shot import TEXTURE_PATTERN
+    from ..io.shot import texture_pattern
     from ..io.checks import open_subject
     from ..pipeline.map import check_compatible, head_pose_hook, map_shot
     from ._common import print_json, progress_for, refuse_stdio, require_usd_out, settings_from_args
@@ -100,7 +104,7 @@ def main(args):
 
     def describe(row):
         frame = int(nums[row])
-        return frame, textures / TEXTURE_PATTERN.format(frame=frame)
+        return frame, textures / texture_pattern(args.texture_format).format(frame=frame)
 
     check_compatible(subject, track)
     hook = None
@@ -109,7 +113,7 @@ def main(args):
     r = map_shot(subject, track, args.out, settings, frames=args.frames, smooth=args.smooth,
                  texture_dir=args.textures, subject_path=args.subject, driver_path=args.driver,
                  progress=progress_for(args, "map", describe), repair=not args.no_unfold, frame_hook=hook,
-                 mesh=args.mesh)
+                 mesh=args.mesh, texture_format=args.texture_format)
     if args.json:
         print_json({"command": "map", "stage": r["path"], "chunk": args.frames is not None,
                     "frames": r["frames"], "first": r["first"], "last": r["last"],

@@ -18,10 +18,12 @@ once (nearest surface wins), marks the texels whose surface faces the camera
 (:data:`FACING_COS`) as seen, and :meth:`TextureSpace.apply` turns a frame's
 image into a texture for the fixed ``st``: each seen texel is read where its
 surface point projects in that frame (the deformed mesh's projection, when
-given), and every other texel takes the nearest seen texel's colour (skin,
-never the backdrop). Vertices hidden at rest (:meth:`TextureSpace.hidden_st`)
-get the ``st`` of the nearest texel that is not seen, so their triangles
-show that skin instead of the surface in front of them.
+given), and every texel beyond the face (unseen and connected to the
+texture's border) takes the local average of the seen texels around the
+nearest one (skin, never the backdrop); small unseen holes inside the face
+keep the image. Vertices hidden at rest (:meth:`TextureSpace.hidden_st`) get
+the ``st`` of the nearest filled texel, so their triangles show that skin
+instead of the surface in front of them.
 """
 
 from dataclasses import dataclass
@@ -31,10 +33,25 @@ import numpy as np
 
 from .warp import raster_ids, sample_remap
 
-__all__ = ["FACING_COS", "TextureSpace", "texture_space", "mesh_st"]
+__all__ = ["FACING_COS", "TextureSpace", "texture_space", "mesh_st", "srgb_to_linear", "linear_to_srgb"]
 
-#: A texel is seen when its surface's normal is within acos(FACING_COS) (about 72 degrees) of the view ray.
-FACING_COS = 0.3
+#: Width of the local skin average that fills unseen texels, as a fraction of the texture's larger side.
+FILL_SIGMA = 0.02
+
+#: A texel is seen when its surface's normal is within acos(FACING_COS) (about 78 degrees) of the view ray.
+FACING_COS = 0.2
+
+
+def srgb_to_linear(image):
+    """sRGB-encoded values in [0, 1] to linear light (IEC 61966-2-1), float32 of the same shape."""
+    c = np.clip(np.asarray(image, dtype=np.float64), 0.0, 1.0)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def linear_to_srgb(image):
+    """Linear light (clipped to [0, 1]) to sRGB-encoded values, float32 of the same shape."""
+    c = np.clip(np.asarray(image, dtype=np.float64), 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055).astype(np.float32)
 
 
 def mesh_st(uv, size):
@@ -59,7 +76,8 @@ class TextureSpace:
     texels : (P,) int64
         Flat indices of the seen texels.
     nearest : (H*W,) int64
-        For every texel, the flat index of the nearest seen texel (itself when seen).
+        For every texel, the flat index of the nearest seen texel; itself when seen or in an
+        unseen hole inside the face (only what is connected to the border is filled).
     hidden : (V,) bool
         Vertices no seen texel's triangle uses (hidden or edge-on at rest).
     """
@@ -71,6 +89,12 @@ class TextureSpace:
     texels: np.ndarray
     nearest: np.ndarray
     hidden: np.ndarray
+
+    @property
+    def filled(self):
+        """(H, W) bool: the texels beyond the face, which :meth:`apply` fills with skin."""
+        w, h = self.size
+        return (self.nearest != np.arange(h * w)).reshape(h, w)
 
     @property
     def seen(self):
@@ -95,7 +119,8 @@ class TextureSpace:
         -------
         (H, W, C) float32
             Seen texels read at their surface point's position in the frame,
-            the others the colour of the nearest seen texel.
+            the others the local average of the seen texels (a Gaussian of
+            :data:`FILL_SIGMA`) at the nearest seen texel.
         """
         w, h = self.size
         img = np.ascontiguousarray(image, dtype=np.float32)
@@ -107,12 +132,21 @@ class TextureSpace:
             out = flat.copy()
             out[self.texels] = sample_remap(img, src, cubic=False).reshape(-1, c)
         else:
-            out = flat
-        out = out[self.nearest]
+            out = flat.copy()
+        unseen = np.flatnonzero(self.nearest != np.arange(h * w))
+        if len(unseen):
+            # normalized convolution of the seen texels: a local average of skin, not one texel's streak
+            seen = np.zeros((h, w), dtype=np.float32)
+            seen.reshape(-1)[self.texels] = 1.0
+            sigma = FILL_SIGMA * max(w, h)
+            num = cv2.GaussianBlur(out.reshape(h, w, c) * seen[..., None], (0, 0), sigma).reshape(h * w, c)
+            den = cv2.GaussianBlur(seen, (0, 0), sigma).reshape(h * w, 1)
+            src = self.nearest[unseen]
+            out[unseen] = num[src] / np.maximum(den[src], 1e-6)
         return out.reshape(img.shape)
 
     def hidden_st(self, st):
-        """``st`` (V, 2) with every hidden vertex moved to the nearest texel that is not seen.
+        """``st`` (V, 2) with every hidden vertex moved to the nearest filled texel (:attr:`filled`).
 
         The texel is looked up from the vertex's own position; hidden vertices
         then sample the skin :meth:`apply` puts on unseen texels. Returns a copy.
@@ -121,11 +155,11 @@ class TextureSpace:
         st = np.array(st, dtype=np.float64)
         if not self.hidden.any():
             return st
-        unseen = ~self.seen
+        unseen = self.filled
         if not unseen.any():
             return st
-        # nearest unseen texel of every texel (distance to the nearest zero of `seen`)
-        _, labels = cv2.distanceTransformWithLabels(self.seen.astype(np.uint8), cv2.DIST_L2, 5,
+        # nearest filled texel of every texel (distance to the nearest zero of `~filled`)
+        _, labels = cv2.distanceTransformWithLabels((~unseen).astype(np.uint8), cv2.DIST_L2, 5,
                                                     labelType=cv2.DIST_LABEL_PIXEL)
         zeros = np.flatnonzero(unseen.reshape(-1))
         lab_of = np.zeros(int(labels.max()) + 1, dtype=np.int64)
@@ -189,6 +223,12 @@ def texture_space(uv, depth, normals_cos, triangles, size, facing_cos=FACING_COS
         nearest = lab_of[labels.reshape(-1)]
     else:
         nearest = np.arange(h * w, dtype=np.int64)
+    # unseen holes inside the seen face (nostrils, the lip line, eye corners) keep the image: only what
+    # is connected to the texture's border is beyond the face
+    n, comp = cv2.connectedComponents((1 - seen).reshape(h, w), connectivity=4)
+    border = np.unique(np.concatenate([comp[0], comp[-1], comp[:, 0], comp[:, -1]]))
+    inside = ~np.isin(comp.reshape(-1), border) & (seen == 0)
+    nearest[inside] = np.flatnonzero(inside)
     used = np.zeros(len(uv), dtype=bool)
     used[tris[np.unique(tri)].reshape(-1)] = True
     return TextureSpace(size=(w, h), triangles=tris, texel_triangle=tri, texel_bary=bary, texels=texels,

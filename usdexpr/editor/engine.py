@@ -7,6 +7,7 @@ pinned points, then subregion synthesis (secs. 6-8) at the inferred geometry.
 """
 
 import threading
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,11 +27,14 @@ class Frame:
         [0, 1], the subject's image size.
     weights : dict str -> (m,) float64
         Per region, the blend weight of each example (order ``example_names``).
+    seconds : float
+        Wall time its synthesis took (0 for a frame that was not synthesized anew).
     """
 
     points: np.ndarray
     image: np.ndarray
     weights: dict
+    seconds: float = 0.0
 
 
 def quantize_points(points):
@@ -39,6 +43,12 @@ def quantize_points(points):
     Every geometry the editor holds is quantized, so that saving and
     re-opening a points file gives back exactly the same doubles (and hence
     exactly the same synthesized image).
+
+    Each value is Python's ``round(v, 6)``: the double nearest the decimal
+    with six places nearest ``v``. Vectorised as ``rint(v * 1e6) / 1e6``,
+    which is the same double wherever ``v * 1e6`` lies clearly off a half
+    (the division is correctly rounded); the few values within rounding error
+    of a half, or too large, or not finite, take ``round`` itself.
 
     Parameters
     ----------
@@ -49,7 +59,15 @@ def quantize_points(points):
     (n, 2) float64
     """
     pts = np.asarray(points, dtype=np.float64)
-    return np.array([[round(float(v), 6) for v in row] for row in pts], dtype=np.float64).reshape(pts.shape)
+    with np.errstate(invalid="ignore"):
+        scaled = pts * 1e6  # within half an ulp of the exact product
+        out = np.rint(scaled) / 1e6
+        # ambiguous: within a few ulps of a half (or exactly on it), too large, NaN or infinite
+        clear = (np.abs(np.abs(scaled - np.floor(scaled) - 0.5)) > 8e-16 * np.abs(scaled)) & \
+            (np.abs(scaled) < 2.0 ** 50)
+    for i in zip(*np.nonzero(~clear)):
+        out[i] = round(float(pts[i]), 6)
+    return out
 
 
 class EditorEngine:
@@ -177,6 +195,8 @@ class SubjectEngine(EditorEngine):
     def render(self, points):
         pts = np.asarray(points, dtype=np.float64)
         with self._lock:
+            t = time.perf_counter()
             out = self._synth.synthesize(pts)
+            seconds = time.perf_counter() - t
         weights = {str(k): np.asarray(v, dtype=np.float64) for k, v in out.weights.items()}
-        return Frame(points=pts, image=np.asarray(out.image, dtype=np.float32), weights=weights)
+        return Frame(points=pts, image=np.asarray(out.image, dtype=np.float32), weights=weights, seconds=seconds)

@@ -91,11 +91,10 @@ class AffinePropagation:
         X = self.maps(T)
         c = np.concatenate([[1.0], dv.reshape(-1)])
         known = X[:, T] @ c  # (max_iter, k, 2): the known points after each iteration
-        stop = self.max_iter - 1
-        for it in range(1, self.max_iter):
-            if np.linalg.norm(known[it] - known[it - 1], axis=1).mean() < self.tol:
-                stop = it
-                break
+        # the first iteration whose mean progress of the known points is below tol (all at once, the same sums)
+        progress = np.linalg.norm(known[1:] - known[:-1], axis=2).mean(axis=1)
+        below = np.flatnonzero(progress < self.tol)
+        stop = int(below[0]) + 1 if len(below) else self.max_iter - 1
         disp = X[stop] @ c
         disp[T] = dv
         return disp

@@ -207,12 +207,11 @@ def create_app(engine, out_dir, max_sessions=8, loopback_only=True, subject_name
             raise RequestError(f"{key!r} must be an integer in {lo}..{hi}, got {v!r}")
         return v
 
-    def frame_json(state, points, image=True, **extra):
-        _, weights = state.render_u8(points)
-        out = {"points": np.asarray(points).tolist(), "weights": {k: v.tolist() for k, v in weights.items()}}
-        if image:
-            jpeg = state.jpeg(points, encode_jpeg)
-            out["image"] = "data:image/jpeg;base64," + base64.b64encode(jpeg).decode("ascii")
+    def frame_json(state, points, **extra):
+        jpeg, weights, seconds = state.preview(points, encode_jpeg)
+        out = {"points": np.asarray(points).tolist(), "weights": {k: v.tolist() for k, v in weights.items()},
+               "image": "data:image/jpeg;base64," + base64.b64encode(jpeg).decode("ascii"),
+               "synthesis_ms": round(1e3 * seconds, 2)}
         out.update(extra)
         return out
 

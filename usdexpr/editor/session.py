@@ -193,12 +193,13 @@ class EditorState:
         if entry is None:
             frame = self.engine.render(points)
             entry = {"points": np.asarray(frame.points), "u8": to_uint8(frame.image), "weights": frame.weights,
-                     "jpeg": None}
+                     "jpeg": None, "seconds": float(getattr(frame, "seconds", 0.0))}
             self._cache[key] = entry
             if len(self._cache) > FRAME_CACHE:
                 self._cache.popitem(last=False)
         else:
             self._cache.move_to_end(key)
+            entry["seconds"] = 0.0  # answered from the cache: nothing was synthesized for this call
         return entry
 
     def render_u8(self, points):
@@ -217,16 +218,50 @@ class EditorState:
 
     def jpeg(self, points, encode):
         """JPEG bytes of the expression at ``points``: ``encode(uint8 image)``, cached with the frame."""
+        return self.preview(points, encode)[0]
+
+    def preview(self, points, encode):
+        """What the browser is sent for the expression at ``points``, from one cache lookup.
+
+        Returns
+        -------
+        jpeg : bytes
+            ``encode(uint8 image)``, encoded once per cached frame.
+        weights : dict str -> (m,) float64
+        seconds : float
+            Wall time of the synthesis this call ran; 0 when the frame was cached.
+        """
         e = self._entry(points)
         if e["jpeg"] is None:
             e["jpeg"] = encode(e["u8"])
-        return e["jpeg"]
+        return e["jpeg"], e["weights"], e["seconds"]
 
 
 def to_uint8(image):
-    """8-bit values of a [0, 1] float image, rounded as :func:`usdexpr.io.images.write_image` does."""
-    t = np.clip(image, 0.0, 1.0)
-    t *= 255.0
+    """8-bit values of a [0, 1] float image, rounded as :func:`usdexpr.io.images.write_image` does.
+
+    ``rint(clip(v, 0, 1) * 255)`` in float32, ties to even. An (H, W, C)
+    float32 image (what synthesis gives, C <= 4) takes OpenCV: negative values
+    to 0 (``THRESH_TOZERO``), then the saturating conversion, which rounds the
+    same float32 products the same way in half the time; anything else takes
+    numpy.
+
+    Parameters
+    ----------
+    image : (H, W, C) or (H, W) float array, finite
+
+    Returns
+    -------
+    (H, W, C) or (H, W) uint8
+    """
+    img = np.asarray(image)
+    if (img.dtype == np.float32 and img.flags.c_contiguous and img.ndim in (2, 3) and img.size
+            and (img.ndim == 2 or img.shape[2] <= 4)):
+        import cv2
+
+        return cv2.convertScaleAbs(cv2.threshold(img, 0.0, 0.0, cv2.THRESH_TOZERO)[1], alpha=255.0)
+    t = np.clip(img.astype(np.float32), 0.0, 1.0)
+    t *= np.float32(255.0)
     np.rint(t, out=t)
     return t.astype(np.uint8)
 

@@ -14,7 +14,7 @@ stage::
 
 :func:`load_subject` maps ``arrays.bin`` copy-on-write (``mmap.ACCESS_COPY``):
 the arrays are ordinary writable numpy arrays whose pages are read from disk
-only when touched and never written back, so opening costs microseconds and
+only when touched and never written back, so opening costs milliseconds and
 memory is spent only on what a command reads. Nothing but numpy and the
 standard library is imported, so a fresh cache is opened without loading USD
 or an image library at all.
@@ -24,7 +24,9 @@ layer of the stage with its size, modification time and SHA-256, and each
 asset (textures, maps, meshes) with its size, modification time (ns) and
 inode; and a hash of the source of the modules that read and check a subject.
 :func:`load_subject` gives None unless every one still matches, and then the
-caller reads the stage and :func:`store_subject` writes a new cache. A
+caller reads the stage and :func:`store_subject` records it, writing the
+data the second time the same files are read (a subject opened once costs
+no data file). A
 changed stage, a rewritten texture (an atomic write is a new inode), a moved
 or deleted file, or another usdexpr all make it stale. Editing a texture in
 place keeping its size and modification time (``touch -r``) is the one change
@@ -32,15 +34,23 @@ it cannot see; ``USDEXPR_SUBJECT_CACHE=0`` turns the cache off.
 
 Writes go through :mod:`usdexpr.io.atomic`: the data file first, then
 ``current.json``, which names it; a reader sees the old cache or the new one,
-never a mixture. A folder that cannot be written (a read-only asset library)
-just has no cache.
+never a mixture. One process writes at a time (an exclusive marker file, so a
+farm's tasks that start together on a new subject write it once); the others
+read the stage as without a cache. A folder that cannot be written (a
+read-only asset library) just has no cache.
+
+Size: the arrays are stored as they are in memory (float32 textures), about
+420 MB beside the 25 MB of PNGs of the 600x800 sample; the second open after a
+change writes them (a second or two more than reading).
 """
 
 import hashlib
 import json
+import math
 import mmap
 import os
 import shutil
+import time
 from dataclasses import fields, is_dataclass
 from pathlib import Path
 
@@ -60,6 +70,12 @@ FORMAT = 1
 
 #: Alignment (bytes) of every array in ``arrays.bin``.
 ALIGN = 64
+
+#: Name of the marker file a process creates (exclusively) in the cache folder while it writes the cache.
+WRITING = "writing.lock"
+
+#: Age (seconds) past which a :data:`WRITING` marker is taken for one a crashed writer left behind.
+STALE_LOCK_S = 600
 
 #: Modules whose code decides what a subject read from its stage is (their source is part of the key).
 _READER_MODULES = ("io/cache.py", "io/subject.py", "io/checks.py", "io/validation.py", "io/images.py",
@@ -120,7 +136,7 @@ def _code_hash():
 
 def _rel(path, base):
     """``path`` relative to ``base`` when inside it (the cache survives moving the asset folder), else absolute."""
-    path = Path(os.path.abspath(path))
+    path = Path(os.path.realpath(path))
     try:
         return path.relative_to(base).as_posix()
     except ValueError:
@@ -161,15 +177,14 @@ def subject_dependencies(stage):
             if attr.GetTypeName() not in (Sdf.ValueTypeNames.Asset, Sdf.ValueTypeNames.AssetArray):
                 continue
             value = attr.Get()
-            for v in (value if isinstance(value, (list, tuple)) or hasattr(value, "__len__") and
-                      not isinstance(value, Sdf.AssetPath) else [value]):
-                if v is not None and v.path:
+            for v in ([value] if isinstance(value, Sdf.AssetPath) else list(value or [])):
+                if v.path:
                     assets.add(Path(v.resolvedPath) if v.resolvedPath else base / v.path)
     return layers, sorted(assets)
 
 
 def _dependency_record(stage_path, layers, assets):
-    base = Path(os.path.abspath(stage_path)).parent
+    base = Path(os.path.realpath(stage_path)).parent
     deps = []
     for kind, files in (("layer", layers), ("asset", assets)):
         for p in files:
@@ -182,11 +197,11 @@ def _dependency_record(stage_path, layers, assets):
 
 def _fresh(record, stage_path):
     """Whether every dependency in ``record`` still has the stamp it was cached with."""
-    base = Path(os.path.abspath(stage_path)).parent
+    base = Path(os.path.realpath(stage_path)).parent
     deps = record.get("deps")
     if not isinstance(deps, list) or not deps:
         return False
-    if deps[0][0] != "layer" or os.path.abspath(base / deps[0][1]) != os.path.abspath(stage_path):
+    if deps[0][0] != "layer" or os.path.realpath(base / deps[0][1]) != os.path.realpath(stage_path):
         return False  # the root layer is not the stage asked for (a copied cache folder)
     # cheap checks (stat) of every file first, the layers' contents last
     for kind, rel, stamp in deps:
@@ -287,7 +302,8 @@ def load_subject(path):
     folder = cache_folder(path)
     try:
         record = json.loads((folder / "current.json").read_text(encoding="utf-8"))
-        if record.get("format") != FORMAT or record.get("code") != _code_hash() or not _fresh(record, path):
+        if (record.get("data") is None or record.get("format") != FORMAT or record.get("code") != _code_hash()
+                or not _fresh(record, path)):
             return None
         data = folder / record["data"] / "arrays.bin"
         with open(data, "rb") as f:
@@ -299,7 +315,7 @@ def load_subject(path):
         for spec in record["arrays"]:
             dtype = np.dtype(spec["dtype"])
             shape = tuple(spec["shape"])
-            count = int(np.prod(shape, dtype=np.int64))
+            count = math.prod(shape)
             arrays.append(np.frombuffer(mm, dtype=dtype, count=count, offset=spec["offset"]).reshape(shape)
                           if count else np.zeros(shape, dtype))
         subject = _decode(record["subject"], arrays)
@@ -309,12 +325,18 @@ def load_subject(path):
 
 
 def store_subject(path, subject, stage):
-    """Write the cache of the stage at ``path`` holding ``subject`` (read from ``stage`` with textures).
+    """Record that the stage at ``path`` was read as ``subject``; write its cache on the second such read.
 
-    Best effort: returns False (and leaves any previous cache as it was)
-    when the folder cannot be written or the subject holds something the
-    cache cannot represent; True when written. Caches of other contents in
-    the cache folder are removed.
+    The first read of a stage's files writes only ``current.json`` with
+    their stamps (no data): a subject opened once (a test, a one-off
+    command) costs no data file. When the next read finds the same stamps,
+    the data is written, so everything read twice is cached from the third
+    open on. Best effort: False (any previous cache left as it was) when
+    only the stamps were written, the folder cannot be written, another
+    process is writing the cache right now (:data:`WRITING`, so that a
+    farm's tasks starting together write it once, not once each) or the
+    subject holds something the cache cannot represent; True when the data
+    was written. Data of other contents in the cache folder is removed.
 
     Parameters
     ----------
@@ -329,24 +351,50 @@ def store_subject(path, subject, stage):
 
     folder = cache_folder(path)
     try:
-        deps = _dependency_record(path, *subject_dependencies(stage))
+        source = {"format": FORMAT, "code": _code_hash(), "deps": _dependency_record(path, *subject_dependencies(stage))}
+        try:
+            previous = json.loads((folder / "current.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            previous = None
+        if not isinstance(previous, dict) or any(previous.get(k) != v for k, v in source.items()):
+            write_text(folder / "current.json", json.dumps({**source, "data": None}, separators=(",", ":")) + "\n")
+            _remove_data(folder, keep=None)
+            return False
+    except (UsdExprError, OSError, TypeError, ValueError):
+        return False
+    lock = folder / WRITING
+    try:
+        try:
+            if time.time() - lock.stat().st_mtime > STALE_LOCK_S:
+                lock.unlink(missing_ok=True)  # left by a writer that died
+        except FileNotFoundError:
+            pass
+        os.close(os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))
+    except OSError:
+        return False  # another writer holds it, or the folder cannot be written
+    try:
         arrays = []
         tree = _encode(subject, arrays)
         specs, total = _layout_arrays(arrays)
-        record = {"format": FORMAT, "code": _code_hash(), "deps": deps}
-        key = hashlib.sha256(json.dumps([record, tree, specs]).encode()).hexdigest()[:20]
-        name = f"d-{key}"
-        record.update(data=name, bytes=total, arrays=specs, subject=tree)
+        name = "d-" + hashlib.sha256(json.dumps([source, tree, specs]).encode()).hexdigest()[:20]
+        record = {**source, "data": name, "bytes": total, "arrays": specs, "subject": tree}
         data = folder / name / "arrays.bin"
         if not (data.is_file() and data.stat().st_size == total):
             _write_arrays(data, arrays, specs)
         write_text(folder / "current.json", json.dumps(record, separators=(",", ":")) + "\n")
+        _remove_data(folder, keep=name)
+        return True
     except (UsdExprError, OSError, TypeError, ValueError):
         return False
+    finally:
+        lock.unlink(missing_ok=True)
+
+
+def _remove_data(folder, keep):
+    """Remove the data folders in ``folder`` but ``keep`` (a reader that still maps one keeps its pages)."""
     for old in folder.glob("d-*"):
-        if old.name != name:
-            shutil.rmtree(old, ignore_errors=True)  # a reader that still maps it keeps its pages
-    return True
+        if old.name != keep:
+            shutil.rmtree(old, ignore_errors=True)
 
 
 def clear_cache(path):

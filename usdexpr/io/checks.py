@@ -11,9 +11,10 @@ The costly checks (the mask against the layout's regions, the weight map's
 bands) stay with ``usdexpr validate``.
 
 A subject opened with its textures is kept in its cache
-(:mod:`usdexpr.io.cache`): the next :func:`open_subject` of the unchanged
-asset maps the decoded arrays instead of opening the stage, checking and
-decoding again (the checks passed on exactly these files), and imports no USD.
+(:mod:`usdexpr.io.cache`, written by the second open of the same files): from
+then on :func:`open_subject` of the unchanged asset maps the decoded arrays
+instead of opening the stage, checking and decoding again (the checks passed
+on exactly these files), and imports no USD.
 """
 
 import numpy as np
@@ -154,8 +155,9 @@ def open_subject(path, load_textures=True, cache=True):
         As :func:`usdexpr.io.subject.read_subject`.
     cache : bool
         With ``load_textures``: take the subject from its fresh cache beside
-        the stage when there is one, else read it and write the cache
-        (:mod:`usdexpr.io.cache`; ``USDEXPR_SUBJECT_CACHE=0`` turns it off
+        the stage when there is one, else read it and record it in the cache
+        (:func:`usdexpr.io.cache.store_subject`: the second read of the same
+        files writes the data; ``USDEXPR_SUBJECT_CACHE=0`` turns it off
         everywhere). The subject is the same either way.
 
     Returns

@@ -16,7 +16,7 @@ from pathlib import Path
 from .stages import export_layer
 
 __all__ = ["ARRAY_LIMIT", "TIME_SAMPLE_LIMIT", "data_path", "move_bulk", "export_with_data", "is_bulk",
-           "content_version", "set_asset_info"]
+           "content_version", "set_asset_info", "timed_like"]
 
 #: Arrays longer than this go to the crate layer (the Asset Validator's limit for text layers).
 ARRAY_LIMIT = 64
@@ -54,18 +54,19 @@ def is_bulk(layer, spec, all_samples=False):
 
 
 def _attribute_specs(layer):
-    from pxr import Sdf
-
+    """Every attribute spec of ``layer``, prims in namespace order (pre-order, ``nameChildren`` order), so
+    a layer that receives them in this order lists its prims as ``layer`` does (the composed children's
+    order follows every layer's)."""
     found = []
 
-    def visit(path):
-        if path.IsPropertyPath():
-            spec = layer.GetAttributeAtPath(path)
-            if spec is not None:
-                found.append(spec)
+    def walk(prim):
+        found.extend(prim.attributes)
+        for child in prim.nameChildren:
+            walk(child)
 
-    layer.Traverse(Sdf.Path.absoluteRootPath, visit)
-    return sorted(found, key=lambda s: str(s.path))
+    for prim in layer.rootPrims:
+        walk(prim)
+    return found
 
 
 def move_bulk(layer, data, all_samples=False):
@@ -73,15 +74,25 @@ def move_bulk(layer, data, all_samples=False):
 
     Each moved attribute keeps its declaration in ``layer`` (type, custom,
     variability, metadata such as ``interpolation``) without a value; ``data``
-    gets an ``over`` of its prim and the attribute with its default and every
-    time sample. Attributes already in ``data`` are overwritten.
+    gets an ``over`` of every prim of ``layer`` (in its order, so that the
+    composed children keep their order) and the attribute with its default and
+    every time sample. Attributes already in ``data`` are overwritten.
     """
     from pxr import Sdf
 
+    specs = [spec for spec in _attribute_specs(layer) if is_bulk(layer, spec, all_samples)]
+    if specs:
+        # an over for every prim, in the layer's order: the composed children keep that order
+        def walk(prim):
+            if data.GetPrimAtPath(prim.path) is None:
+                Sdf.CreatePrimInLayer(data, prim.path)
+            for child in prim.nameChildren:
+                walk(child)
+
+        for prim in layer.rootPrims:
+            walk(prim)
     moved = 0
-    for spec in _attribute_specs(layer):
-        if not is_bulk(layer, spec, all_samples):
-            continue
+    for spec in specs:
         prim_path = spec.path.GetPrimPath()
         owner = data.GetPrimAtPath(prim_path) or Sdf.CreatePrimInLayer(data, prim_path)
         target = data.GetAttributeAtPath(spec.path)
@@ -95,6 +106,18 @@ def move_bulk(layer, data, all_samples=False):
             layer.EraseTimeSample(spec.path, t)
         moved += 1
     return moved
+
+
+def timed_like(data, layer):
+    """Give ``data`` the time codes per second (and frames per second) of ``layer``; returns ``data``.
+
+    A sublayer whose ``timeCodesPerSecond`` differs from its parent's is retimed by their ratio, so a
+    crate layer of time samples must carry the same rate as the text layer over it.
+    """
+    for key in ("timeCodesPerSecond", "framesPerSecond"):
+        if layer.pseudoRoot.HasInfo(key):
+            setattr(data, key, getattr(layer, key))
+    return data
 
 
 def content_version(*layers, length=12):
@@ -116,14 +139,17 @@ def set_asset_info(layer, name, identifier, version):
     spec.assetInfo = {"name": str(name), "identifier": Sdf.AssetPath(str(identifier)), "version": str(version)}
 
 
-def export_with_data(layer, path, what="stage", role="data", asset_name=None):
+def export_with_data(layer, path, what="stage", role="data", asset_name=None, all_samples=True):
     """Write ``layer`` to ``path`` with its bulk in a crate layer beside it; returns the files written.
+
+    ``layer`` itself is left as it is (a copy is split and written).
 
     For a ``.usda`` target, the bulk of ``layer`` (:func:`move_bulk`) is
     written, when there is any, to :func:`data_path` ``(path, role)``, which
     ``layer`` sublayers first (its opinions are weaker than the top layer's,
     so an edit of the top layer still wins). A ``.usdc`` / ``.usd`` target is
     one crate file holding everything. Data first, each atomically.
+    ``all_samples`` moves every time-sampled attribute, however few its samples.
 
     With ``asset_name``, the default prim gets ``assetInfo``: that name, the
     file name as identifier and :func:`content_version` of the data and the
@@ -137,8 +163,12 @@ def export_with_data(layer, path, what="stage", role="data", asset_name=None):
     from pxr import Sdf
 
     path = Path(path)
-    data = Sdf.Layer.CreateAnonymous(".usdc")
-    if path.suffix.lower() != ".usda" or not move_bulk(layer, data):
+    # work on a copy: a stage open on ``layer`` would recompose (and warn about the unwritten sublayer)
+    top = Sdf.Layer.CreateAnonymous(".usda")
+    top.TransferContent(layer)
+    layer = top
+    data = timed_like(Sdf.Layer.CreateAnonymous(".usdc"), layer)
+    if path.suffix.lower() != ".usda" or not move_bulk(layer, data, all_samples):
         if asset_name is not None:
             set_asset_info(layer, asset_name, f"./{path.name}", content_version(layer))
         return [export_layer(layer, path, what)]

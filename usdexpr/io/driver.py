@@ -18,6 +18,10 @@ Layout of a driver stage (``usdexpr import-curves`` writes it)::
         uniform int    expr:lostFrames, expr:lostPoints   what fill_lost interpolated
         uniform string expr:source          the file it was imported from
 
+The stage is a readable text layer (``driver.usda``, with ``assetInfo`` on
+``/Driver``) over ``driver.data.usdc``, a crate layer holding every time
+sample and every array of more than 64 values.
+
 Time codes are the source's frame numbers (1-based when it has none).
 The ExprDriverAPI properties (``schemas/``) are the schema's; the rest are
 custom attributes in the same ``expr:`` namespace.
@@ -29,7 +33,8 @@ import numpy as np
 
 from ..errors import InputError, StageError
 from .points import check_fps
-from .stages import export_layer, open_stage, set_stage_units
+from .crate import export_with_data
+from .stages import open_stage, set_stage_units
 from .trackers import USD_EXTENSIONS, Track, fill_lost, read_track, to_layout, with_overrides
 
 PRIM = "/Driver"
@@ -123,7 +128,7 @@ def write_driver(path, track, neutral_frame, neutral_choice="given"):
                 p3.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(track.frames[f], dtype=np.float32)),
                        Usd.TimeCode(t))
             filled.Set(Vt.BoolArray([bool(v) for v in fill[f]]), Usd.TimeCode(t))
-    export_layer(layer, path, "driver stage")
+    export_with_data(layer, path, "driver stage", asset_name=path.stem)
     return path
 
 

@@ -1,27 +1,40 @@
 """Shot stages: the mapped performance as time-sampled USD (``usdexpr map`` writes them).
 
-Layout (the shot stage contract; ``usdexpr.render.shot`` reads it)::
+Layout (the shot stage contract; ``usdexpr.render.shot`` reads it). ``shot.usda``
+is a readable text layer without a single time sample or large array; it
+sublayers ``shot.frames.usdc`` (crate: every time sample of its frames) and,
+when there is one-off bulk, ``shot.data.usdc`` (crate: the UsdSkel rig, a face
+the subject does not provide; the chunks of one shot share it)::
 
     (timeCodesPerSecond = driver fps, startTimeCode, endTimeCode, upAxis = "Y",
-     metersPerUnit = 0.01, defaultPrim = "Shot")
-    def Xform "Shot"                       expr:subject, expr:driver (asset paths), expr:chunk (int2)
+     metersPerUnit = 0.01, defaultPrim = "Shot", subLayers = [shot.frames.usdc, shot.data.usdc])
+    def Xform "Shot"                       kind assembly, assetInfo (name, identifier, version);
+                                           expr:driver (asset path), expr:textureFormat, expr:chunk (int2)
         def Camera "Camera"                frontal; the subject's camera when known (ExprCameraAPI:
                                            expr:intrinsics, expr:imageSize, expr:worldToCamera)
-        def Xform "Head"                   time-sampled xformOp:translate, xformOp:orient, xformOp:scale
-                                           time-sampled float4 expr:similarity = (a, b, tx, ty)
-            def Mesh "Face"                subject's neutral face mesh (cm), or a card; primvars:st;
-                                           time-sampled points/normals in 3D cases
+        def Xform "Head"                   references @subject.usda@</Subject/Geom> (the face's topology,
+                                           rest points, normals, st); time-sampled xformOp:translate,
+                                           xformOp:orient, xformOp:scale, float4 expr:similarity = (a, b, tx, ty)
+            over "Face"                    bound to /Shot/Looks/Face (a subject without /Subject/Geom:
+                                           the mesh or card itself, in shot.data.usdc)
         (with ``map --mesh``, "Head" is a SkelRoot: Skeleton, SkelAnimation with time-sampled
          blendShapeWeights, and "Face" bound to one sparse BlendShape per region and example,
          see usdexpr.io.skel)
         def Scope "Looks"
-            def Material "Face"
+            def Material "Face"            usdexpr.io.facegeom.define_material
                 def Shader "Surface"       UsdPreviewSurface
                 def Shader "Texture"       UsdUVTexture, time-sampled inputs:file @textures/face.####.png@
+                                           (or .exr: half-float linear, sourceColorSpace raw)
                 def Shader "st"            UsdPrimvarReader_float2
         def Scope "Expression"             ExprShotExpressionAPI; time-sampled expr:points (float2[] subject-image points),
                                            expr:weights:<region> (float[] over expr:exampleNames,
                                            all examples, zeros for the other role), expr:regionNames
+
+On a 3D face the per-frame texture is the rest mesh's
+(:class:`usdexpr.core.texturespace.TextureSpace`): read where the frame's
+(deformed) mesh projects, the texels the subject's camera does not see
+filled with the skin around them, so neither the backdrop nor a second pair
+of lips shows when the head turns or the face deforms.
 
 Time codes are the driver's frame numbers. ``expr:similarity`` is the
 performer's 2D head similarity (eq. 8: performer neutral -> frame, performer
@@ -31,25 +44,27 @@ the Head's xformOps carry the same motion moved into the subject's image
 rotation about the camera's optical axis, a uniform scale and a translation at
 the face's depth (:func:`usdexpr.core.camera.similarity_to_matrix`).
 
-Writing streams: :class:`ShotWriter` opens one in-memory layer, each
+Writing streams: :class:`ShotWriter` opens in-memory layers, each
 :meth:`ShotWriter.write_frame` writes that frame's texture file (atomic) and
-time samples, :meth:`ShotWriter.close` writes the stage last, atomically. A
+time samples, :meth:`ShotWriter.close` writes the crate layers, then the stage, atomically. A
 chunk (``usdexpr map --frames SPEC``) is the same kind of stage named
 ``shot.A-B.usda`` after its first and last frame; it holds exactly the frames
-SPEC lists (``1-48x2`` gives ``shot.1-47.usda`` with 24 frames).
+SPEC lists (``1-48x2`` gives ``shot.1-47.usda`` with 24 frames) in its own
+``shot.A-B.frames.usdc``.
 
 :func:`stitch` makes one shot of the chunks in one of two ways:
 
 * value clips (the default): ``shot.usda`` sublayers ``shot.topology.usda``
-  (the first chunk without its time samples) and carries, on ``/Shot``, the
-  ``clips`` metadata naming every chunk as a clip, which frames each one
+  (the first chunk's text layer without its frames layer) and carries, on ``/Shot``, the
+  ``clips`` metadata naming every chunk's frames layer as a clip, which frames each one
   answers for (``active``, one entry per run of consecutive frames from one
   chunk), an identity time mapping and ``shot.manifest.usda`` (the
   time-sampled attributes). The time samples stay in the chunks, so a chunk
   that is mapped again is seen by the shot without stitching again.
-* ``flatten=True``: one self-contained stage with every chunk's time samples
-  copied into it (sublayers cannot combine time samples of one attribute: the
-  strongest layer with any samples wins, so a merge is needed).
+* ``flatten=True``: a stage independent of the chunks, every chunk's time
+  samples copied into its own frames layer (sublayers cannot combine time
+  samples of one attribute: the strongest layer with any samples wins, so a
+  merge is needed).
 
 Both give the same value for every attribute at every frame.
 """
@@ -60,19 +75,46 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.camera import card_camera, card_geometry, project, similarity_to_matrix, usd_camera_from_opencv
+from ..core.blendshapes import apply_blend_shapes
+from ..core.camera import card_camera, project, similarity_to_matrix, usd_camera_from_opencv
+from ..core.texturespace import srgb_to_linear
 from ..errors import InputError, StageError
 from .atomic import atomic_path
+from .crate import content_version, move_bulk, set_asset_info, timed_like
+from .facegeom import COLOR_SPACES, author_face_mesh, card_face, define_material, face_texture_space
 from .images import write_image
-from .stages import export_layer, open_stage, set_stage_units
 from .skel import BlendShapeRig
+from .stages import export_layer, open_stage, set_stage_units
+from .subject import GEOM_PATH
 
 __all__ = ["ShotWriter", "stitch", "chunk_path", "clip_files", "find_chunks", "parse_frames", "parse_frame_list",
            "FRAME_LIST_FORMS", "chunk_frames", "read_shot", "describe_shot", "shot_summary", "check_shot",
-           "TEXTURE_PATTERN"]
+           "TEXTURE_PATTERN", "TEXTURE_FORMATS", "texture_pattern", "shot_frames_path", "shot_data_path"]
 
-#: Per-frame texture file names, relative to the texture folder.
+#: Per-frame texture file names, relative to the texture folder (PNG, the default format).
 TEXTURE_PATTERN = "face.{frame:04d}.png"
+
+#: The per-frame texture formats: 8-bit sRGB PNG for review, half-float linear EXR for compositing.
+TEXTURE_FORMATS = ("png", "exr")
+
+
+def texture_pattern(texture_format="png"):
+    """The per-frame texture file name pattern of a format (``face.{frame:04d}.png`` / ``.exr``)."""
+    if texture_format not in TEXTURE_FORMATS:
+        raise InputError(f"--texture-format {texture_format!r}; valid: {', '.join(TEXTURE_FORMATS)}")
+    return f"face.{{frame:04d}}.{texture_format}"
+
+
+def shot_frames_path(path):
+    """``shot.usda`` -> ``shot.frames.usdc``: the crate layer with a shot's (or chunk's) time samples."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.frames.usdc")
+
+
+def shot_data_path(path):
+    """``shot.usda`` -> ``shot.data.usdc``: a shot's one-off bulk (the UsdSkel rig), shared by its chunks."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.data.usdc")
 
 
 def parse_frames(spec):
@@ -191,7 +233,12 @@ def _apply(prim, api):
 
 
 class ShotWriter:
-    """Stream a shot stage frame by frame; the stage file is written last, atomically.
+    """Stream a shot stage frame by frame; the stage's files are written last, atomically.
+
+    The stage is a readable text layer over two crate layers (see the module
+    docstring): ``<stage>.frames.usdc`` holds every time sample of its frames,
+    the shared ``data_path`` the one-off bulk (the UsdSkel rig, a face not
+    referenced from the subject).
 
     Parameters
     ----------
@@ -215,117 +262,116 @@ class ShotWriter:
     mesh : dict or None
         ``{"points": (V, 3), "face_vertex_counts": (f,), "face_vertex_indices": (c,)}``
         in cm (the subject's neutral face); None writes a card.
-    subject, driver : str or None
-        Recorded as asset paths on ``/Shot``.
+    subject : str or Path or None
+        The subject asset. When it has the viewable face (``/Subject/Geom``,
+        :data:`usdexpr.io.subject.GEOM_PATH`), ``/Shot/Head`` references it
+        for the face's topology, rest points, normals and ``st``; otherwise
+        the face is written into the shot's data layer.
+    driver : str or Path or None
+        Recorded as the asset path ``expr:driver`` on ``/Shot``.
     chunk : (int, int) or None
         Recorded as ``expr:chunk`` when the stage is one chunk of a shot.
     blend_shapes : list of usdexpr.core.blendshapes.BlendShape or None
         With ``mesh``: ``/Shot/Head`` becomes a SkelRoot and the face mesh is
         bound to these blend shapes (:class:`usdexpr.io.skel.BlendShapeRig`),
-        driven by each frame's ``blend_shape_weights``. The rig (skeleton,
-        animation, the shapes' offsets) is bulk data written once into the
-        crate layer ``rig_path``, which the stage sublayers; the stage keeps
-        the per-frame weights.
-    rig_path : str or Path or None
-        Where the rig layer goes (default ``<stage stem>.rig.usdc`` beside the
-        stage); the chunks of one shot share their shot's.
+        driven by each frame's ``blend_shape_weights``.
+    data_path : str or Path or None
+        The shared crate layer (default :func:`shot_data_path` of ``path``);
+        the chunks of one shot share their shot's.
+    texture_format : {'png', 'exr'}
+        Per-frame textures as 8-bit sRGB PNG (review) or half-float linear
+        EXR (compositing); recorded as the texture's ``inputs:sourceColorSpace``
+        (``sRGB`` / ``raw``) and ``expr:textureFormat`` on ``/Shot``.
+    name : str or None
+        ``assetInfo`` name of the shot (default: the stage's stem up to its first dot).
     """
 
     def __init__(self, path, size, fps, frames, region_names, example_names,
                  texture_dir=None, camera=None, mesh=None, subject=None, driver=None, chunk=None,
-                 blend_shapes=None, rig_path=None):
+                 blend_shapes=None, data_path=None, texture_format="png", name=None):
         from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, UsdSkel, Vt
 
+        if texture_format not in TEXTURE_FORMATS:
+            raise InputError(f"--texture-format {texture_format!r}; valid: {', '.join(TEXTURE_FORMATS)}")
         self.path = Path(path)
         self.size = (int(size[0]), int(size[1]))
         self.texture_dir = Path(texture_dir) if texture_dir is not None else self.path.parent / "textures"
+        self.texture_format = texture_format
         self.region_names = list(region_names)
         self.camera = camera if camera is not None else card_camera(self.size)
+        self.name = name or self.path.name.split(".")[0]
         self.written = []
         first, last = (int(v) for v in frames)
         _check_writable(self.path.parent)
         _check_writable(self.texture_dir)
+        if blend_shapes is not None and mesh is None:
+            raise StageError(f"{self.path}: blend shapes need the subject's face mesh")
         self.layer = Sdf.Layer.CreateAnonymous(".usda")
+        self.frames_layer = Sdf.Layer.CreateAnonymous(".usdc")
+        self.data_layer = Sdf.Layer.CreateAnonymous(".usdc")
+        self.layer.subLayerPaths.append(self.frames_layer.identifier)
+        self.layer.subLayerPaths.append(self.data_layer.identifier)
+        self.data_path = Path(data_path) if data_path is not None else shot_data_path(self.path)
         st = self.stage = Usd.Stage.Open(self.layer)
+        st.SetEditTarget(self.layer)
         st.SetTimeCodesPerSecond(float(fps))
         st.SetFramesPerSecond(float(fps))
+        for layer in (self.frames_layer, self.data_layer):   # sublayers of another rate would be retimed
+            timed_like(layer, self.layer)
         st.SetStartTimeCode(first)
         st.SetEndTimeCode(last)
         set_stage_units(st)
         shot = UsdGeom.Xform.Define(st, "/Shot").GetPrim()
         st.SetDefaultPrim(shot)
         Usd.ModelAPI(shot).SetKind("assembly")
-        for name, value in (("expr:subject", subject), ("expr:driver", driver)):
-            if value is not None:
-                shot.CreateAttribute(name, Sdf.ValueTypeNames.Asset, custom=True,
-                                     variability=Sdf.VariabilityUniform).Set(Sdf.AssetPath(self._rel(value)))
+        if driver is not None:
+            shot.CreateAttribute("expr:driver", Sdf.ValueTypeNames.Asset, custom=True,
+                                 variability=Sdf.VariabilityUniform).Set(Sdf.AssetPath(self._rel(driver)))
+        shot.CreateAttribute("expr:textureFormat", Sdf.ValueTypeNames.Token, custom=True,
+                             variability=Sdf.VariabilityUniform).Set(texture_format)
         if chunk is not None:
             shot.CreateAttribute("expr:chunk", Sdf.ValueTypeNames.Int2, custom=True,
                                  variability=Sdf.VariabilityUniform).Set(Gf.Vec2i(int(chunk[0]), int(chunk[1])))
         _usd_camera(st, "/Shot/Camera", self.camera)
 
-        if blend_shapes is not None and mesh is None:
-            raise StageError(f"{self.path}: blend shapes need the subject's face mesh")
         head = (UsdSkel.Root if blend_shapes is not None else UsdGeom.Xform).Define(st, "/Shot/Head")
         self.op_t = head.AddTranslateOp()
         self.op_r = head.AddOrientOp()
         self.op_s = head.AddScaleOp()
         self.sim_attr = head.GetPrim().CreateAttribute("expr:similarity", Sdf.ValueTypeNames.Float4, custom=True)
 
-        face = UsdGeom.Mesh.Define(st, "/Shot/Head/Face")
         if mesh is None:
-            pts, counts, idx = card_geometry(self.size)
-            self.is_card = True
+            pts, counts, idx, stc, normals = card_face(self.size)
+            self.space = None
         else:
             pts = np.asarray(mesh["points"], dtype=np.float64)
             counts = np.asarray(mesh["face_vertex_counts"], dtype=np.int32)
             idx = np.asarray(mesh["face_vertex_indices"], dtype=np.int32)
-            self.is_card = False
+            self.space, stc, normals = face_texture_space(pts, counts, idx, self.camera, self.size)
+        self.is_card = mesh is None
+        self.rest = pts
         self.pivot = pts.mean(axis=0) if self.is_card else pts[np.unique(idx)].mean(axis=0)
-        uv = project(self.camera, pts)
-        stc = np.stack([uv[:, 0] / self.size[0], 1.0 - uv[:, 1] / self.size[1]], axis=1)
-        face.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(pts.astype(np.float32)))
-        face.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(counts))
-        face.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(idx))
-        face.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-        face.CreateDoubleSidedAttr(True)
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        face.CreateExtentAttr(Vt.Vec3fArray([tuple(map(float, lo)), tuple(map(float, hi))]))
-        pv = UsdGeom.PrimvarsAPI(face).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray,
-                                                    UsdGeom.Tokens.vertex)
-        pv.Set(Vt.Vec2fArray.FromNumpy(stc.astype(np.float32)))
+        self.subject_ref = _subject_face_reference(subject, self.rest) if subject is not None else None
+        if self.subject_ref is not None:
+            face = UsdGeom.Mesh(st.OverridePrim("/Shot/Head/Face"))
+        else:
+            face = UsdGeom.Mesh.Define(st, "/Shot/Head/Face")
+            with Usd.EditContext(st, self.data_layer):
+                author_face_mesh(face, pts, counts, idx, stc, normals)
         self.face = face
         self.points_attr = face.GetPointsAttr()
         self.normals_attr = None
-        self.rig = self.rig_layer = None
+        self.rig = None
+        self.shapes = blend_shapes
         if blend_shapes:
-            self.rig_path = Path(rig_path) if rig_path is not None else self.path.with_suffix(".rig.usdc")
-            self.rig_layer = Sdf.Layer.CreateAnonymous(".usdc")
-            self.layer.subLayerPaths.append(self.rig_layer.identifier)
-            with Usd.EditContext(st, self.rig_layer):
+            with Usd.EditContext(st, self.data_layer):
                 self.rig = BlendShapeRig(st, "/Shot/Head", "/Shot/Head/Face", blend_shapes)
 
-        mat = UsdShade.Material.Define(st, "/Shot/Looks/Face")
-        surf = UsdShade.Shader.Define(st, "/Shot/Looks/Face/Surface")
-        surf.CreateIdAttr("UsdPreviewSurface")
-        surf.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(0.8)
-        surf.CreateInput("useSpecularWorkflow", Sdf.ValueTypeNames.Int).Set(0)
-        reader = UsdShade.Shader.Define(st, "/Shot/Looks/Face/st")
-        reader.CreateIdAttr("UsdPrimvarReader_float2")
-        reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
-        tex = UsdShade.Shader.Define(st, "/Shot/Looks/Face/Texture")
-        tex.CreateIdAttr("UsdUVTexture")
-        tex.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(reader.ConnectableAPI(), "result")
-        tex.CreateInput("wrapS", Sdf.ValueTypeNames.Token).Set("clamp")
-        tex.CreateInput("wrapT", Sdf.ValueTypeNames.Token).Set("clamp")
-        tex.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set("sRGB")
-        rgb = tex.CreateOutput("rgb", Sdf.ValueTypeNames.Float3)
-        surf.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(rgb)
-        mat.CreateSurfaceOutput().ConnectToSource(surf.ConnectableAPI(), "surface")
+        UsdGeom.Scope.Define(st, "/Shot/Looks")
+        mat, self.file_attr = define_material(st, "/Shot/Looks/Face", COLOR_SPACES[f".{texture_format}"])
         UsdShade.MaterialBindingAPI.Apply(face.GetPrim()).Bind(mat)
-        self.file_attr = tex.CreateInput("file", Sdf.ValueTypeNames.Asset).GetAttr()
 
-        expr = st.DefinePrim("/Shot/Expression", "Scope")
+        expr = UsdGeom.Scope.Define(st, "/Shot/Expression").GetPrim()
         U = Sdf.VariabilityUniform
         schema = _apply(expr, "ExprShotExpressionAPI")
         expr.CreateAttribute("expr:exampleNames", Sdf.ValueTypeNames.StringArray, custom=not schema).Set(
@@ -347,16 +393,22 @@ class ShotWriter:
         except ValueError:
             return p.as_posix()
 
+    def texture_path(self, frame):
+        """Where frame ``frame``'s texture goes (``textures/face.####.png`` or ``.exr``)."""
+        return self.texture_dir / texture_pattern(self.texture_format).format(frame=int(frame))
+
     def write_frame(self, frame, image, points, weights, similarity, head_xform=None, subject_similarity=None,
                     mesh_points=None, mesh_normals=None, blend_shape_weights=None):
-        """Write one frame: its texture file and its time samples.
+        """Write one frame: its texture file and its time samples (into the frames layer).
 
         Parameters
         ----------
         frame : int
             Time code (driver frame number).
         image : (H, W, 3) float32
-            The synthesized subject image (written to ``textures/face.####.png``).
+            The synthesized subject image. On a 3D face it is written as the
+            rest mesh's texture (:meth:`usdexpr.core.texturespace.TextureSpace.apply`):
+            read where the frame's deformed mesh projects, skin beyond the face.
         points : (n, 2) float64
             The frame's subject-image feature points.
         weights : dict str -> (m,) float64
@@ -370,7 +422,7 @@ class ShotWriter:
             The head motion in subject-image pixels, lifted to the xformOps
             when ``head_xform`` is None (identity when both are None).
         mesh_points : (V, 3) float64 or None
-            Per-frame face mesh points (3D synthesis); time-samples ``points``.
+            Per-frame face mesh points (a point cache); time-samples ``points``.
         mesh_normals : (V, 3) float64 or None
         blend_shape_weights : (K,) float64 or None
             The frame's weight of each blend shape (with ``blend_shapes``).
@@ -379,43 +431,70 @@ class ShotWriter:
 
         if self.closed:
             raise StageError(f"{self.path}: shot already closed")
+        if blend_shape_weights is not None and self.rig is None:
+            raise StageError(f"{self.path}: blend-shape weights for a shot written without blend shapes")
         t = Usd.TimeCode(int(frame))
-        tex_path = self.texture_dir / TEXTURE_PATTERN.format(frame=int(frame))
+        tex_path = self.texture_path(frame)
+        deformed = None
+        if mesh_points is not None:
+            deformed = np.asarray(mesh_points, dtype=np.float64)
+        elif blend_shape_weights is not None:
+            deformed = apply_blend_shapes(self.rest, self.shapes, blend_shape_weights)
+        if self.space is not None:
+            image = self.space.apply(image, None if deformed is None else project(self.camera, deformed))
+        if self.texture_format == "exr":
+            image = srgb_to_linear(image)
         write_image(tex_path, image)
         self.written.append(tex_path)
-        self.file_attr.Set(Sdf.AssetPath(self._rel(tex_path)), t)
-        self.expr_points.Set(Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(points, dtype=np.float32)), t)
-        for r in self.region_names:
-            self.weight_attrs[r].Set(Vt.FloatArray.FromNumpy(np.asarray(weights[r], dtype=np.float32)), t)
-        self.sim_attr.Set(Gf.Vec4f(*(float(v) for v in similarity)), t)
-        if head_xform is None:
-            sim = subject_similarity if subject_similarity is not None else (1.0, 0.0, 0.0, 0.0)
-            head_xform = similarity_to_matrix(sim, self.camera, self.pivot)
-        xf = Gf.Transform(Gf.Matrix4d(np.asarray(head_xform, dtype=np.float64).T.tolist()))
-        self.op_t.Set(xf.GetTranslation(), t)
-        q = xf.GetRotation().GetQuat()
-        self.op_r.Set(Gf.Quatf(float(q.GetReal()), Gf.Vec3f(q.GetImaginary())), t)
-        self.op_s.Set(Gf.Vec3f(xf.GetScale()), t)
-        if mesh_points is not None:
-            self.points_attr.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(mesh_points, dtype=np.float32)), t)
-        if blend_shape_weights is not None:
-            if self.rig is None:
-                raise StageError(f"{self.path}: blend-shape weights for a shot written without blend shapes")
-            self.rig.write_frame(int(frame), blend_shape_weights)
-        if mesh_normals is not None:
-            if self.normals_attr is None:
-                self.normals_attr = self.face.CreateNormalsAttr()
-                self.face.SetNormalsInterpolation("vertex")
-            self.normals_attr.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(mesh_normals, dtype=np.float32)), t)
+        with Usd.EditContext(self.stage, self.frames_layer):
+            self.file_attr.Set(Sdf.AssetPath(self._rel(tex_path)), t)
+            self.expr_points.Set(Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(points, dtype=np.float32)), t)
+            for r in self.region_names:
+                self.weight_attrs[r].Set(Vt.FloatArray.FromNumpy(np.asarray(weights[r], dtype=np.float32)), t)
+            self.sim_attr.Set(Gf.Vec4f(*(float(v) for v in similarity)), t)
+            if head_xform is None:
+                sim = subject_similarity if subject_similarity is not None else (1.0, 0.0, 0.0, 0.0)
+                head_xform = similarity_to_matrix(sim, self.camera, self.pivot)
+            xf = Gf.Transform(Gf.Matrix4d(np.asarray(head_xform, dtype=np.float64).T.tolist()))
+            self.op_t.Set(xf.GetTranslation(), t)
+            q = xf.GetRotation().GetQuat()
+            self.op_r.Set(Gf.Quatf(float(q.GetReal()), Gf.Vec3f(q.GetImaginary())), t)
+            self.op_s.Set(Gf.Vec3f(xf.GetScale()), t)
+            if mesh_points is not None:
+                self.points_attr.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(mesh_points, dtype=np.float32)), t)
+            if blend_shape_weights is not None:
+                self.rig.write_frame(int(frame), blend_shape_weights)
+            if mesh_normals is not None:
+                if self.normals_attr is None:
+                    self.normals_attr = self.face.CreateNormalsAttr()
+                    self.face.SetNormalsInterpolation("vertex")
+                self.normals_attr.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(mesh_normals, dtype=np.float32)),
+                                      t)
 
     def close(self):
-        """Write the stage file (atomically, last)."""
+        """Write the stage's files (atomically): the data layer, the frames layer, the stage last."""
+        from pxr import Sdf
+
         if self.closed:
             return self.path
-        if self.rig_layer is not None:
-            export_layer(self.rig_layer, self.rig_path, "shot's blend-shape rig")
-            self.layer.subLayerPaths[0] = self._rel(self.rig_path)
-        export_layer(self.layer, self.path, "shot stage")
+        self.stage = None
+        layer = self.layer
+        move_bulk(layer, self.data_layer)
+        if self.subject_ref is not None:
+            layer.GetPrimAtPath("/Shot/Head").referenceList.Prepend(
+                Sdf.Reference(self._rel(self.subject_ref), GEOM_PATH))
+        frames_path = shot_frames_path(self.path)
+        subs = [f"./{frames_path.name}"]
+        if self.data_layer.pseudoRoot.nameChildren:
+            export_layer(self.data_layer, self.data_path, "shot's data layer")
+            subs.append(self._rel(self.data_path) if self.data_path.parent != self.path.parent
+                        else f"./{self.data_path.name}")
+        export_layer(self.frames_layer, frames_path, "shot's frames layer")
+        layer.subLayerPaths.clear()
+        for s in subs:
+            layer.subLayerPaths.append(s)
+        set_asset_info(layer, self.name, f"./{self.path.name}", content_version(layer, self.frames_layer))
+        export_layer(layer, self.path, "shot stage")
         self.closed = True
         return self.path
 
@@ -427,6 +506,24 @@ class ShotWriter:
             self.close()
         self.closed = True
         return False
+
+
+def _subject_face_reference(subject, rest):
+    """The subject asset to reference for the face, when it has one matching ``rest``; else None."""
+    path = Path(subject)
+    if not path.is_file():
+        return None
+    try:
+        stage = open_stage(path, "subject asset")
+    except StageError:
+        return None
+    prim = stage.GetPrimAtPath(f"{GEOM_PATH}/Face")
+    if not prim:
+        return None
+    pts = prim.GetAttribute("points").Get()
+    if pts is None or len(pts) != len(rest) or not np.allclose(np.asarray(pts, np.float64), rest, atol=1e-5):
+        return None
+    return path
 
 
 def _check_writable(folder):
@@ -494,30 +591,43 @@ def read_shot(path):
 _FRAMES_ATTR = "/Shot/Expression.expr:points"
 
 
-def chunk_frames(layer):
-    """The frames (sorted list of int) a shot or chunk layer (``Sdf.Layer``) has samples for."""
+def _frames_layer(layer):
+    """The layer holding a shot stage's time samples: its ``*.frames.usdc`` sublayer, else the layer itself."""
     from pxr import Sdf
 
+    for sub in layer.subLayerPaths:
+        if sub.endswith(".frames.usdc"):
+            found = Sdf.Layer.FindOrOpenRelativeToLayer(layer, sub)
+            if found is not None:
+                return found
+    return layer
+
+
+def chunk_frames(layer):
+    """The frames (sorted list of int) a shot or chunk layer (``Sdf.Layer``) has samples for.
+
+    The samples are looked up in the layer's frames layer (:func:`shot_frames_path`) when it has one.
+    """
+    from pxr import Sdf
+
+    layer = _frames_layer(layer)
     return [int(round(t)) for t in layer.ListTimeSamplesForPath(Sdf.Path(_FRAMES_ATTR))]
 
 
-def _layer_default(layer, path):
-    from pxr import Sdf
-
-    spec = layer.GetAttributeAtPath(Sdf.Path(path))
-    if spec is None or not spec.HasDefaultValue():
-        return None
-    return list(spec.default)
+def _names(stage, attr):
+    a = stage.GetPrimAtPath("/Shot/Expression").GetAttribute(attr)
+    v = a.Get() if a else None
+    return None if v is None else list(v)
 
 
 def _chunk_infos(chunks, out):
-    """Open and check the chunks of one shot; [(frames, path, layer)] ordered by first frame."""
+    """Open and check the chunks of one shot; [(frames, path, layer, frames layer)] ordered by first frame."""
     from pxr import Sdf
 
     out = Path(out)
     infos = []
     for c in chunks:
-        _open(c)
+        stage = _open(c)
         if c.resolve().parent != out.resolve().parent:
             raise InputError(f"{c}: chunks must be in the same folder as {out} so relative texture paths still "
                              "resolve")
@@ -525,27 +635,25 @@ def _chunk_infos(chunks, out):
         frames = chunk_frames(layer)
         if not frames:
             raise InputError(f"{c}: the chunk has no frames (no samples of expr:points); map it again")
-        infos.append((frames, c, layer))
+        infos.append((frames, c, layer, _frames_layer(layer),
+                      (_names(stage, "expr:regionNames"), _names(stage, "expr:exampleNames"))))
     infos.sort(key=lambda x: (x[0][0], x[0][-1]))
     seen = {}
-    for frames, c, _ in infos:
+    for frames, c, *_ in infos:
         for f in frames:
             if f in seen:
                 raise InputError(f"chunks {seen[f].name} and {c.name} overlap: both hold frame {f}; "
                                  "valid: chunks with no frame in common")
             seen[f] = c
     first = infos[0]
-    for frames, c, layer in infos[1:]:
+    for frames, c, layer, _, names in infos[1:]:
         checks = (("fps", layer.timeCodesPerSecond, first[2].timeCodesPerSecond),
-                  ("region_names", _layer_default(layer, "/Shot/Expression.expr:regionNames"),
-                   _layer_default(first[2], "/Shot/Expression.expr:regionNames")),
-                  ("example_names", _layer_default(layer, "/Shot/Expression.expr:exampleNames"),
-                   _layer_default(first[2], "/Shot/Expression.expr:exampleNames")))
+                  ("region_names", names[0], first[4][0]), ("example_names", names[1], first[4][1]))
         for key, value, ref in checks:
             if value != ref:
                 raise InputError(f"{c}: {key} {value!r} differs from {first[1].name}'s {ref!r}; "
                                  "chunks of one shot must come from one subject and driver")
-    return infos
+    return [info[:4] for info in infos]
 
 
 def _strip_chunk(layer):
@@ -556,12 +664,34 @@ def _strip_chunk(layer):
 
 def _clip_runs(infos):
     """``[(first frame of a run, clip index)]``: where the chunk that answers for the frames changes."""
-    owner = sorted((f, k) for k, (frames, _, _) in enumerate(infos) for f in frames)
+    owner = sorted((f, k) for k, (frames, *_) in enumerate(infos) for f in frames)
     runs = []
     for f, k in owner:
         if not runs or runs[-1][1] != k:
             runs.append((f, k))
     return runs
+
+
+def _top_copy(base, out, frames_name, start, end):
+    """A copy of a chunk's top layer for the shot ``out``: its frames sublayer swapped (or dropped when
+    ``frames_name`` is None), no ``expr:chunk``, the shot's frame range and assetInfo identifier."""
+    from pxr import Sdf
+
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    layer.TransferContent(base)
+    subs = [s for s in layer.subLayerPaths if not s.endswith(".frames.usdc")]
+    layer.subLayerPaths.clear()
+    for s in ([f"./{frames_name}"] if frames_name else []) + subs:
+        layer.subLayerPaths.append(s)
+    _clear_time_samples(layer)
+    _strip_chunk(layer)
+    layer.startTimeCode, layer.endTimeCode = start, end
+    spec = layer.GetPrimAtPath("/Shot")
+    if spec is not None and spec.assetInfo:
+        info = dict(spec.assetInfo)
+        info["identifier"] = Sdf.AssetPath(f"./{Path(out).name}")
+        spec.assetInfo = info
+    return layer
 
 
 def stitch(chunks, out, allow_gaps=False, flatten=False):
@@ -580,8 +710,9 @@ def stitch(chunks, out, allow_gaps=False, flatten=False):
     allow_gaps : bool
         Accept frames between start and end that no chunk holds.
     flatten : bool
-        Write one self-contained stage with every time sample copied (see the
-        module docstring) instead of a value-clip stage.
+        Write a stage independent of the chunks, every time sample copied
+        into its own frames layer (see the module docstring), instead of a
+        value-clip stage.
 
     Returns
     -------
@@ -599,7 +730,7 @@ def stitch(chunks, out, allow_gaps=False, flatten=False):
     if out.resolve() in {c.resolve() for c in chunks}:
         raise InputError(f"{out}: the shot stage to write is one of the chunks; valid: another file name")
     infos = _chunk_infos(chunks, out)
-    frames = sorted(f for fr, _, _ in infos for f in fr)
+    frames = sorted(f for fr, *_ in infos for f in fr)
     start, end = frames[0], frames[-1]
     gaps = sorted(set(range(start, end + 1)) - set(frames))
     if gaps and not allow_gaps:
@@ -607,24 +738,22 @@ def stitch(chunks, out, allow_gaps=False, flatten=False):
                          "map the missing frames or pass --allow-gaps")
     base = infos[0][2]
     result = {"frames": len(frames), "start": start, "end": end, "gaps": gaps,
-              "chunks": [c.name for _, c, _ in infos], "mode": "flatten" if flatten else "clips"}
+              "chunks": [c.name for _, c, *_ in infos], "mode": "flatten" if flatten else "clips"}
     if flatten:
-        merged = Sdf.Layer.CreateAnonymous(".usda")
-        merged.TransferContent(base)
-        for _, _, layer in infos[1:]:
-            _copy_time_samples(layer, merged)
-        merged.startTimeCode, merged.endTimeCode = start, end
-        _strip_chunk(merged)
-        export_layer(merged, out, "stitched shot stage")
-        result["written"] = [out]
+        frames_path = shot_frames_path(out)
+        merged = Sdf.Layer.CreateAnonymous(".usdc")
+        merged.TransferContent(infos[0][3])
+        timed_like(merged, base)
+        for *_, flayer in infos[1:]:
+            _copy_time_samples(flayer, merged)
+        top = _top_copy(base, out, frames_path.name, start, end)
+        export_layer(merged, frames_path, "stitched shot's frames layer")
+        export_layer(top, out, "stitched shot stage")
+        result["written"] = [frames_path, out]
         return result
     topo_path, manifest_path = clip_files(out)
-    topology = Sdf.Layer.CreateAnonymous(".usda")
-    topology.TransferContent(base)
-    _clear_time_samples(topology)
-    _strip_chunk(topology)
-    topology.startTimeCode, topology.endTimeCode = start, end
-    manifest = Usd.ClipsAPI.GenerateClipManifestFromLayers([layer for _, _, layer in infos], Sdf.Path("/Shot"))
+    topology = _top_copy(base, out, None, start, end)
+    manifest = Usd.ClipsAPI.GenerateClipManifestFromLayers([flayer for *_, flayer in infos], Sdf.Path("/Shot"))
     root = Sdf.Layer.CreateAnonymous(".usda")
     for key in ("defaultPrim", "timeCodesPerSecond", "framesPerSecond"):
         setattr(root, key, getattr(base, key))
@@ -634,11 +763,11 @@ def stitch(chunks, out, allow_gaps=False, flatten=False):
     root.startTimeCode, root.endTimeCode = start, end
     root.subLayerPaths.append(f"./{topo_path.name}")
     # The clips metadata (UsdClipsAPI's "default" clip set), authored on the layer: a stage opened on an
-    # anonymous layer could not resolve the relative paths.
+    # anonymous layer could not resolve the relative paths. The clips are the chunks' frames layers.
     shot = Sdf.CreatePrimInLayer(root, "/Shot")
     shot.specifier = Sdf.SpecifierOver
     shot.SetInfo("clips", {"default": {
-        "assetPaths": Sdf.AssetPathArray([f"./{c.name}" for _, c, _ in infos]),
+        "assetPaths": Sdf.AssetPathArray([f"./{Path(flayer.realPath).name}" for *_, flayer in infos]),
         "primPath": "/Shot",
         "active": Vt.Vec2dArray([(float(f), float(k)) for f, k in _clip_runs(infos)]),
         "times": Vt.Vec2dArray([(float(start), float(start)), (float(end), float(end))]),
@@ -664,7 +793,7 @@ def _clear_time_samples(layer):
 
 
 def _copy_time_samples(src, dst):
-    """Copy every time sample of every attribute of ``src`` into ``dst`` (which has the same prims)."""
+    """Copy every time sample of every attribute of ``src`` into ``dst`` (declaring attributes it lacks)."""
     from pxr import Sdf
 
     def visit(path):
@@ -674,7 +803,8 @@ def _copy_time_samples(src, dst):
         if spec is None or src.GetNumTimeSamplesForPath(path) == 0:
             return
         if dst.GetAttributeAtPath(path) is None:
-            raise StageError(f"{src.identifier}: attribute {path} is not in the first chunk")
+            owner = dst.GetPrimAtPath(path.GetPrimPath()) or Sdf.CreatePrimInLayer(dst, path.GetPrimPath())
+            Sdf.AttributeSpec(owner, spec.name, spec.typeName, spec.variability, spec.custom)
         for t in src.ListTimeSamplesForPath(path):
             dst.SetTimeSample(path, t, src.QueryTimeSample(path, t))
 

@@ -1,11 +1,21 @@
 """Subject assets as USD: write one, read it back.
 
 :func:`write_subject` writes the component asset: ``subject.usda`` with
-defaultPrim ``/Subject`` (kind component, upAxis Y, metersPerUnit 0.01), and
+defaultPrim ``/Subject`` (kind component, assetInfo name/identifier/version,
+upAxis Y, metersPerUnit 0.01), a readable text layer over
+``subject.data.usdc`` (crate: every array of more than 64 values), and
 beside it ``textures/`` (aligned examples, their layers ``NAME_layers`` and
-``NAME_layers_lower`` as RGB + visibility, the unwarped neutral), ``maps/``
-(mask, weight map, blend regions) and ``meshes/`` (3D examples). Asset paths
-are relative; every file is written atomically, the stage last.
+``NAME_layers_lower`` as RGB + visibility, the unwarped neutral, the neutral
+face's texture), ``maps/`` (mask, weight map, blend regions) and ``meshes/``
+(3D examples, with normals). Asset paths are relative; every file is written
+atomically, the stage last.
+
+What a viewer shows is ``/Subject/Geom`` (:data:`GEOM_PATH`): ``Face``, the
+neutral mesh (referenced from ``meshes/``) with ``primvars:st`` through the
+subject's camera, or for a 2D subject the card of its image, bound to
+``Looks/Neutral`` (UsdPreviewSurface, the neutral photo with skin beyond the
+face). The ``expression`` variant set on ``/Subject`` switches the face to
+any example's mesh. Shots reference ``/Subject/Geom``.
 :func:`read_subject` reads it back as a :class:`~usdexpr.core.model.Subject`.
 The subject is built by :func:`usdexpr.pipeline.build.build_subject`.
 
@@ -22,12 +32,13 @@ import numpy as np
 
 from ..core.model import Example, FeatureBasis, Layout, Subject
 from ..errors import InputError, StageError
+from .crate import export_with_data
 from .images import read_image, write_image
 from .stages import export_layer, open_stage, set_stage_units
 from .usdattrs import asset_path, expr_name, get, ints, prim_name, set_attr, to_vt
 
 __all__ = ["write_subject", "read_subject", "read_layout_prim", "write_mesh", "read_mesh", "stage_kind",
-           "require_prior"]
+           "require_prior", "subject_face", "GEOM_PATH", "EXPRESSION_VARIANT_SET"]
 
 
 def _read_basis(prim):
@@ -166,7 +177,10 @@ def _write_subject(subject, path, write_image, created):
             if not (out_dir / mesh_rel[e.name]).exists():
                 created.append(out_dir / mesh_rel[e.name])
             write_mesh(out_dir / mesh_rel[e.name], subject.meshes["points"][e.name],
-                        subject.meshes["face_vertex_counts"], subject.meshes["face_vertex_indices"])
+                       subject.meshes["face_vertex_counts"], subject.meshes["face_vertex_indices"],
+                       normals=_normals(subject.meshes["points"][e.name], subject.meshes["face_vertex_counts"],
+                                        subject.meshes["face_vertex_indices"]))
+    geom = _face_geometry(subject, out_dir, ext, bits, write_image, rel_neutral)
 
     layer = Sdf.Layer.CreateAnonymous(".usda")
     stage = Usd.Stage.Open(layer)
@@ -224,11 +238,114 @@ def _write_subject(subject, path, write_image, created):
         set_attr(prim, "expr:imageSize", Gf.Vec2i(int(cam["width"]), int(cam["height"])))
         set_attr(prim, "expr:worldToCamera", Gf.Matrix4d(*[float(v) for row in cam["world_to_camera"] for v in row]))
         prim.SetCustomDataByKey("exprConvention", str(cam.get("convention", "opencv: x right, y down, z forward")))
-    return export_layer(layer, path)
+    _define_geometry(stage, geom)
+    del stage
+    if geom["variants"]:
+        _author_variants(layer, geom["variants"], prim_name(subject.neutral))
+    export_with_data(layer, path, "subject asset", asset_name=path.stem)
+    return path
+
+
+#: Where the subject's viewable face is: a Mesh with primvars:st, bound to the material beside it.
+GEOM_PATH = "/Subject/Geom"
+
+#: The variant set on ``/Subject`` that selects the example whose mesh the face shows (3D subjects).
+EXPRESSION_VARIANT_SET = "expression"
+
+
+def _normals(points, counts, indices):
+    from ..core.mesh_synthesis import triangulate, vertex_normals
+
+    return vertex_normals(np.asarray(points, np.float64), triangulate(np.asarray(counts, np.int64),
+                                                                      np.asarray(indices, np.int64)))
+
+
+def subject_face(subject):
+    """The subject's viewable face: the neutral mesh through its camera, or the card of a 2D subject.
+
+    Returns
+    -------
+    dict
+        ``points`` (V, 3) cm, ``counts``, ``indices``, ``st`` (V, 2), ``normals`` (V, 3), ``space``
+        (:class:`usdexpr.core.texturespace.TextureSpace`, None for a card), ``card`` (bool).
+    """
+    from .facegeom import card_face, face_texture_space
+
+    m = subject.meshes
+    if m and subject.camera is not None and subject.neutral in m.get("points", {}):
+        pts = np.asarray(m["points"][subject.neutral], np.float64)
+        space, st, normals = face_texture_space(pts, m["face_vertex_counts"], m["face_vertex_indices"],
+                                                subject.camera, subject.size)
+        return {"points": pts, "counts": np.asarray(m["face_vertex_counts"], np.int32),
+                "indices": np.asarray(m["face_vertex_indices"], np.int32), "st": st, "normals": normals,
+                "space": space, "card": False}
+    pts, counts, idx, st, normals = card_face(subject.size)
+    return {"points": pts, "counts": counts, "indices": idx, "st": st, "normals": normals, "space": None,
+            "card": True}
+
+
+def _face_geometry(subject, out_dir, ext, bits, write_image, rel_neutral):
+    """Compute the face geometry and write its texture: the neutral photo, skin beyond the face (3D)."""
+    face = subject_face(subject)
+    texture = rel_neutral
+    if face["space"] is not None:
+        texture = f"textures/neutral_face{ext}"
+        write_image(out_dir / texture, face["space"].apply(np.asarray(subject.neutral_image, np.float32)),
+                    bits=bits)
+    variants = []
+    if not face["card"]:
+        variants = [(prim_name(e.name), f"./meshes/{prim_name(e.name)}.usdc") for e in subject.examples
+                    if e.name in subject.meshes["points"]]
+    return {**face, "texture": "./" + texture, "color_space": "raw" if ext == ".exr" else "sRGB",
+            "variants": variants}
+
+
+def _define_geometry(stage, geom):
+    """``/Subject/Geom``: ``Face`` (the card, or the st, normals and binding over the variants' meshes)
+    and ``Looks/Neutral``."""
+    from pxr import UsdGeom, UsdShade
+
+    from .facegeom import author_face_mesh, define_material
+
+    UsdGeom.Xform.Define(stage, GEOM_PATH)
+    UsdGeom.Scope.Define(stage, f"{GEOM_PATH}/Looks")
+    mat, _ = define_material(stage, f"{GEOM_PATH}/Looks/Neutral", geom["color_space"], geom["texture"])
+    face = UsdGeom.Mesh.Define(stage, f"{GEOM_PATH}/Face")
+    if geom["card"]:
+        author_face_mesh(face, geom["points"], geom["counts"], geom["indices"], geom["st"], geom["normals"])
+    else:
+        author_face_mesh(face, st=geom["st"])
+    UsdShade.MaterialBindingAPI.Apply(face.GetPrim()).Bind(mat)
+
+
+def _author_variants(layer, variants, selection):
+    """The face's meshes: ``Face`` references the neutral's; the ``expression`` variant set on ``/Subject``
+    has one variant per example, whose ``Geom/Face`` references that example's mesh.
+
+    The set is on the component's root, not on the face, so a shot that references ``/Subject/Geom``
+    gets the selected (neutral) face without the set.
+    """
+    from pxr import Sdf
+
+    face = layer.GetPrimAtPath(f"{GEOM_PATH}/Face")
+    assets = dict(variants)
+    face.referenceList.Prepend(Sdf.Reference(assets[selection]))
+    root = layer.GetPrimAtPath("/Subject")
+    vset = Sdf.VariantSetSpec(root, EXPRESSION_VARIANT_SET)
+    for name, asset in variants:
+        v = Sdf.VariantSpec(vset, name)
+        if name == selection:
+            continue
+        geom = Sdf.PrimSpec(v.primSpec, "Geom", Sdf.SpecifierOver)
+        over = Sdf.PrimSpec(geom, "Face", Sdf.SpecifierOver)
+        over.referenceList.Prepend(Sdf.Reference(asset))
+    root.variantSetNameList.Prepend(EXPRESSION_VARIANT_SET)
+    root.variantSelections[EXPRESSION_VARIANT_SET] = selection
 
 
 def write_mesh(path, points, counts, indices, normals=None):
-    """Write one ``Mesh`` at ``/Face`` (cm, Y up) atomically; the format follows the extension.
+    """Write one ``Mesh`` at ``/Face`` (cm, Y up, no subdivision, with its extent) atomically; the format
+    follows the extension.
 
     Parameters
     ----------
@@ -248,6 +365,9 @@ def write_mesh(path, points, counts, indices, normals=None):
     mesh.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(np.asarray(points, np.float32)))
     mesh.GetFaceVertexCountsAttr().Set(Vt.IntArray.FromNumpy(np.asarray(counts, np.int32)))
     mesh.GetFaceVertexIndicesAttr().Set(Vt.IntArray.FromNumpy(np.asarray(indices, np.int32)))
+    mesh.GetSubdivisionSchemeAttr().Set(UsdGeom.Tokens.none)
+    p32 = np.asarray(points, np.float32)
+    mesh.GetExtentAttr().Set(Vt.Vec3fArray([tuple(map(float, p32.min(axis=0))), tuple(map(float, p32.max(axis=0)))]))
     if normals is not None:
         mesh.GetNormalsAttr().Set(Vt.Vec3fArray.FromNumpy(np.asarray(normals, np.float32)))
         mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)

@@ -19,9 +19,79 @@ from ..errors import StageError, UsdExprError
 from .stages import open_stage
 from .usdattrs import authored_asset, expr_name, stage_folder
 
-#: OpenUSD's own validators run on every stage (composition, metadata, schema types, asset paths).
+#: OpenUSD's core validators (composition, metadata, schema types), a part of :func:`usd_validators`.
 USD_VALIDATORS = ("usdValidation:CompositionErrorTest", "usdValidation:StageMetadataChecker",
                   "usdGeomValidators:StageMetadataChecker", "usdValidation:AttributeTypeMismatch")
+
+#: The check name of NVIDIA's Omniverse Asset Validator's findings (``omniAssetValidator:<rule>``).
+ASSET_VALIDATOR = "omniAssetValidator"
+
+
+def usd_validators():
+    """Names of every validator registered with ``UsdValidation`` (all of usd-core's plugins), sorted,
+    except usdexpr's own ``usdExpr:`` ones (run on subjects only)."""
+    from pxr import UsdValidation as V
+
+    reg = V.ValidationRegistry()
+    names = {v.GetMetadata().name for v in reg.GetOrLoadAllValidators()}
+    return sorted(n for n in names if not n.startswith("usdExpr:"))
+
+
+def _import_asset_validator():
+    """``omni.asset_validator``, or None when it is not installed.
+
+    Its CLI module calls ``logging.basicConfig(stream=sys.stdout)`` on import; a
+    handler on the root logger during the import makes that a no-op, so its
+    log lines never reach stdout.
+    """
+    import logging
+
+    root = logging.getLogger()
+    guard = logging.NullHandler()
+    root.addHandler(guard)
+    try:
+        import omni.asset_validator as oav
+    except ImportError:
+        return None
+    finally:
+        root.removeHandler(guard)
+    logging.getLogger("omni").setLevel(logging.WARNING)
+    return oav
+
+
+def asset_validator_findings(path):
+    """Run NVIDIA's Omniverse Asset Validator (every default rule) on the stage at ``path``.
+
+    Returns
+    -------
+    list of Finding
+        Its failures and errors as errors, its warnings as warnings (check
+        ``omniAssetValidator:<rule>``); one ``info`` finding when the validator
+        is not installed (``pip install omniverse-asset-validator``).
+    """
+    oav = _import_asset_validator()
+    if oav is None:
+        return [Finding("info", ASSET_VALIDATOR, "not installed, skipped; pip install omniverse-asset-validator "
+                                                 "(or usdexpr's test extra) to run it")]
+    engine = oav.ValidationEngine(init_rules=True)
+    results = engine.validate(str(path))
+    rows, seen = [], set()
+    for issue in results.issues():
+        sev = issue.severity
+        if sev in (oav.IssueSeverity.ERROR, oav.IssueSeverity.FAILURE):
+            level = "error"
+        elif sev == oav.IssueSeverity.WARNING:
+            level = "warning"
+        else:
+            continue
+        rule = getattr(issue.rule, "__name__", None) or str(issue.rule)
+        at = getattr(issue.at, "path", None) if issue.at is not None else None
+        msg = f"{issue.message}" + (f" (at {at})" if at is not None and str(at) not in str(issue.message) else "")
+        key = (level, rule, msg)
+        if key not in seen:
+            seen.add(key)
+            rows.append(Finding(level, f"{ASSET_VALIDATOR}:{rule}", msg))
+    return rows
 
 #: Fraction of the face outline's pixels that the region mask must cover.
 MASK_COVERAGE = 0.99
@@ -434,8 +504,12 @@ def _usd_findings(stage, names):
     return rows
 
 
-def validate_stage(path):
+def validate_stage(path, asset_validator=True):
     """Validate a subject, driver or shot stage.
+
+    Runs every registered ``UsdValidation`` validator (:func:`usd_validators`),
+    usdexpr's own checks of the stage's kind and, with ``asset_validator``,
+    NVIDIA's Omniverse Asset Validator (:func:`asset_validator_findings`).
 
     Returns
     -------
@@ -450,7 +524,7 @@ def validate_stage(path):
     except StageError as exc:
         return "unknown", [Finding("error", "usdExpr:Open", str(exc))]
     kind = stage_kind(stage)
-    findings = _usd_findings(stage, USD_VALIDATORS)
+    findings = _usd_findings(stage, usd_validators())
     if kind == "subject":
         names = register_validators()
         findings += _usd_findings(stage, names)
@@ -465,4 +539,6 @@ def validate_stage(path):
     else:
         findings.append(Finding("error", "usdExpr:Kind", f"{path}: neither a subject, a driver nor a shot stage "
                                 "(its default prim has no ExprSubjectAPI or ExprDriverAPI and is not /Shot)"))
+    if asset_validator:
+        findings += asset_validator_findings(path)
     return kind, findings

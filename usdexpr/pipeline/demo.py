@@ -12,8 +12,8 @@ Phases (each timed, each a plain library call):
 4. pose: the performer's 3D head pose per frame from the 2D track and the
    generic ICT face model (sec. 12.1), checked against the true pose;
 5. map: motion compensation, expression mapping, motion propagation from 40
-   to 134 points, synthesis, 3D head motion and per-frame face mesh -> OUT/shot.usda
-   (:func:`usdexpr.pipeline.map.map_shot`);
+   to 134 points, synthesis, 3D head motion and the deforming face as UsdSkel
+   blend shapes -> OUT/shot.usda (:func:`usdexpr.pipeline.map.map_shot` with ``mesh=True``);
 6. render: OUT/frames/shot.####.png and OUT/shot.mp4 (pyrender, headless),
    OUT/side_by_side.mp4 (performer | result);
 7. eval: 2D synthesis on the held-out photos (usdexpr vs warp_only vs global,
@@ -58,7 +58,8 @@ class DemoConfig:
     smooth : float
         Gaussian sigma (frames) for the track (sec. 14.1) and the head poses.
     mesh : bool
-        Time-sample the face mesh (3D synthesis from each frame's weights).
+        Write the deforming face as UsdSkel blend shapes (``map --mesh``: the
+        3D synthesis of each frame's weights, evaluated by UsdSkel).
     """
 
     sample: SampleConfig = field(default_factory=lambda: replace(DEMO_SAMPLE))
@@ -282,7 +283,7 @@ def _html(res):
              "<h1>usdexpr demo</h1>",
              f"<p>Sample {res['config']['width']}x{res['config']['height']}, {res['map']['frames']} performer "
              f"frames tracked with 40 noisy points, mapped onto the sample subject (motion compensation, "
-             f"expression mapping, motion propagation to 134 points, synthesis, 3D head pose, per-frame mesh) "
+             f"expression mapping, motion propagation to 134 points, synthesis, 3D head pose, the deforming face as UsdSkel blend shapes) "
              f"and rendered headless with pyrender.</p>",
              "<h2>Result</h2><video src='side_by_side.mp4' controls loop muted autoplay></video>",
              "<p><img src='report.png'></p>"]
@@ -317,7 +318,7 @@ def _html(res):
                  f"scale {mp['scale']:.3f}, rotation {mp['rotation_deg']:.1f} deg.</p>")
     parts.append("<h2>Timings (s)</h2><table>" + row(["phase", "seconds"], "th")
                  + "".join(row([k, f(v, 1)]) for k, v in res["timings"].items()) + "</table>")
-    parts.append("<p>Files: <a href='shot.usda'>shot.usda</a> (+ shot.mesh.usdc), <a href='shot.mp4'>shot.mp4</a>, "
+    parts.append("<p>Files: <a href='shot.usda'>shot.usda</a> (+ shot.frames.usdc, shot.data.usdc), <a href='shot.mp4'>shot.mp4</a>, "
                  "<a href='side_by_side.mp4'>side_by_side.mp4</a>, <a href='report.json'>report.json</a>, "
                  "frames/, textures/, subject/, driver.usda, sample/.</p>")
     return "\n".join(parts) + "\n"
@@ -345,7 +346,6 @@ def run_demo(out, cfg=None, progress=None, log=None):
     from ..io.headmodel import generic_model_points
     from ..io.images import read_image
     from ..io.layouts import load_layout
-    from ..io.meshlayer import split_mesh_layer
     from ..io.report import fit_height, write_contact_sheet, write_json
     from ..io.subject import write_subject
     from ..render.shot import render_shot
@@ -388,7 +388,7 @@ def run_demo(out, cfg=None, progress=None, log=None):
 
     phase("pose")
     camera, truth = read_true_poses(sample)
-    hook, poses = map_frame_hook(subject, track, intrinsics=camera, smooth=cfg.smooth, mesh=cfg.mesh)
+    hook, poses = map_frame_hook(subject, track, intrinsics=camera, smooth=cfg.smooth)
     nums = np.asarray(track.frame_numbers, dtype=np.int64)
     ref = int(np.flatnonzero(nums == int(track.neutral_frame))[0]) if track.neutral_frame is not None else 0
     pose = pose_errors(poses, truth[nums - 1], ref, head_size_cm(generic_model_points(layout)[:119]))
@@ -397,9 +397,7 @@ def run_demo(out, cfg=None, progress=None, log=None):
     phase("map")
     mres = map_shot(subject, track, out / "shot.usda", smooth=cfg.smooth, texture_dir=out / "textures",
                     subject_path=out / "subject" / "subject.usda", driver_path=out / "driver.usda",
-                    progress=wrap("map"), frame_hook=hook)
-    if cfg.mesh and subject.camera is not None:
-        split_mesh_layer(out / "shot.usda", subject.camera)
+                    progress=wrap("map"), frame_hook=hook, mesh=cfg.mesh and subject.meshes is not None)
     done("map")
 
     phase("render")

@@ -32,7 +32,7 @@ from ..core.mesh_synthesis import subject_mesh_synthesizer
 from ..core.similarity import compose_similarity, invert_similarity, similarity
 from ..core.warp import folded_triangles
 from ..errors import InputError, LayoutError, StageError
-from ..io.shot import ShotWriter, chunk_path
+from ..io.shot import ShotWriter, chunk_path, shot_data_path
 from .complete import Completer, is_full_set
 from .settings import DEFAULTS
 
@@ -304,7 +304,7 @@ def repair_folds(pts, neutral, layout, reference, collapsible, repair=True):
 
 
 def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, texture_dir=None, subject_path=None,
-             driver_path=None, progress=None, frame_hook=None, repair=True, mesh=False):
+             driver_path=None, progress=None, frame_hook=None, repair=True, mesh=False, texture_format="png"):
     """Map a driver onto a subject and write the shot stage (or one chunk of it).
 
     Only one frame's image is held at a time.
@@ -341,6 +341,9 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
         mesh synthesis of sec. 9, :func:`usdexpr.core.blendshapes.mesh_blend_shapes`):
         the shapes once, one weight vector per frame. Needs a subject built
         with meshes.
+    texture_format : {'png', 'exr'}
+        Per-frame textures as 8-bit sRGB PNG or half-float linear EXR
+        (:data:`usdexpr.io.shot.TEXTURE_FORMATS`), recorded in the stage.
 
     Returns
     -------
@@ -374,7 +377,7 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
                         syn.example_names, texture_dir=texture_dir, camera=camera, mesh=face_mesh,
                         subject=subject_path, driver=driver_path,
                         chunk=(first, last) if frames is not None else None, blend_shapes=shapes,
-                        rig_path=Path(out).with_suffix(".rig.usdc"))
+                        data_path=shot_data_path(out), texture_format=texture_format)
     it = progress(sel, len(sel)) if progress is not None else sel
     res = mapping.result
     for f in it:

@@ -3,8 +3,10 @@
 Reads only the stage (the shot stage :mod:`usdexpr.io.shot` writes): every visible
 ``Mesh`` under the default prim, with its world transform at each time (so
 ``/Shot/Head``'s time-sampled xformOps move the face), its time-sampled
-``points`` / ``normals``, its ``primvars:st`` (vertex or face-varying,
-possibly time-sampled) and the ``UsdUVTexture`` of its bound
+``points`` / ``normals`` or, under a ``SkelRoot`` whose animation drives its
+blend shapes, the points UsdSkel's own blend-shape evaluation gives (normals
+then follow the deformed points), its ``primvars:st`` (vertex or face-varying,
+indexed or not, possibly time-sampled) and the ``UsdUVTexture`` of its bound
 ``UsdPreviewSurface``, whose ``inputs:file`` may be time-sampled (one texture
 per frame, resolved relative to the layer that authored it). Meshes without
 a texture use the surface's ``inputs:diffuseColor`` or ``primvars:displayColor``.
@@ -149,6 +151,7 @@ class ShotRenderer:
         self._renderer = None
         self._pr_scene = None
         self._topology = {}
+        self._skinning = {}
 
     # -- stage queries -------------------------------------------------
 
@@ -276,6 +279,9 @@ class ShotRenderer:
         if pts is None:
             raise StageError(f"{self.path}: mesh {name} has no points")
         pts = np.asarray(pts, dtype=np.float64)
+        deformed = self._blend_shapes(mesh, time, pts)
+        if deformed is not None:
+            pts = deformed
         topo = self._topology.get(name)
         if topo is None:
             ca, ia = mesh.GetFaceVertexCountsAttr(), mesh.GetFaceVertexIndicesAttr()
@@ -302,7 +308,7 @@ class ShotRenderer:
         world = pts @ xf[:3, :3].T + xf[:3, 3]
         normals = None
         nattr = mesh.GetNormalsAttr()
-        if nattr and nattr.HasValue():
+        if deformed is None and nattr and nattr.HasValue():
             n = nattr.Get(time)
             if n is not None and len(n) == len(pts) and mesh.GetNormalsInterpolation() == UsdGeom.Tokens.vertex:
                 normals = np.asarray(n, dtype=np.float64) @ np.linalg.inv(xf[:3, :3])
@@ -323,6 +329,41 @@ class ShotRenderer:
                     raise StageError(f"{self.path}: {name}.primvars:st has {len(st)} values with {interp!r} "
                                      f"interpolation; valid: vertex ({len(pts)}) or faceVarying ({len(idx)})")
         return world, normals, st, tris_v
+
+    def _blend_shapes(self, mesh, time, points):
+        """UsdSkel's blend-shape evaluation of a mesh's ``points`` at ``time``: (V, 3) float64, or None
+        when no skeleton animation drives blend shapes on it."""
+        from pxr import Usd, UsdSkel, Vt
+
+        path = mesh.GetPath()
+        if path not in self._skinning:
+            query = None
+            root = UsdSkel.Root.Find(mesh.GetPrim())
+            if root:
+                cache = UsdSkel.Cache()
+                cache.Populate(root, Usd.PrimDefaultPredicate)
+                skinning = cache.GetSkinningQuery(mesh.GetPrim())
+                if skinning and skinning.HasBlendShapes():
+                    skel = UsdSkel.BindingAPI(mesh.GetPrim()).GetInheritedSkeleton()
+                    skel_query = cache.GetSkelQuery(skel) if skel else None
+                    if skel_query and skel_query.GetAnimQuery():
+                        shapes = UsdSkel.BlendShapeQuery(UsdSkel.BindingAPI(mesh.GetPrim()))
+                        query = (cache, skel_query, skinning, shapes, shapes.ComputeBlendShapePointIndices(),
+                                 shapes.ComputeSubShapePointOffsets())
+            self._skinning[path] = query
+        query = self._skinning[path]
+        if query is None:
+            return None
+        _, skel_query, skinning, shapes, indices, offsets = query
+        weights = skel_query.GetAnimQuery().ComputeBlendShapeWeights(time)
+        mapper = skinning.GetBlendShapeMapper()
+        if mapper:
+            weights = mapper.Remap(weights)
+        sub_weights, shape_idx, sub_idx = shapes.ComputeSubShapeWeights(weights)
+        out = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(points, dtype=np.float32))
+        if not shapes.ComputeDeformedPoints(sub_weights, shape_idx, sub_idx, indices, offsets, out):
+            raise StageError(f"{self.path}: UsdSkel could not apply the blend shapes of {path} at time {time}")
+        return np.asarray(out, dtype=np.float64)
 
     def _bounds(self, time, arrays=None):
         """World bounds (lo, hi) of every mesh at ``time``; ``arrays`` holds :meth:`_mesh_arrays` already made."""

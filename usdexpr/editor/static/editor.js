@@ -1,8 +1,9 @@
 // usdexpr edit: drag feature points, see the synthesized expression (paper sec. 13).
 // Plain JS, no build step. The server does all the work; this page sends the
-// dragged point at most once per animation frame with at most one request in
-// flight (coalescing: only the newest position is sent), then plays the smooth
-// transition after a release, undo, redo, reset or load.
+// dragged point as soon as no request is in flight, at most one at a time
+// (coalescing: the newest position waits while one is answered, older ones are
+// dropped), then plays the smooth transition after a release, undo, redo, reset
+// or load.
 "use strict";
 
 const SVGNS = "http://www.w3.org/2000/svg";
@@ -147,7 +148,6 @@ function drawViewport() {
 let drag = null;        // {index, moved}
 let pending = null;     // newest drag position not yet sent
 let inflight = false;
-let rafQueued = false;
 let releaseWanted = null;
 
 function imageCoords(ev) {
@@ -181,7 +181,7 @@ function onPointerMove(ev) {
   ed.points[drag.index] = [x, y];
   drawHandles();
   pending = {index: drag.index, x: x, y: y};
-  schedule();
+  pump();  // at once when nothing is in flight; else the answer sends the newest position
 }
 
 function onPointerUp(ev) {
@@ -200,12 +200,6 @@ function onPointerUp(ev) {
   pump();
 }
 
-function schedule() {
-  if (rafQueued) return;
-  rafQueued = true;
-  requestAnimationFrame(() => { rafQueued = false; pump(); });
-}
-
 async function pump() {
   if (inflight) return;
   if (pending) {
@@ -220,14 +214,14 @@ async function pump() {
         if (drag && drag.last) { ed.points[drag.index] = drag.last; drawHandles(); }  // the handle follows the cursor
       }
       ed.lastDragMs = performance.now() - t0;
-      status("drag: " + ed.lastDragMs.toFixed(0) + " ms round trip (server " + r.server_ms + " ms)");
+      status("drag: " + ed.lastDragMs.toFixed(0) + " ms round trip (server " + r.server_ms + " ms, synthesis " +
+             r.synthesis_ms + " ms)");
     } catch (e) {
       status(e.message, true);
     } finally {
       inflight = false;
     }
-    if (pending) schedule();
-    else if (releaseWanted) pump();
+    if (pending || releaseWanted) pump();
     return;
   }
   if (releaseWanted) {
