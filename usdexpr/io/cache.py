@@ -81,9 +81,8 @@ STALE_LOCK_S = 600
 _READER_MODULES = ("io/cache.py", "io/subject.py", "io/checks.py", "io/validation.py", "io/images.py",
                    "io/usdattrs.py", "io/stages.py", "io/layouts.py", "core/model.py")
 
-#: The dataclasses a Subject is made of, by name.
-_CLASSES = {c.__name__: c for c in (model.Subject, model.Layout, model.Region, model.FeatureSet, model.Example,
-                                    model.FeatureBasis)}
+#: Dataclasses are cached when defined in this package (the data model and the kernels' small records).
+_CLASS_PACKAGE = "usdexpr.core."
 
 _HASH_CHUNK = 1 << 20
 
@@ -220,8 +219,10 @@ def _encode(obj, arrays):
             raise TypeError("object arrays are not cached")
         arrays.append(obj)
         return {"$a": len(arrays) - 1}
-    if is_dataclass(obj) and type(obj).__name__ in _CLASSES and _CLASSES[type(obj).__name__] is type(obj):
-        return {"$c": type(obj).__name__, "f": {f.name: _encode(getattr(obj, f.name), arrays) for f in fields(obj)}}
+    if is_dataclass(obj) and not isinstance(obj, type) and type(obj).__module__.startswith(_CLASS_PACKAGE):
+        cls = type(obj)
+        return {"$c": f"{cls.__module__}:{cls.__qualname__}",
+                "f": {f.name: _encode(getattr(obj, f.name), arrays) for f in fields(obj) if f.init}}
     if isinstance(obj, dict):
         return {"$d": [[_encode(k, arrays), _encode(v, arrays)] for k, v in obj.items()]}
     if isinstance(obj, tuple):
@@ -235,6 +236,19 @@ def _encode(obj, arrays):
     raise TypeError(f"a {type(obj).__name__} is not cached")
 
 
+def _class(name):
+    """The dataclass ``"module:qualname"`` names, from :data:`_CLASS_PACKAGE` only."""
+    import importlib
+
+    module, _, qualname = name.partition(":")
+    if not module.startswith(_CLASS_PACKAGE) or "." in qualname:
+        raise ValueError(f"class {name!r} is not cached")
+    cls = getattr(importlib.import_module(module), qualname)
+    if not is_dataclass(cls):
+        raise ValueError(f"class {name!r} is not a dataclass")
+    return cls
+
+
 def _decode(tree, arrays):
     if isinstance(tree, list):
         return [_decode(v, arrays) for v in tree]
@@ -243,7 +257,7 @@ def _decode(tree, arrays):
     if "$a" in tree:
         return arrays[tree["$a"]]
     if "$c" in tree:
-        return _CLASSES[tree["$c"]](**{k: _decode(v, arrays) for k, v in tree["f"].items()})
+        return _class(tree["$c"])(**{k: _decode(v, arrays) for k, v in tree["f"].items()})
     if "$d" in tree:
         return {_decode(k, arrays): _decode(v, arrays) for k, v in tree["$d"]}
     if "$t" in tree:
@@ -319,7 +333,7 @@ def load_subject(path):
             arrays.append(np.frombuffer(mm, dtype=dtype, count=count, offset=spec["offset"]).reshape(shape)
                           if count else np.zeros(shape, dtype))
         subject = _decode(record["subject"], arrays)
-    except (OSError, ValueError, KeyError, TypeError, IndexError):
+    except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError, ImportError):
         return None  # a missing, partial or foreign cache is only a cache miss
     return subject if isinstance(subject, model.Subject) else None
 
