@@ -107,8 +107,10 @@ def test_chunks_of_frame_lists_stitch_as_value_clips(inputs, capsys):
     assert clips[0] == flattened[0] == whole[0] == (1, 10)
     assert clips[1] == flattened[1]  # every attribute, every frame
     # and both equal one map over all frames (asset paths resolve into each shot's own folder)
-    strip = {k: v[0] for k, v in clips[1].items()}
-    assert strip == {k: v[0] for k, v in whole[1].items()}
+    # (but the textures: each stage's are in a folder of its own run, compared by their bytes below)
+    tex = "/Shot/Looks/Face/Texture.inputs:file"
+    strip = {k: v[0] for k, v in clips[1].items() if k[0] != tex}
+    assert strip == {k: v[0] for k, v in whole[1].items() if k[0] != tex}
     a, b = read_shot(chunked), read_shot(full)
     assert [Path(p).read_bytes() for p in a["textures"]] == [Path(p).read_bytes() for p in b["textures"]]
     assert main(["validate", str(chunked)]) == 0
@@ -238,7 +240,9 @@ def test_openjd_run_gives_the_shot_of_one_map(inputs, capsys):
                                                                          "shot.9-10.usda"]
     _map(inputs, inputs / "one" / "shot.usda")
     a, b = _values(farm), _values(inputs / "one" / "shot.usda")
-    assert a[0] == b[0] and {k: v[0] for k, v in a[1].items()} == {k: v[0] for k, v in b[1].items()}
+    tex = "/Shot/Looks/Face/Texture.inputs:file"   # each stage's own texture folder; bytes compared below
+    assert a[0] == b[0] and {k: v[0] for k, v in a[1].items() if k[0] != tex} == \
+        {k: v[0] for k, v in b[1].items() if k[0] != tex}
     sa, sb = read_shot(farm), read_shot(inputs / "one" / "shot.usda")
     assert len(sa["textures"]) == 10
     assert [Path(p).read_bytes() for p in sa["textures"]] == [Path(p).read_bytes() for p in sb["textures"]]

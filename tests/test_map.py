@@ -107,7 +107,7 @@ def test_map_shot_roundtrip_and_chunks(tmp_path):
     c = read_shot(out)
     for key in ("points", "similarity", "xforms"):
         np.testing.assert_array_equal(c[key], s[key])
-    assert c["texture_paths"] == s["texture_paths"]
+    assert [Path(p).name for p in c["texture_paths"]] == [Path(p).name for p in s["texture_paths"]]
     for a, b in zip(c["textures"], s["textures"]):
         assert Path(a).read_bytes() == Path(b).read_bytes()
     assert check_shot(out, subj) == []
@@ -371,7 +371,7 @@ def test_inspect_and_validate_understand_shot_stages(tmp_path, capsys):
     assert main(["validate", str(r["path"])]) == 0
     assert main(["inspect", str(r["path"])]) == 0
     assert "frames: 5 (1-5) at 24 fps" in capsys.readouterr().out
-    (tmp_path / "textures" / "face.0003.png").unlink()
+    Path(read_shot(r["path"])["textures"][2]).unlink()
     assert main(["validate", str(r["path"])]) == 1
     assert "texture files are missing" in capsys.readouterr().out
 

@@ -1,14 +1,19 @@
 """usdexpr: geometry-driven photorealistic facial expression synthesis for USD pipelines.
 
 Run ``usdexpr COMMAND --help`` for a command's options and examples.
-Exit status: 0 success, 1 failure (bad input, invalid stage), 2 usage error.
+Exit status: 0 success, 1 failure (bad input, invalid stage), 2 usage error,
+130 interrupted (SIGINT, Ctrl-C), 143 terminated (SIGTERM); an interrupted or
+terminated command leaves the previous result whole and none of its own files.
 """
 
 import argparse
+import contextlib
 import importlib
 import os
 import pkgutil
+import signal
 import sys
+import threading
 
 from .. import cli as _cli_pkg
 from ..errors import UsdExprError
@@ -71,12 +76,16 @@ def main(argv=None):
         parser.print_help(sys.stderr)
         return 2
     try:
-        return int(args._main(args) or 0)
+        with _sigterm_as_interrupt():
+            return int(args._main(args) or 0)
     except UsdExprError as exc:
         _say(args.command, f"error: {exc}")
         return 1
+    except Terminated:
+        _say(args.command, "terminated; the previous result is unchanged")
+        return 143
     except KeyboardInterrupt:
-        _say(args.command, "interrupted")
+        _say(args.command, "interrupted; the previous result is unchanged")
         return 130
     except MemoryError:
         _say(args.command, "error: out of memory (an input asks for more than this machine has); "
@@ -96,6 +105,31 @@ def main(argv=None):
                            f"as far as its checks know; {TRACEBACK_ENV}=1 shows where; please report it with the "
                            "command line)")
         return INTERNAL_ERROR
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the command is like a ``KeyboardInterrupt``, so the same ``finally`` blocks and
+    context managers clean up; :func:`main` exits 143 for it."""
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated()
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """While the command runs, SIGTERM raises :class:`Terminated` (in the main thread; the previous handler
+    comes back afterwards, so a test calling :func:`main` leaves its process as it was)."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "SIGTERM"):
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    if previous is None:   # a handler not installed from Python: the default is what it did
+        previous = signal.SIG_DFL
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 #: Environment variable that makes an unexpected exception show its Python traceback.

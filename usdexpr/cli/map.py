@@ -5,9 +5,14 @@ performer's neutral on the stable points, undone: sec. 12), expression
 mapping (the compensated displacement, scaled by the ratio of the RMS radii
 of the stable points of the two neutrals and rotated into the subject, added
 to the subject's neutral: sec. 11), motion propagation to every point
-(sec. 10), synthesis (sec. 6-8), then a texture file textures/face.####.png
-and the frame's time samples (weights per region, points, head similarity
-as expr:similarity and xformOps). The stage is written last, atomically.
+(sec. 10), synthesis (sec. 6-8), then a texture file
+textures/STEM.RUN/face.####.png (RUN: a hash of the inputs, so the same inputs
+give the same files) and the frame's time samples (weights per region,
+points, head similarity as expr:similarity and xformOps). The run is one
+transaction: everything is staged under hidden names and switched in at the
+end, the stage last, then the textures and layers the previous stage used and
+this one does not are removed; an interrupted (Ctrl-C, SIGTERM) or failed run
+leaves the previous stage whole and no file of its own.
 Frames whose mapped geometry folds a triangle (noisy tracks) are repaired by
 relaxing the folded part's displacement (--no-unfold keeps them as mapped).
 
@@ -89,9 +94,9 @@ def main(args):
     from pathlib import Path
 
     from ..io.driver import read_driver
-    from ..io.shot import texture_pattern
+    from ..io.shot import chunk_path, texture_pattern
     from ..io.checks import open_subject
-    from ..pipeline.map import check_compatible, head_pose_hook, map_shot
+    from ..pipeline.map import check_compatible, frame_selection, head_pose_hook, map_shot, run_id
     from ._common import print_json, progress_for, refuse_stdio, require_usd_out, settings_from_args
 
     refuse_stdio(args, "subject", "driver", "out", "textures", "camera")
@@ -101,19 +106,24 @@ def main(args):
     subject = open_subject(args.subject)
     nums = track.frame_numbers
     textures = Path(args.textures) if args.textures is not None else Path(args.out).parent / "textures"
+    check_compatible(subject, track)
+    sel = frame_selection(track, args.frames)
+    stage = Path(args.out) if args.frames is None else chunk_path(args.out, int(nums[sel[0]]), int(nums[sel[-1]]))
+    run = run_id(subject, track, settings, args.frames, args.smooth, args.subject, not args.no_unfold, args.mesh,
+                 args.texture_format)
+    textures = textures / f"{stage.stem}.{run}"
 
     def describe(row):
         frame = int(nums[row])
         return frame, textures / texture_pattern(args.texture_format).format(frame=frame)
 
-    check_compatible(subject, track)
     hook = None
     if args.head_pose == "3d":
         hook = head_pose_hook(subject, track, camera=args.camera, subject_path=args.subject, smooth=args.smooth)
     r = map_shot(subject, track, args.out, settings, frames=args.frames, smooth=args.smooth,
                  texture_dir=args.textures, subject_path=args.subject, driver_path=args.driver,
                  progress=progress_for(args, "map", describe), repair=not args.no_unfold, frame_hook=hook,
-                 mesh=args.mesh, texture_format=args.texture_format)
+                 mesh=args.mesh, texture_format=args.texture_format, run=run)
     if args.json:
         print_json({"command": "map", "stage": r["path"], "chunk": args.frames is not None,
                     "frames": r["frames"], "first": r["first"], "last": r["last"],

@@ -139,7 +139,7 @@ def set_asset_info(layer, name, identifier, version):
     spec.assetInfo = {"name": str(name), "identifier": Sdf.AssetPath(str(identifier)), "version": str(version)}
 
 
-def export_with_data(layer, path, what="stage", role="data", asset_name=None, all_samples=True):
+def export_with_data(layer, path, what="stage", role="data", asset_name=None, all_samples=True, stage=None):
     """Write ``layer`` to ``path`` with its bulk in a crate layer beside it; returns the files written.
 
     ``layer`` itself is left as it is (a copy is split and written).
@@ -155,6 +155,10 @@ def export_with_data(layer, path, what="stage", role="data", asset_name=None, al
     file name as identifier and :func:`content_version` of the data and the
     top layer as version.
 
+    ``stage``: a callable ``target -> path to write`` (:meth:`usdexpr.io.transaction.Transaction.stage`)
+    when the files are part of a transaction; the files go to those paths, the
+    layers still name each other by their targets.
+
     Returns
     -------
     list of Path
@@ -163,6 +167,7 @@ def export_with_data(layer, path, what="stage", role="data", asset_name=None, al
     from pxr import Sdf
 
     path = Path(path)
+    to = stage if stage is not None else (lambda p: p)
     # work on a copy: a stage open on ``layer`` would recompose (and warn about the unwritten sublayer)
     top = Sdf.Layer.CreateAnonymous(".usda")
     top.TransferContent(layer)
@@ -171,7 +176,8 @@ def export_with_data(layer, path, what="stage", role="data", asset_name=None, al
     if path.suffix.lower() != ".usda" or not move_bulk(layer, data, all_samples):
         if asset_name is not None:
             set_asset_info(layer, asset_name, f"./{path.name}", content_version(layer))
-        return [export_layer(layer, path, what)]
+        export_layer(layer, to(path), what, shown=path)
+        return [path]
     dpath = data_path(path, role)
     ref = f"./{dpath.name}"
     subs = [s for s in layer.subLayerPaths if s != ref]
@@ -180,6 +186,6 @@ def export_with_data(layer, path, what="stage", role="data", asset_name=None, al
         layer.subLayerPaths.append(s)
     if asset_name is not None:
         set_asset_info(layer, asset_name, f"./{path.name}", content_version(data, layer))
-    written = [export_layer(data, dpath, f"{what}'s {role} layer")]
-    written.append(export_layer(layer, path, what))
-    return written
+    export_layer(data, to(dpath), f"{what}'s {role} layer {dpath.name}", shown=path)
+    export_layer(layer, to(path), what, shown=path)
+    return [dpath, path]

@@ -1,4 +1,4 @@
-"""Image reading and writing through OpenImageIO.
+"""Image reading and writing through OpenImageIO (PNG encoding through OpenCV's libpng).
 
 Arrays are ``(H, W, C) float32``. 8-bit and 16-bit files are scaled to
 [0, 1]; EXR and other float files are returned as stored (linear). Writes are
@@ -6,14 +6,23 @@ atomic and deterministic (no timestamps are written into the files). A fourth
 channel is data, not coverage: colour is never premultiplied by it or divided
 by it on the way in or out (OpenImageIO's ``oiio:UnassociatedAlpha``), so
 RGB under a zero alpha survives a PNG round trip.
+
+PNG files are encoded by OpenCV's libpng with zlib's run-length strategy by
+default (:data:`PNG_COMPRESSION`): at 600x800 about 20-30 ms a frame against
+100-120 ms for zlib level 6, at about level 6's size (see
+``docs/measurements.md``). :class:`BackgroundWriter` runs such writes on a
+worker thread so a sequence's next frame is computed while the last one is
+encoded (zlib and OpenCV release the GIL).
 """
 
+import threading
+from collections import deque
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import ImageReadError, OutputError
-from .atomic import atomic_path
+from ..errors import ImageReadError, InputError, OutputError
+from .atomic import atomic_path, write_bytes
 
 #: Largest image file read (bytes): a 16384 x 16384 float RGBA EXR is 4 GiB uncompressed.
 MAX_IMAGE_FILE_BYTES = 4 << 30
@@ -25,7 +34,7 @@ MAX_IMAGE_VALUES = 16384 * 16384 * 4
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr")
 
 
-def read_image(path, channels=3):
+def read_image(path, channels=3, dtype=np.float32):
     """Read an image file.
 
     Parameters
@@ -33,10 +42,13 @@ def read_image(path, channels=3):
     path : str or Path
     channels : int or None
         Keep this many channels (3 drops alpha; grey is repeated). None keeps all.
+    dtype : numpy dtype
+        ``np.float32`` (scaled as the module says) or ``np.uint8`` (the file's
+        values quantized by OpenImageIO to 0..255: an 8-bit file's own values).
 
     Returns
     -------
-    image : (H, W, C) float32
+    image : (H, W, C) float32 or uint8
     """
     import OpenImageIO as oiio
 
@@ -52,14 +64,15 @@ def read_image(path, channels=3):
         if spec.width * spec.height * max(spec.nchannels, 1) > MAX_IMAGE_VALUES:
             raise ImageReadError(f"{path}: image is {spec.width}x{spec.height} with {spec.nchannels} channels; "
                                  f"at most {MAX_IMAGE_VALUES} values are read")
-        pixels = inp.read_image(format=oiio.FLOAT)
+        as_bytes = np.dtype(dtype) == np.uint8
+        pixels = inp.read_image(format=oiio.UINT8 if as_bytes else oiio.FLOAT)
         reason = "" if pixels is not None else (inp.geterror() or oiio.geterror())
     finally:
         inp.close()
     if pixels is None:
         reason = " ".join(str(reason).split()) or "the file is truncated or its data is corrupt"
         raise ImageReadError(f"{path}: image data is unreadable ({reason}); valid: a complete image file")
-    img = np.asarray(pixels, dtype=np.float32)
+    img = np.asarray(pixels, dtype=np.uint8 if as_bytes else np.float32)
     if img.ndim == 2:
         img = img[:, :, None]
     if channels is not None:
@@ -156,38 +169,94 @@ def image_bits(path):
     return 8 if fmt in ("uint8", "int8") else 16 if fmt in ("uint16", "int16") else 32
 
 
-def write_image(path, image, bits=None):
+#: The default PNG compression: zlib's run-length strategy (``Z_RLE``) with libpng's adaptive row filters.
+#: On 600x800 photos and renders it is as fast as level 1 and about as small as level 6.
+PNG_COMPRESSION = "rle"
+
+#: The default EXR compression (lossless, zlib over 16-row blocks).
+EXR_COMPRESSION = "zip"
+
+#: The lossless OpenEXR compressions :func:`write_image` accepts.
+EXR_COMPRESSIONS = ("none", "rle", "zips", "zip", "piz")
+
+
+def _png_params(compression, path):
+    """OpenCV ``imencode`` parameters of a PNG ``compression`` ('rle' or a zlib level 0-9)."""
+    import cv2
+
+    if compression is None:
+        compression = PNG_COMPRESSION
+    if compression == "rle":
+        return [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+    if isinstance(compression, (int, np.integer)) and not isinstance(compression, bool) and 0 <= compression <= 9:
+        return [cv2.IMWRITE_PNG_COMPRESSION, int(compression),
+                cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_DEFAULT]
+    raise InputError(f"{path}: PNG compression {compression!r}; valid: 'rle' or a zlib level 0-9")
+
+
+def write_image(path, image, bits=None, compression=None):
     """Write ``image`` atomically; the format follows the extension.
 
     Parameters
     ----------
     path : str or Path
-    image : (H, W, C) or (H, W) float array
-        [0, 1] for integer formats; linear values for EXR.
+    image : (H, W, C) or (H, W) float array, or uint8 array
+        [0, 1] for integer formats; linear values for EXR. A uint8 array is
+        taken as 8-bit values (0..255) and written as they are to an 8-bit file.
     bits : {8, 16, None}
         Integer depth for PNG/TIFF; None means 8 for PNG/JPEG/TIFF and half
         float for EXR.
+    compression : str or int or None
+        PNG: ``'rle'`` (zlib's run-length strategy, :data:`PNG_COMPRESSION`, the
+        default) or a zlib level 0-9 with zlib's default strategy (6 is libpng's
+        usual default). EXR: one of :data:`EXR_COMPRESSIONS` (default
+        :data:`EXR_COMPRESSION`). Other formats take None. Every choice is
+        lossless and deterministic: the same pixels give the same bytes.
+
+    Raises
+    ------
+    InputError
+        ``compression`` is not valid for the format.
+    OutputError
+        The file cannot be written (the previous file, if any, is unchanged).
     """
     import OpenImageIO as oiio
 
     path = Path(path)
-    img = np.asarray(image, dtype=np.float32)
-    if img.ndim == 2:
-        img = img[:, :, None]
-    h, w, c = img.shape
     ext = path.suffix.lower()
+    image = np.asarray(image)
+    if image.dtype == np.uint8 and ext != ".exr" and bits in (None, 8):
+        img = image[:, :, None] if image.ndim == 2 else image
+    else:
+        img = np.asarray(image, dtype=np.float32)
+        if img.ndim == 2:
+            img = img[:, :, None]
+        if image.dtype == np.uint8:
+            img = img / np.float32(255.0)
+    h, w, c = img.shape
     if ext == ".exr":
         fmt = oiio.HALF if bits is None else oiio.FLOAT
         data = img
+        exr = EXR_COMPRESSION if compression is None else compression
+        if exr not in EXR_COMPRESSIONS:
+            raise InputError(f"{path}: EXR compression {compression!r}; valid: {', '.join(EXR_COMPRESSIONS)}")
     else:
+        if compression is not None and ext != ".png":
+            raise InputError(f"{path}: compression {compression!r} is for PNG and EXR files; valid for "
+                             f"{ext or '(no extension)'}: None")
         fmt = oiio.UINT16 if bits == 16 else oiio.UINT8
         scale = 65535.0 if bits == 16 else 255.0
         dtype = np.uint16 if bits == 16 else np.uint8
-        data = np.clip(np.rint(np.clip(img, 0.0, 1.0) * scale), 0, scale).astype(dtype)
+        if img.dtype == np.uint8:
+            data = img
+        else:
+            data = np.clip(np.rint(np.clip(img, 0.0, 1.0) * scale), 0, scale).astype(dtype)
+    if ext == ".png" and c in (1, 3, 4):
+        return _write_png(path, data, _png_params(compression, path))
     spec = oiio.ImageSpec(w, h, c, fmt)
     spec.attribute("oiio:UnassociatedAlpha", 1)
     if ext == ".exr":
-        spec.attribute("compression", "zip")
+        spec.attribute("compression", exr)
     # OpenImageIO stamps EXRs (capDate) and TIFFs (DateTime) with the current time unless
     # DateTime is set; an empty value omits it, so the same pixels give the same bytes.
     spec.attribute("DateTime", "")
@@ -214,3 +283,104 @@ def write_image(path, image, bits=None):
             raise OutputError(f"{path}: write failed (the {ext} file came out truncated: no space left on device?)"
                               + ("; the previous file is unchanged" if path.exists() else ""))
     return path
+
+
+def _write_png(path, data, params):
+    """Encode ``data`` ((H, W, 1|3|4) uint8 or uint16, RGB order) as PNG in memory and write it atomically."""
+    import cv2
+
+    if data.shape[2] == 3:
+        data = data[:, :, ::-1]
+    elif data.shape[2] == 4:
+        data = data[:, :, [2, 1, 0, 3]]
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(data), params)
+    if not ok:
+        raise OutputError(f"{path}: write failed (the PNG encoder refused a {data.shape[1]}x{data.shape[0]} "
+                          f"{data.dtype} image with {data.shape[2]} channels)")
+    write_bytes(path, buf.data)
+    return path
+
+
+class BackgroundWriter:
+    """Run write jobs on worker threads, in submission order, while the caller computes the next frame.
+
+    A job is any callable (typically an encode and an atomic write:
+    :func:`write_image`); its bytes do not depend on the thread or on when it
+    runs, so outputs stay byte-identical run to run. At most ``max_pending``
+    jobs are queued or running: :meth:`submit` waits beyond that, which bounds
+    the frames held in memory. A job's error is raised in the caller at the
+    next :meth:`submit`, :meth:`wait` or :meth:`close`.
+
+    Parameters
+    ----------
+    workers : int
+        Worker threads (1: jobs run one after another, in order).
+    max_pending : int
+        Jobs queued or running at most (>= 1).
+    """
+
+    def __init__(self, workers=1, max_pending=2):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._pool = ThreadPoolExecutor(max_workers=max(1, int(workers)), thread_name_prefix="usdexpr-write")
+        self._pending = deque()
+        self._max = max(1, int(max_pending))
+        self._lock = threading.Lock()
+
+    def submit(self, fn, *args, **kwargs):
+        """Queue ``fn(*args, **kwargs)``; returns its ``concurrent.futures.Future``.
+
+        Waits while ``max_pending`` jobs are outstanding; raises the error of a finished job.
+        """
+        with self._lock:
+            if self._pool is None:
+                raise OutputError("the background writer is closed")
+            self._reap(block=False)
+            while len(self._pending) >= self._max:
+                self._pending.popleft().result()
+            fut = self._pool.submit(fn, *args, **kwargs)
+            self._pending.append(fut)
+            return fut
+
+    def _reap(self, block):
+        while self._pending and (block or self._pending[0].done()):
+            self._pending.popleft().result()
+
+    def wait(self):
+        """Wait for every queued job; raise the first error among them."""
+        with self._lock:
+            try:
+                self._reap(block=True)
+            except BaseException:
+                self._cancel()
+                raise
+
+    def _cancel(self):
+        for fut in self._pending:
+            fut.cancel()
+        for fut in self._pending:
+            if not fut.cancelled():
+                fut.exception()
+        self._pending.clear()
+
+    def close(self, abort=False):
+        """Finish (``abort=False``: every job, raising the first error) or drop (``abort=True``: jobs not
+        started are cancelled, running ones finish, errors are ignored) the queue; stop the threads."""
+        if self._pool is None:
+            return
+        try:
+            if abort:
+                with self._lock:
+                    self._cancel()
+            else:
+                self.wait()
+        finally:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.close(abort=exc_type is not None)
+        return False

@@ -44,9 +44,18 @@ the Head's xformOps carry the same motion moved into the subject's image
 rotation about the camera's optical axis, a uniform scale and a translation at
 the face's depth (:func:`usdexpr.core.camera.similarity_to_matrix`).
 
-Writing streams: :class:`ShotWriter` opens in-memory layers, each
-:meth:`ShotWriter.write_frame` writes that frame's texture file (atomic) and
-time samples, :meth:`ShotWriter.close` writes the crate layers, then the stage, atomically. A
+Writing streams, as one transaction (:class:`usdexpr.io.transaction.Transaction`):
+:class:`ShotWriter` opens in-memory layers, each :meth:`ShotWriter.write_frame`
+writes that frame's texture into a hidden staging folder and its time samples,
+and :meth:`ShotWriter.close` writes the layers under staging names and switches
+everything in (the textures' folder, the crate layers, the stage last), then
+removes the files the previous stage at that path used and the new one does
+not (never a file another stage in the folder uses). Given a ``run`` (what
+``usdexpr map`` writes: :func:`usdexpr.pipeline.map.run_id`, a hash of its
+inputs), a stage's textures are a folder of their own,
+``textures/STEM.RUN/face.####.png``, so a run that is interrupted or fails
+leaves the previous stage and its textures whole, the chunks of one shot never
+share a texture file, and the same inputs give the same names and bytes. A
 chunk (``usdexpr map --frames SPEC``) is the same kind of stage named
 ``shot.A-B.usda`` after its first and last frame; it holds exactly the frames
 SPEC lists (``1-48x2`` gives ``shot.1-47.usda`` with 24 frames) in its own
@@ -78,14 +87,15 @@ import numpy as np
 from ..core.blendshapes import apply_blend_shapes
 from ..core.camera import card_camera, project, similarity_to_matrix, usd_camera_from_opencv
 from ..core.texturespace import srgb_to_linear
-from ..errors import InputError, StageError
+from ..errors import InputError, OutputError, StageError
 from .atomic import atomic_path
 from .crate import content_version, move_bulk, set_asset_info, timed_like
 from .facegeom import COLOR_SPACES, author_face_mesh, card_face, define_material, face_texture_space
-from .images import write_image
+from .images import BackgroundWriter, write_image
 from .skel import BlendShapeRig
 from .stages import export_layer, open_stage, set_stage_units
 from .subject import GEOM_PATH
+from .transaction import Transaction, collect, sibling_stage_files, stage_files
 
 __all__ = ["ShotWriter", "stitch", "chunk_path", "clip_files", "find_chunks", "parse_frames", "parse_frame_list",
            "FRAME_LIST_FORMS", "chunk_frames", "read_shot", "describe_shot", "shot_summary", "check_shot",
@@ -284,11 +294,18 @@ class ShotWriter:
         (``sRGB`` / ``raw``) and ``expr:textureFormat`` on ``/Shot``.
     name : str or None
         ``assetInfo`` name of the shot (default: the stage's stem up to its first dot).
+    run : str or None
+        Put the textures in a folder of this run's own, ``texture_dir / STEM.RUN``
+        (see the module docstring); None names them ``texture_dir / face.####.png``.
+
+    Nothing is written where the previous result lies until :meth:`close`;
+    :meth:`abort` (or leaving a ``with`` block by an exception) removes what
+    was staged.
     """
 
     def __init__(self, path, size, fps, frames, region_names, example_names,
                  texture_dir=None, camera=None, mesh=None, subject=None, driver=None, chunk=None,
-                 blend_shapes=None, data_path=None, texture_format="png", name=None):
+                 blend_shapes=None, data_path=None, texture_format="png", name=None, run=None):
         from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, UsdSkel, Vt
 
         if texture_format not in TEXTURE_FORMATS:
@@ -301,9 +318,20 @@ class ShotWriter:
         self.camera = camera if camera is not None else card_camera(self.size)
         self.name = name or self.path.name.split(".")[0]
         self.written = []
+        # textures are made and written on one worker thread, in order, at most 2 frames behind
+        self._textures = BackgroundWriter(workers=1, max_pending=2)
+        if run is not None and not re.fullmatch(r"[0-9A-Za-z_-]+", str(run)):
+            raise InputError(f"{self.path}: run {run!r}; valid: letters, digits, '_' and '-'")
+        self.run = None if run is None else str(run)
         first, last = (int(v) for v in frames)
-        _check_writable(self.path.parent)
-        _check_writable(self.texture_dir)
+        self.tx = Transaction("shot stage")
+        try:
+            _check_writable(self.path.parent, self.tx)
+            _check_writable(self.texture_dir, self.tx)
+            self._staging = self.tx.stage_folder(self.texture_dir, self.path.stem)
+        except BaseException:
+            self.tx.rollback()
+            raise
         if blend_shapes is not None and mesh is None:
             raise StageError(f"{self.path}: blend shapes need the subject's face mesh")
         self.layer = Sdf.Layer.CreateAnonymous(".usda")
@@ -393,9 +421,16 @@ class ShotWriter:
         except ValueError:
             return p.as_posix()
 
+    def run_folder(self):
+        """Where the textures are once :meth:`close` has committed them: ``texture_dir``, or with a ``run``
+        ``texture_dir / STEM.RUN``."""
+        if self.run is None:
+            return self.texture_dir
+        return self.texture_dir / f"{self.path.stem}.{self.run}"
+
     def texture_path(self, frame):
-        """Where frame ``frame``'s texture goes (``textures/face.####.png`` or ``.exr``)."""
-        return self.texture_dir / texture_pattern(self.texture_format).format(frame=int(frame))
+        """Where frame ``frame``'s texture is once the stage is committed (``.../face.####.png`` or ``.exr``)."""
+        return self.run_folder() / texture_pattern(self.texture_format).format(frame=int(frame))
 
     def write_frame(self, frame, image, points, weights, similarity, head_xform=None, subject_similarity=None,
                     mesh_points=None, mesh_normals=None, blend_shape_weights=None):
@@ -440,11 +475,8 @@ class ShotWriter:
             deformed = np.asarray(mesh_points, dtype=np.float64)
         elif blend_shape_weights is not None:
             deformed = apply_blend_shapes(self.rest, self.shapes, blend_shape_weights)
-        if self.space is not None:
-            image = self.space.apply(image, None if deformed is None else project(self.camera, deformed))
-        if self.texture_format == "exr":
-            image = srgb_to_linear(image)
-        write_image(tex_path, image)
+        # the texture is made and encoded on the writer's thread while the caller synthesizes the next frame
+        self._textures.submit(self._write_texture, self._staging / tex_path.name, image, deformed)
         self.written.append(tex_path)
         with Usd.EditContext(self.stage, self.frames_layer):
             self.file_attr.Set(Sdf.AssetPath(self._rel(tex_path)), t)
@@ -471,12 +503,47 @@ class ShotWriter:
                 self.normals_attr.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(mesh_normals, dtype=np.float32)),
                                       t)
 
-    def close(self):
-        """Write the stage's files (atomically): the data layer, the frames layer, the stage last."""
-        from pxr import Sdf
+    def _write_texture(self, path, image, deformed):
+        """Make one frame's texture file (run on the background writer's thread; see :meth:`write_frame`)."""
+        if self.space is not None:
+            image = self.space.apply(image, None if deformed is None else project(self.camera, deformed))
+        if self.texture_format == "exr":
+            image = srgb_to_linear(image)
+        write_image(path, image)
 
+    def close(self):
+        """Write the stage's files as one transaction and switch them in; returns the stage's path.
+
+        The textures' folder, the data layer, the frames layer and the stage
+        (last) are committed together (:meth:`usdexpr.io.transaction.Transaction.commit`);
+        then the files the previous stage at ``path`` used that the new one does
+        not are removed (not those another stage in the folder uses).
+        ``written`` lists the texture files (where they are once committed).
+        """
         if self.closed:
             return self.path
+        try:
+            with self.tx:
+                self._textures.close()   # every frame's texture written; the first error is raised
+                self._commit()
+        finally:
+            self._textures.close(abort=True)
+            self.closed = True
+            self.stage = None
+        return self.path
+
+    def abort(self):
+        """Give up the stage: remove everything staged; the previous stage and its files stay as they were."""
+        if not self.closed:
+            self.closed = True
+            self.stage = None
+            self._textures.close(abort=True)   # no texture is written into the staging folder after this
+            self.tx.rollback()
+
+    def _commit(self):
+        from pxr import Sdf
+
+        self.tx.place(self._staging, self.run_folder())
         self.stage = None
         layer = self.layer
         move_bulk(layer, self.data_layer)
@@ -486,17 +553,16 @@ class ShotWriter:
         frames_path = shot_frames_path(self.path)
         subs = [f"./{frames_path.name}"]
         if self.data_layer.pseudoRoot.nameChildren:
-            export_layer(self.data_layer, self.data_path, "shot's data layer")
+            export_layer(self.data_layer, self.tx.stage(self.data_path), "shot's data layer", shown=self.data_path)
             subs.append(self._rel(self.data_path) if self.data_path.parent != self.path.parent
                         else f"./{self.data_path.name}")
-        export_layer(self.frames_layer, frames_path, "shot's frames layer")
+        export_layer(self.frames_layer, self.tx.stage(frames_path), "shot's frames layer", shown=frames_path)
         layer.subLayerPaths.clear()
         for s in subs:
             layer.subLayerPaths.append(s)
         set_asset_info(layer, self.name, f"./{self.path.name}", content_version(layer, self.frames_layer))
-        export_layer(layer, self.path, "shot stage")
-        self.closed = True
-        return self.path
+        export_layer(layer, self.tx.stage(self.path), "shot stage", shown=self.path)
+        commit_stage(self.tx, self.path, owned=_shot_owned(self.path, self.texture_dir))
 
     def __enter__(self):
         return self
@@ -504,8 +570,57 @@ class ShotWriter:
     def __exit__(self, exc_type, exc, tb):
         if exc_type is None:
             self.close()
-        self.closed = True
+        else:
+            self.abort()
         return False
+
+
+def _shot_owned(path, texture_dir=None):
+    """Which files a shot stage at ``path`` owns: its own layers (``STEM.*`` beside it) and texture files
+    (in ``texture_dir``, default ``textures/`` beside it, and the folders in it)."""
+    path = Path(os.path.abspath(path))
+    tex = Path(os.path.abspath(texture_dir if texture_dir is not None else path.parent / "textures"))
+    stem = path.stem
+
+    def owned(p):
+        p = Path(p)
+        if p.parent == path.parent:
+            return p.name.startswith(f"{stem}.") and p.suffix in (".usda", ".usdc", ".usd")
+        return p.parent == tex or p.parent.parent == tex
+
+    return owned
+
+
+def commit_stage(tx, path, owned, shared=None):
+    """Commit ``tx`` whose last staged file is the stage ``path``, then remove what the previous stage used
+    and the new one does not.
+
+    Parameters
+    ----------
+    tx : usdexpr.io.transaction.Transaction
+    path : Path
+    owned : callable Path -> bool
+        The files this stage may remove (its own).
+    shared : Path or None
+        A folder of other stages whose files are kept (default: ``path``'s folder).
+
+    Returns
+    -------
+    list of Path
+        The files removed.
+    """
+    path = Path(path)
+    old = stage_files(path)
+    tx.commit()
+    if not old:
+        return []
+    gone = {p for p in old - stage_files(path) if owned(p)}
+    if not gone:
+        return []
+    # another stage in the folder may use them (a flattened shot uses its chunks' textures); the
+    # previous stage's own layers are not such stages
+    keep = sibling_stage_files(shared if shared is not None else path.parent, exclude=old | {path})
+    return collect(gone, set(), owned, keep)
 
 
 def _subject_face_reference(subject, rest):
@@ -526,10 +641,16 @@ def _subject_face_reference(subject, rest):
     return path
 
 
-def _check_writable(folder):
+def _check_writable(folder, tx=None):
     folder = Path(folder)
     try:
-        folder.mkdir(parents=True, exist_ok=True)
+        if tx is not None:
+            try:
+                tx.mkdir(folder)
+            except OutputError:
+                raise NotADirectoryError(f"cannot create {folder}") from None
+        else:
+            folder.mkdir(parents=True, exist_ok=True)
         with atomic_path(folder / ".usdexpr-write-test") as tmp:
             tmp.write_bytes(b"")
         (folder / ".usdexpr-write-test").unlink()
@@ -699,8 +820,10 @@ def stitch(chunks, out, allow_gaps=False, flatten=False):
 
     Chunks must share fps, regions and examples and hold no frame in common
     (interleaved chunks such as ``1-47x2`` and ``2-48x2`` are fine); the
-    shot's start/end are the first and last frame of any chunk. Every file
-    is written atomically, the shot stage last.
+    shot's start/end are the first and last frame of any chunk. The files
+    are one transaction (:func:`commit_stage`): staged, switched in with the
+    shot stage last, then the files the previous ``out`` used and this one
+    does not are removed (never a chunk's).
 
     Parameters
     ----------
@@ -747,8 +870,10 @@ def stitch(chunks, out, allow_gaps=False, flatten=False):
         for *_, flayer in infos[1:]:
             _copy_time_samples(flayer, merged)
         top = _top_copy(base, out, frames_path.name, start, end)
-        export_layer(merged, frames_path, "stitched shot's frames layer")
-        export_layer(top, out, "stitched shot stage")
+        with Transaction("stitched shot stage") as tx:
+            export_layer(merged, tx.stage(frames_path), "stitched shot's frames layer", shown=frames_path)
+            export_layer(top, tx.stage(out), "stitched shot stage", shown=out)
+            commit_stage(tx, out, owned=_stitch_owned(out))
         result["written"] = [frames_path, out]
         return result
     topo_path, manifest_path = clip_files(out)
@@ -773,11 +898,19 @@ def stitch(chunks, out, allow_gaps=False, flatten=False):
         "times": Vt.Vec2dArray([(float(start), float(start)), (float(end), float(end))]),
         "manifestAssetPath": Sdf.AssetPath(f"./{manifest_path.name}"),
     }})
-    export_layer(topology, topo_path, "shot topology layer")
-    export_layer(manifest, manifest_path, "shot clip manifest")
-    export_layer(root, out, "stitched shot stage")
+    with Transaction("stitched shot stage") as tx:
+        export_layer(topology, tx.stage(topo_path), "shot topology layer", shown=topo_path)
+        export_layer(manifest, tx.stage(manifest_path), "shot clip manifest", shown=manifest_path)
+        export_layer(root, tx.stage(out), "stitched shot stage", shown=out)
+        commit_stage(tx, out, owned=_stitch_owned(out))
     result["written"] = [topo_path, manifest_path, out]
     return result
+
+
+def _stitch_owned(out):
+    """The files a stitched shot may remove when it replaces a previous ``out``: its own layers and the
+    textures a previous ``map`` to ``out`` wrote (another stage's files are kept by the sibling check)."""
+    return _shot_owned(out)
 
 
 def _clear_time_samples(layer):

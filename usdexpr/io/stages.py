@@ -104,20 +104,24 @@ def set_stage_units(stage):
     UsdGeom.SetStageMetersPerUnit(stage, 0.01)
 
 
-def export_layer(layer, path, what="stage"):
+def export_layer(layer, path, what="stage", shown=None):
     """Export ``layer`` to ``path`` atomically (the format follows the extension); returns ``path``.
+
+    ``shown`` is the name errors give the file (default ``path``): the target a
+    transaction stages ``path`` for.
 
     Raises
     ------
     OutputError
-        ``"{path}: cannot write the {what} (REASON)"`` when USD cannot export the layer (no space
+        ``"{shown}: cannot write the {what} (REASON)"`` when USD cannot export the layer (no space
         left, no permission); the file that was at ``path`` is unchanged.
     """
+    shown = path if shown is None else shown
     with atomic_path(path) as tmp:
         try:
             ok = layer.Export(str(tmp))
         except Exception as exc:  # pxr raises Tf.ErrorException
-            raise OutputError(f"{path}: cannot write the {what} ({pxr_message(exc, path, tmp)})") from None
+            raise OutputError(f"{shown}: cannot write the {what} ({pxr_message(exc, shown, tmp)})") from None
         if not ok:
-            raise OutputError(f"{path}: cannot write the {what}")
+            raise OutputError(f"{shown}: cannot write the {what}")
     return path

@@ -7,8 +7,11 @@ upAxis Y, metersPerUnit 0.01), a readable text layer over
 beside it ``textures/`` (aligned examples, their layers ``NAME_layers`` and
 ``NAME_layers_lower`` as RGB + visibility, the unwarped neutral, the neutral
 face's texture), ``maps/`` (mask, weight map, blend regions) and ``meshes/``
-(3D examples, with normals). Asset paths are relative; every file is written
-atomically, the stage last.
+(3D examples, with normals). Asset paths are relative. The files are one
+transaction (:class:`usdexpr.io.transaction.Transaction`): staged under hidden
+names, switched in together with the stage last, then the files the previous
+subject at that path used and this one does not are removed; a failed or
+interrupted build leaves the previous subject whole and no file of its own.
 
 What a viewer shows is ``/Subject/Geom`` (:data:`GEOM_PATH`): ``Face``, the
 neutral mesh (referenced from ``meshes/``) with ``primvars:st`` through the
@@ -26,6 +29,7 @@ float sources keep their precision.
 """
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -119,35 +123,39 @@ def _write_layout(stage, path, layout):
 
 
 def write_subject(subject, path):
-    """Write ``subject`` as a component asset at ``path`` (``.usda`` or ``.usdc``).
+    """Write ``subject`` as a component asset at ``path`` (``.usda`` or ``.usdc``), as one transaction.
 
-    Images go beside it (``textures/``, ``maps/``, ``meshes/``), then the
-    stage, each atomically. If any write fails, the files this call created
-    are removed again (files it replaced are not restored: rebuild).
+    Images go beside it (``textures/``, ``maps/``, ``meshes/``), the data
+    layer and the stage last, all staged and then switched in together; the
+    files the previous subject at ``path`` used that this one does not are
+    removed afterwards (never a file another stage in the folder uses). If
+    anything fails, or the build is interrupted, the previous subject and its
+    files are as they were and nothing of this call is left.
     """
+    from .transaction import Transaction, collect, sibling_stage_files, stage_files
+
     path = Path(path)
-    created = []
-    real_write_image = write_image
+    with Transaction("subject asset") as tx:
+        def staged_write_image(p, *a, **k):
+            return write_image(tx.stage(p), *a, **k)
 
-    def tracked_write_image(p, *a, **k):
-        p = Path(p)
-        if not p.exists():
-            created.append(p)
-        return real_write_image(p, *a, **k)
-
-    try:
-        return _write_subject(subject, path, tracked_write_image, created)
-    except BaseException:
-        for p in created:
-            p.unlink(missing_ok=True)
-        raise
+        _write_subject(subject, path, staged_write_image, tx)
+        old = stage_files(path)
+        tx.commit()
+    root = Path(os.path.abspath(path.parent))
+    gone = {p for p in old - stage_files(path)
+            if p.parent.parent == root and p.parent.name in ("textures", "maps", "meshes")
+            or p.parent == root and p.name.startswith(f"{path.stem}.")}
+    if gone:
+        collect(gone, set(), lambda p: True, sibling_stage_files(path.parent, exclude=old | {path}))
+    return path
 
 
-def _write_subject(subject, path, write_image, created):
+def _write_subject(subject, path, write_image, tx):
     from pxr import Gf, Kind, Sdf, Usd, UsdGeom
 
     out_dir = path.parent
-    out_dir.mkdir(parents=True, exist_ok=True)
+    tx.mkdir(out_dir)
     ext = ".png" if subject.source_bits == 8 else ".exr"
     bits = None if ext == ".png" else 32
     w, h = subject.size
@@ -174,9 +182,7 @@ def _write_subject(subject, path, write_image, created):
     if subject.meshes:
         for e, pname in zip(subject.examples, names):
             mesh_rel[e.name] = f"meshes/{pname}.usdc"
-            if not (out_dir / mesh_rel[e.name]).exists():
-                created.append(out_dir / mesh_rel[e.name])
-            write_mesh(out_dir / mesh_rel[e.name], subject.meshes["points"][e.name],
+            write_mesh(tx.stage(out_dir / mesh_rel[e.name]), subject.meshes["points"][e.name],
                        subject.meshes["face_vertex_counts"], subject.meshes["face_vertex_indices"],
                        normals=_normals(subject.meshes["points"][e.name], subject.meshes["face_vertex_counts"],
                                         subject.meshes["face_vertex_indices"]))
@@ -242,7 +248,7 @@ def _write_subject(subject, path, write_image, created):
     del stage
     if geom["variants"]:
         _author_variants(layer, geom["variants"], prim_name(subject.neutral))
-    export_with_data(layer, path, "subject asset", asset_name=path.stem)
+    export_with_data(layer, path, "subject asset", asset_name=path.stem, stage=tx.stage)
     return path
 
 

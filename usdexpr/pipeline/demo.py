@@ -419,7 +419,7 @@ def run_demo(out, cfg=None, progress=None, log=None):
     for k in pick:
         ren = read_image(frames[k])
         per = fit_height(read_image(performer[k]), ren.shape[0])
-        tex = fit_height(read_image(out / "textures" / f"face.{int(nums[k]):04d}.png"), ren.shape[0])
+        tex = fit_height(read_image(Path(mres["textures"]) / f"face.{int(nums[k]):04d}.png"), ren.shape[0])
         w = max(x.shape[1] for x in (per, tex, ren))
         rows.append([np.pad(x, ((0, 0), (0, w - x.shape[1]), (0, 0))) for x in (per, tex, ren)])
     write_contact_sheet(out / "report.png", rows, ["performer", "synthesized texture", "rendered shot"],

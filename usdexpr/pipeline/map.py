@@ -19,6 +19,7 @@ The 3D head pose is a ``frame_hook`` (:func:`head_pose_hook`) with the
 performer camera of :func:`performer_camera`.
 """
 
+import hashlib
 import json
 import time
 from dataclasses import dataclass
@@ -33,10 +34,11 @@ from ..core.similarity import compose_similarity, invert_similarity, similarity
 from ..core.warp import folded_triangles
 from ..errors import InputError, LayoutError, StageError
 from ..io.shot import ShotWriter, chunk_path, shot_data_path
+from ..io.transaction import stage_files
 from .complete import Completer, is_full_set
 from .settings import DEFAULTS
 
-__all__ = ["check_compatible", "frame_selection", "subject_mesh", "performer_camera", "head_pose_hook",
+__all__ = ["run_id", "check_compatible", "frame_selection", "subject_mesh", "performer_camera", "head_pose_hook",
            "subject_blend_shapes", "ShotMapping", "prepare_mapping", "complete_frame", "repair_folds", "map_shot"]
 
 #: The intrinsics a camera.json must give (pixels).
@@ -303,11 +305,71 @@ def repair_folds(pts, neutral, layout, reference, collapsible, repair=True):
     return pts, was_folded, bool(folded)
 
 
+def _hash_arrays(h, *arrays):
+    for a in arrays:
+        if a is None:
+            h.update(b"-")
+            continue
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+
+
+def run_id(subject, track, settings=DEFAULTS, frames=None, smooth=0.0, subject_path=None, repair=True, mesh=False,
+           texture_format="png", length=12):
+    """The name of a map run: a hash of everything its textures depend on (deterministic).
+
+    The textures of a stage go to ``textures/STEM.RUN/`` (:class:`usdexpr.io.shot.ShotWriter`
+    ``run``), so a new run never writes over a file the previous stage uses, and the same
+    inputs give the same names, hence byte-identical stages.
+
+    Parameters
+    ----------
+    subject : Subject
+    track : usdexpr.io.trackers.Track
+    settings, frames, smooth, repair, mesh, texture_format
+        As :func:`map_shot` takes them.
+    subject_path : str or Path or None
+        The subject asset; given, the bytes of every file it uses are hashed, else the
+        subject's arrays.
+    length : int
+        Hex digits kept.
+
+    Returns
+    -------
+    str
+        ``length`` lower-case hex digits of a sha256.
+    """
+    from .. import __version__
+
+    h = hashlib.sha256()
+    h.update(f"usdexpr {__version__}\n{settings!r}\n{smooth!r} {bool(repair)} {bool(mesh)} {texture_format}\n".encode())
+    sel = frame_selection(track, frames)
+    _hash_arrays(h, sel, track.frames, track.indices, track.neutral_points, np.asarray(track.frame_numbers),
+                 np.float64(track.fps))
+    files = sorted(stage_files(subject_path)) if subject_path is not None else []
+    if files:
+        for p in files:
+            h.update(f"{p.name}\n".encode())
+            with open(p, "rb") as f:
+                for block in iter(lambda: f.read(1 << 20), b""):
+                    h.update(block)
+    else:
+        h.update(f"{subject.layout.name} {subject.size} {subject.neutral}\n".encode())
+        _hash_arrays(h, subject.standard, subject.neutral_image, subject.mask, subject.blend_weight)
+        for e in subject.examples:
+            h.update(f"{e.name} {e.role}\n".encode())
+            _hash_arrays(h, e.points, e.texture)
+    return h.hexdigest()[:length]
+
+
 def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, texture_dir=None, subject_path=None,
-             driver_path=None, progress=None, frame_hook=None, repair=True, mesh=False, texture_format="png"):
+             driver_path=None, progress=None, frame_hook=None, repair=True, mesh=False, texture_format="png",
+             run=None):
     """Map a driver onto a subject and write the shot stage (or one chunk of it).
 
-    Only one frame's image is held at a time.
+    At most three frames' images are held at a time: the one being synthesized and two whose
+    textures :class:`usdexpr.io.shot.ShotWriter` is still making and encoding on its writer thread.
 
     Parameters
     ----------
@@ -344,6 +406,9 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
     texture_format : {'png', 'exr'}
         Per-frame textures as 8-bit sRGB PNG or half-float linear EXR
         (:data:`usdexpr.io.shot.TEXTURE_FORMATS`), recorded in the stage.
+    run : str or None
+        The run's name, the textures' folder ``STEM.RUN``; default :func:`run_id` of the inputs
+        (a ``frame_hook`` that changes the mesh points should pass its own).
 
     Returns
     -------
@@ -351,7 +416,12 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
         ``path``, ``frames`` (count), ``first``, ``last``, ``folded_frames``
         (frames whose mapped geometry had a folded non-collapsible triangle,
         before repair), ``left_folded`` (frames still folded as written),
-        ``scale``, ``rotation_deg``, ``propagated`` (bool), ``seconds``.
+        ``scale``, ``rotation_deg``, ``propagated`` (bool), ``seconds``, ``textures`` (the folder of
+        this run's textures, :meth:`usdexpr.io.shot.ShotWriter.run_folder`).
+
+    The stage is one transaction: an interrupted or failed call leaves the
+    previous stage at that path, and every file it uses, as it was, and no
+    file of its own.
     """
     t0 = time.perf_counter()
     check_compatible(subject, track)
@@ -360,6 +430,8 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
     nums = np.asarray(track.frame_numbers, dtype=np.int64)
     first, last = int(nums[sel[0]]), int(nums[sel[-1]])
     path = chunk_path(out, first, last) if frames is not None else Path(out)
+    if run is None:
+        run = run_id(subject, track, settings, frames, smooth, subject_path, repair, mesh, texture_format)
     mapping = prepare_mapping(subject, track, smooth)
     completer = None
     if not mapping.full_set:
@@ -372,14 +444,31 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
         synth3d, shapes = subject_blend_shapes(subject, face_mesh, subject_path)
     ref = lay.with_margin(np.asarray(subject.standard, dtype=np.float64))
     collapsible = set(np.asarray(lay.collapsible, dtype=np.int64).tolist())
-    folded_frames = left_folded = 0
     writer = ShotWriter(path, subject.size, track.fps, (first, last), [r.name for r in lay.regions],
                         syn.example_names, texture_dir=texture_dir, camera=camera, mesh=face_mesh,
                         subject=subject_path, driver=driver_path,
                         chunk=(first, last) if frames is not None else None, blend_shapes=shapes,
-                        data_path=shot_data_path(out), texture_format=texture_format)
+                        data_path=shot_data_path(out), texture_format=texture_format, run=run)
     it = progress(sel, len(sel)) if progress is not None else sel
     res = mapping.result
+    try:
+        folded_frames, left_folded = _write_frames(writer, it, mapping, track, nums, completer, lay, ref,
+                                                   collapsible, repair, syn, settings, frame_hook, synth3d, shapes)
+        writer.close()
+    finally:
+        writer.abort()   # nothing after a close; after a failure or an interrupt, what the run staged goes
+    return {"path": path, "frames": len(sel), "first": first, "last": last, "folded_frames": folded_frames,
+            "left_folded": left_folded, "textures": writer.run_folder(),
+            "scale": res.scale, "rotation_deg": float(np.degrees(res.rotation)), "propagated": not mapping.full_set,
+            "seconds": time.perf_counter() - t0}
+
+
+def _write_frames(writer, it, mapping, track, nums, completer, lay, ref, collapsible, repair, syn, settings,
+                  frame_hook, synth3d, shapes):
+    """Complete, repair, synthesize and write every frame of ``it``; returns the counts of frames that
+    folded as mapped and that are still folded as written."""
+    res = mapping.result
+    folded_frames = left_folded = 0
     for f in it:
         pts = complete_frame(mapping, track.indices, f, completer)
         pts, folded, still = repair_folds(pts, mapping.neutral, lay, ref, collapsible, repair)
@@ -393,8 +482,4 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
         writer.write_frame(int(nums[f]), out_res.image, pts, out_res.weights, res.similarity[f],
                            subject_similarity=mapping.subject_similarity(f), **extra)
         del out_res
-    writer.close()
-    return {"path": path, "frames": len(sel), "first": first, "last": last, "folded_frames": folded_frames,
-            "left_folded": left_folded,
-            "scale": res.scale, "rotation_deg": float(np.degrees(res.rotation)), "propagated": not mapping.full_set,
-            "seconds": time.perf_counter() - t0}
+    return folded_frames, left_folded

@@ -89,6 +89,18 @@ def _add_node(scene, key, **kw):
     return node
 
 
+class _MeshState:
+    """What :class:`ShotRenderer` keeps of one mesh between frames."""
+
+    def __init__(self):
+        self.arrays = None          # (positions, normals, st, faces) of _mesh_arrays, local space
+        self.varies = True          # whether the arrays may change in time
+        self.node = None            # the pyrender node (its pose: the mesh's world transform)
+        self.material = None        # the pyrender material, kept across frames
+        self.textured = False       # whether the material samples a texture
+        self.texture_file = None    # the texture file the material's texture holds
+
+
 @dataclass
 class _CameraSpec:
     pose: np.ndarray      # (4, 4) camera to world, USD/GL camera axes
@@ -137,6 +149,7 @@ class ShotRenderer:
             else:
                 self._cam_prim = next((p for p in self.stage.Traverse() if p.IsA(UsdGeom.Camera)), None)
         self._tex_cache = {}
+        self._looks = {}
         first = self.frames()[0]
         if size is None:
             height = DEFAULT_HEIGHT
@@ -214,33 +227,52 @@ class ShotRenderer:
         pose[:3, 3] = [centre[0], centre[1], hi[2] + dist]
         return _CameraSpec(pose, 0.5 / np.tan(yfov / 2.0), (0.0, 0.0), dist * 0.05, dist * 20.0 + 1e4)
 
-    def _material_inputs(self, mesh, time):
-        """(texture file or None, constant colour (3,)) of a mesh's bound surface."""
+    def _look(self, mesh):
+        """The shading inputs of a mesh's bound material, found once (bindings are not time-varying).
+
+        Returns ``(texture file inputs [(UsdShade.Input, shader prim)], unconnected
+        UsdPreviewSurface diffuseColor inputs, displayColor primvar)``, each list in the
+        material's prim order.
+        """
         from pxr import Usd, UsdShade
 
-        mat, _ = UsdShade.MaterialBindingAPI(mesh.GetPrim()).ComputeBoundMaterial()
-        color = None
+        look = self._looks.get(mesh.GetPath())
+        if look is None:
+            mat, _ = UsdShade.MaterialBindingAPI(mesh.GetPrim()).ComputeBoundMaterial()
+            files, colors = [], []
+            if mat:
+                for prim in Usd.PrimRange(mat.GetPrim()):
+                    if not prim.IsA(UsdShade.Shader):
+                        continue
+                    sh = UsdShade.Shader(prim)
+                    sid = sh.GetIdAttr().Get()
+                    inp = sh.GetInput("file" if sid == "UsdUVTexture" else "diffuseColor")
+                    if not inp:
+                        continue
+                    if sid == "UsdUVTexture":
+                        files.append((inp, prim))
+                    elif sid == "UsdPreviewSurface" and not inp.HasConnectedSource():
+                        colors.append(inp)
+            look = self._looks[mesh.GetPath()] = (files, colors, mesh.GetDisplayColorPrimvar())
+        return look
+
+    def _material_inputs(self, mesh, time):
+        """(texture file or None, constant colour (3,)) of a mesh's bound surface at ``time``."""
+        files, colors, display = self._look(mesh)
         tex = None
-        if mat:
-            for prim in Usd.PrimRange(mat.GetPrim()):
-                if not prim.IsA(UsdShade.Shader):
-                    continue
-                sh = UsdShade.Shader(prim)
-                sid = sh.GetIdAttr().Get()
-                if sid == "UsdUVTexture" and tex is None:
-                    inp = sh.GetInput("file")
-                    if inp:
-                        val = inp.Get(time)
-                        if val is not None and val.path:
-                            tex = val.resolvedPath or str((Path(prim.GetStage().GetRootLayer().realPath).parent
-                                                           / val.path))
-                elif sid == "UsdPreviewSurface" and color is None:
-                    inp = sh.GetInput("diffuseColor")
-                    if inp and inp.Get(time) is not None and not inp.HasConnectedSource():
-                        color = np.array(inp.Get(time), dtype=np.float64)
+        for inp, prim in files:
+            val = inp.Get(time)
+            if val is not None and val.path:
+                tex = val.resolvedPath or str(Path(prim.GetStage().GetRootLayer().realPath).parent / val.path)
+                break
+        color = None
+        for inp in colors:
+            val = inp.Get(time)
+            if val is not None:
+                color = np.array(val, dtype=np.float64)
+                break
         if color is None:
-            dc = mesh.GetDisplayColorPrimvar()
-            val = dc.Get(time) if dc else None
+            val = display.Get(time) if display else None
             color = np.array(val[0], dtype=np.float64) if val is not None and len(val) else np.full(3, 0.7)
         return tex, color
 
@@ -248,28 +280,49 @@ class ShotRenderer:
         return self._material_inputs(mesh, time)[0]
 
     def _load_texture(self, path):
+        """A texture file as (H, W, 4) uint8 sRGB (linear EXR/HDR encoded to sRGB), cached by path."""
         from ..io.images import read_image
 
         img = self._tex_cache.get(path)
         if img is None:
             if not Path(path).is_file():
                 raise StageError(f"{self.path}: texture {path} does not exist")
-            rgb = read_image(path)
-            if Path(path).suffix.lower() in (".exr", ".hdr"):
-                # linear data: encode to sRGB, which is what pyrender decodes base colour textures from
-                rgb = np.clip(rgb, 0.0, None)
-                rgb = np.where(rgb <= 0.0031308, 12.92 * rgb, 1.055 * np.power(rgb, 1 / 2.4) - 0.055)
             # RGBA: 4-byte texels keep every row 4-byte aligned (GL's default unpack
             # alignment), whatever the width; RGB rows of odd widths would shear.
-            img = np.full(rgb.shape[:2] + (4,), 255, dtype=np.uint8)
-            img[..., :3] = (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+            if Path(path).suffix.lower() in (".exr", ".hdr"):
+                # linear data: encode to sRGB, which is what pyrender decodes base colour textures from
+                rgb = np.clip(read_image(path), 0.0, None)
+                rgb = np.where(rgb <= 0.0031308, 12.92 * rgb, 1.055 * np.power(rgb, 1 / 2.4) - 0.055)
+                img = np.full(rgb.shape[:2] + (4,), 255, dtype=np.uint8)
+                img[..., :3] = (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+            else:
+                rgb = read_image(path, dtype=np.uint8)   # an 8-bit file's own values; others rounded
+                img = np.full(rgb.shape[:2] + (4,), 255, dtype=np.uint8)
+                img[..., :3] = rgb
             if len(self._tex_cache) > 4:
                 self._tex_cache.clear()
             self._tex_cache[path] = img
         return img
 
+    def _varies(self, mesh):
+        """Whether a mesh's render geometry (points, blend shapes, normals, st, topology) may change in time."""
+        from pxr import UsdGeom
+
+        pv = UsdGeom.PrimvarsAPI(mesh.GetPrim()).GetPrimvar("st")
+        attrs = (mesh.GetPointsAttr(), mesh.GetNormalsAttr(), mesh.GetFaceVertexCountsAttr(),
+                 mesh.GetFaceVertexIndicesAttr())
+        return (any(a and a.ValueMightBeTimeVarying() for a in attrs)
+                or bool(pv and pv.ValueMightBeTimeVarying())
+                or self._skinning.get(mesh.GetPath()) is not None)
+
     def _mesh_arrays(self, mesh, time):
-        """World-space triangle arrays of one mesh at ``time``: positions, normals, uv or None, faces."""
+        """Triangle arrays of one mesh at ``time`` in its local space: positions, normals, uv or None, faces.
+
+        Positions (P, 3) float64 (the points, after UsdSkel's blend shapes), unit normals (P, 3)
+        float64 (authored vertex normals, else area-weighted ones of the triangles), uv (P, 2)
+        float64 or None, faces (F, 3) int64; P is the point count, or the corner count for
+        face-varying ``st``. The mesh's world transform is applied by the renderer.
+        """
         from pxr import UsdGeom
 
         from ..core.mesh_synthesis import triangulate, vertex_normals
@@ -304,17 +357,15 @@ class ShotRenderer:
         if len(idx) and idx.max() >= len(pts):
             raise StageError(f"{self.path}: mesh {name} has {len(pts)} points at time {time} but its faces "
                              f"index vertex {int(idx.max())}")
-        xf = _gf_to_np(UsdGeom.Xformable(mesh.GetPrim()).ComputeLocalToWorldTransform(time))
-        world = pts @ xf[:3, :3].T + xf[:3, 3]
         normals = None
         nattr = mesh.GetNormalsAttr()
         if deformed is None and nattr and nattr.HasValue():
             n = nattr.Get(time)
             if n is not None and len(n) == len(pts) and mesh.GetNormalsInterpolation() == UsdGeom.Tokens.vertex:
-                normals = np.asarray(n, dtype=np.float64) @ np.linalg.inv(xf[:3, :3])
+                normals = np.asarray(n, dtype=np.float64)
                 normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
         if normals is None:
-            normals = vertex_normals(world, tris_v)
+            normals = vertex_normals(pts, tris_v)
         st = None
         pv = UsdGeom.PrimvarsAPI(mesh.GetPrim()).GetPrimvar("st")
         if pv and pv.HasValue():
@@ -324,11 +375,11 @@ class ShotRenderer:
                 interp = pv.GetInterpolation()
                 if interp == UsdGeom.Tokens.faceVarying and len(st) == len(idx):
                     # one render vertex per face corner
-                    return world[idx], normals[idx], st, corners
+                    return pts[idx], normals[idx], st, corners
                 if interp not in (UsdGeom.Tokens.vertex, UsdGeom.Tokens.varying) or len(st) != len(pts):
                     raise StageError(f"{self.path}: {name}.primvars:st has {len(st)} values with {interp!r} "
                                      f"interpolation; valid: vertex ({len(pts)}) or faceVarying ({len(idx)})")
-        return world, normals, st, tris_v
+        return pts, normals, st, tris_v
 
     def _blend_shapes(self, mesh, time, points):
         """UsdSkel's blend-shape evaluation of a mesh's ``points`` at ``time``: (V, 3) float64, or None
@@ -365,22 +416,18 @@ class ShotRenderer:
             raise StageError(f"{self.path}: UsdSkel could not apply the blend shapes of {path} at time {time}")
         return np.asarray(out, dtype=np.float64)
 
-    def _bounds(self, time, arrays=None):
-        """World bounds (lo, hi) of every mesh at ``time``; ``arrays`` holds :meth:`_mesh_arrays` already made."""
-        arrays = arrays or {}
-        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-        for mesh in self.meshes:
-            w = (arrays.get(mesh.GetPath()) or self._mesh_arrays(mesh, time))[0]
-            lo, hi = np.minimum(lo, w.min(axis=0)), np.maximum(hi, w.max(axis=0))
-        return lo, hi
-
     # -- rendering -----------------------------------------------------
 
     def scene(self, time):
-        """The pyrender scene at ``time``: one scene per renderer, its meshes replaced each frame.
+        """The pyrender scene at ``time``: one scene for the whole shot, updated in place.
 
-        Camera and lights are re-added only when the camera changes, so a
-        static camera costs nothing per frame.
+        Built at the first call; after that, per frame and per mesh, only what
+        changes is updated: the node's pose (the mesh's world transform), its
+        visibility, its texture (uploaded again only when the file changes) or
+        constant colour, and, for meshes whose points, blend shapes, normals,
+        ``st`` or topology vary in time, its vertex arrays (a new primitive over
+        the same material). Camera and lights are re-added only when the camera
+        changes, so a static camera costs nothing per frame.
         """
         from pxr import UsdGeom
 
@@ -389,32 +436,50 @@ class ShotRenderer:
         pyrender = import_pyrender()
         if self._pr_scene is None:
             self._pr_scene = pyrender.Scene(bg_color=[*BACKGROUND, 1.0], ambient_light=[0.0, 0.0, 0.0])
-            self._mesh_nodes, self._view_nodes, self._view_key = [], [], None
+            self._states = [_MeshState() for _ in self.meshes]
+            self._view_nodes, self._view_key = [], None
         scene = self._pr_scene
-        for node in self._mesh_nodes:
-            scene.remove_node(node)
-        self._mesh_nodes = []
-        arrays = {}
-        for mesh in self.meshes:
-            if UsdGeom.Imageable(mesh.GetPrim()).ComputeVisibility(time) == UsdGeom.Tokens.invisible:
-                continue
-            pos, nrm, st, faces = arrays[mesh.GetPath()] = self._mesh_arrays(mesh, time)
-            tex, color = self._material_inputs(mesh, time)
-            kw = {}
-            if tex is not None and st is not None:
-                kw["baseColorTexture"] = pyrender.Texture(
-                    source=self._load_texture(tex), source_channels="RGBA",
-                    sampler=pyrender.Sampler(magFilter=9729, minFilter=9987, wrapS=33071, wrapT=33071))
-                base = [1.0, 1.0, 1.0, 1.0]
-            else:
-                base = [*np.clip(color, 0, 1).tolist(), 1.0]
-            material = pyrender.MetallicRoughnessMaterial(baseColorFactor=base, metallicFactor=0.0,
-                                                          roughnessFactor=1.0, doubleSided=True, **kw)
-            prim = pyrender.Primitive(positions=pos.astype(np.float32), normals=nrm.astype(np.float32),
-                                      texcoord_0=None if st is None or not kw else st.astype(np.float32),
-                                      indices=faces.astype(np.uint32), material=material)
-            self._mesh_nodes.append(_add_node(scene, 100 + len(self._mesh_nodes), mesh=pyrender.Mesh([prim])))
-        cam = self._camera(time, self._bounds(time, arrays) if self._cam_prim is None else None)
+        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+        for k, (mesh, state) in enumerate(zip(self.meshes, self._states)):
+            rebuild = state.node is None
+            if state.arrays is None or state.varies:
+                state.arrays = self._mesh_arrays(mesh, time)
+                state.varies = self._varies(mesh)
+                rebuild = True
+            pos, nrm, st, faces = state.arrays
+            xf = _gf_to_np(UsdGeom.Xformable(mesh.GetPrim()).ComputeLocalToWorldTransform(time))
+            if self._cam_prim is None:   # the default camera frames every mesh's world bounds
+                world = pos @ xf[:3, :3].T + xf[:3, 3]
+                lo, hi = np.minimum(lo, world.min(axis=0)), np.maximum(hi, world.max(axis=0))
+            visible = UsdGeom.Imageable(mesh.GetPrim()).ComputeVisibility(time) != UsdGeom.Tokens.invisible
+            if visible:
+                tex, color = self._material_inputs(mesh, time)
+                textured = tex is not None and st is not None
+                if state.material is None or textured != state.textured:
+                    state.material = pyrender.MetallicRoughnessMaterial(
+                        baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0, roughnessFactor=1.0,
+                        doubleSided=True)
+                    state.textured, state.texture_file = textured, None
+                    rebuild = True
+                if textured and tex != state.texture_file:
+                    state.material.baseColorTexture = pyrender.Texture(
+                        source=self._load_texture(tex), source_channels="RGBA",
+                        sampler=pyrender.Sampler(magFilter=9729, minFilter=9987, wrapS=33071, wrapT=33071))
+                    state.texture_file = tex
+                elif not textured:
+                    state.material.baseColorFactor = [*np.clip(color, 0, 1).tolist(), 1.0]
+            if rebuild and state.material is not None:
+                prim = pyrender.Primitive(positions=pos.astype(np.float32), normals=nrm.astype(np.float32),
+                                          texcoord_0=st.astype(np.float32) if state.textured else None,
+                                          indices=faces.astype(np.uint32), material=state.material)
+                if state.node is not None:
+                    scene.remove_node(state.node)
+                state.node = _add_node(scene, 100 + k, mesh=pyrender.Mesh([prim]), matrix=xf)
+            elif state.node is not None:
+                scene.set_pose(state.node, xf)
+            if state.node is not None:
+                state.node.mesh.is_visible = visible
+        cam = self._camera(time, (lo, hi) if self._cam_prim is None else None)
         fy = cam.fy_per_height * self.height
         cx = self.width / 2.0 - cam.offset[0] * self.width
         cy = self.height / 2.0 + cam.offset[1] * self.height
@@ -481,20 +546,50 @@ def render_shot(stage_path, out_dir, frame_range=None, size=None, movie=None, ca
     """
     import contextlib
 
-    from ..io.images import write_image
+    from ..io.images import BackgroundWriter
+
+    from ..io.transaction import Transaction
 
     out_dir = Path(out_dir)
     stem = Path(stage_path).stem
     written = []
-    with ShotRenderer(stage_path, size=size, camera=camera) as r:
+    # one transaction: frames and movie are staged under hidden names and switched in together at the end,
+    # so a failed or interrupted render leaves the frames and movie of the previous one as they were
+    with ShotRenderer(stage_path, size=size, camera=camera) as r, Transaction("rendered frames") as tx:
         times = r.frames(frame_range)
-        it = progress(times, len(times)) if progress else times
-        with (MovieWriter(movie, r.fps) if movie is not None else contextlib.nullcontext()) as mw:
-            for t in it:
-                img = r.render(t)
-                p = frame_path(out_dir, stem, t)
-                write_image(p, img.astype(np.float32) / 255.0)
-                written.append(p)
-                if mw is not None:
-                    mw.append(img)
+        with (MovieWriter(tx.stage(movie), r.fps) if movie is not None else contextlib.nullcontext()) as mw, \
+                BackgroundWriter(max_pending=2) as writer:
+            done = _rendered(r, times, writer, lambda t: tx.stage(frame_path(out_dir, stem, t)), mw)
+            for t in (progress(done, len(times)) if progress else done):
+                written.append(frame_path(out_dir, stem, t))
+        tx.commit()
     return written
+
+
+def _rendered(renderer, times, writer, path_of, movie=None):
+    """Render ``times`` in order; yield each time code once its frame (and movie frame) is written.
+
+    The PNG encoding and the movie frame of one time code run on ``writer``'s
+    thread (:class:`usdexpr.io.images.BackgroundWriter`, one worker: in order)
+    while the next one renders.
+    """
+    from collections import deque
+
+    from ..io.images import write_image
+
+    def write(path, img):
+        write_image(path, img)
+        if movie is not None:
+            movie.append(img)
+
+    queue = deque()
+    for t in times:
+        queue.append((t, writer.submit(write, path_of(t), renderer.render(t))))
+        while queue and (len(queue) > 1 or queue[0][1].done()):
+            t0, job = queue.popleft()
+            job.result()
+            yield t0
+    while queue:
+        t0, job = queue.popleft()
+        job.result()
+        yield t0

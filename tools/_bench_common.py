@@ -1,0 +1,49 @@
+"""Shared helpers of tools/bench_render.py and tools/bench_map.py: a baseline tree and timed CLI runs.
+
+The baseline is a tree of the package at a git revision (``git archive REV
+usdexpr schemas``, read-only on the repository: nothing in its index or
+working tree changes), run by putting it first on ``PYTHONPATH``; the current
+code is the working tree, run the same way. Runs alternate between the two
+so the machine's load falls on both alike.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def baseline_tree(rev="HEAD", into=None):
+    """Extract ``usdexpr`` and ``schemas`` of git revision ``rev`` into a folder; return the folder."""
+    into = Path(into or tempfile.mkdtemp(prefix="usdexpr-baseline-"))
+    into.mkdir(parents=True, exist_ok=True)
+    archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, "usdexpr", "schemas"],
+                             check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
+    return into
+
+
+def run_cli(src, argv, cwd):
+    """Run ``python -m usdexpr ARGV`` with ``src`` first on the path; return (wall s, progress lines, json)."""
+    env = dict(os.environ, PYTHONPATH=str(src), PYOPENGL_PLATFORM=os.environ.get("PYOPENGL_PLATFORM", "egl"))
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "usdexpr", *map(str, argv), "--progress", "json", "--json"],
+                       cwd=cwd, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if r.returncode != 0:
+        raise SystemExit(f"usdexpr {' '.join(map(str, argv))} failed ({r.returncode}):\n{r.stderr[-2000:]}")
+    lines = [json.loads(x) for x in r.stderr.splitlines() if x.startswith("{")]
+    return wall, lines, json.loads(r.stdout)
+
+
+def median(values):
+    v = sorted(values)
+    n = len(v)
+    if not n:
+        return float("nan")
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
