@@ -407,3 +407,62 @@ def test_size_is_bounded_before_allocating(command, capsys):
         main([*command, "--size", "100000x100000"])
     assert e.value.code == 2
     assert "--size" in capsys.readouterr().err
+
+
+def test_nan_pixels_in_an_exr_photo_are_refused_by_name(tmp_path):
+    from usdexpr.errors import ImageReadError
+    from usdexpr.io.examples import read_photo
+
+    img = np.full((6, 8, 3), 0.5, np.float32)
+    img[2, 5] = np.nan
+    write_image(tmp_path / "ex.exr", img)
+    with pytest.raises(ImageReadError, match=r"ex.exr: 1 pixels are NaN or infinite \(first at x=5, y=2\)"):
+        read_photo(tmp_path / "ex.exr")
+
+
+def test_fold_messages_name_margin_points_as_such():
+    from usdexpr.core.standard import triangle_text
+    from usdexpr.io.layouts import load_layout
+
+    lay = load_layout("ict134")
+    assert triangle_text(lay, [3, lay.n, lay.n + 6]) == "[3, margin 0, margin 6]"
+
+
+def test_an_empty_sequence_says_it_has_no_frames(tmp_path):
+    (tmp_path / "s.json").write_text(json.dumps({"layout": "ict134", "frames": []}))
+    with pytest.raises(PointsFormatError, match="'frames' is empty"):
+        read_sequence(tmp_path / "s.json")
+
+
+def test_the_editor_takes_the_points_synth_takes(tiny):
+    """The editor's bounds are synth's (io.points.point_bounds): what it accepts and saves, synth reads."""
+    from usdexpr.editor.engine import SubjectEngine
+    from usdexpr.errors import InputError
+    from usdexpr.io.points import check_points, point_bounds
+    from usdexpr.io.subject import read_subject
+
+    engine = SubjectEngine(read_subject(tiny / "subject/subject.usda"))
+    (x0, y0), (x1, y1) = point_bounds(engine.size)
+    pts = np.array(engine.neutral_points)
+    for x in (x0, x1):
+        pts[0] = (x, pts[0, 1])
+        engine.check_points(pts)
+        check_points(pts, "p", len(pts), image_size=engine.size)
+    pts[0] = (x1 + 0.5, pts[0, 1])
+    with pytest.raises(InputError):
+        engine.check_points(pts)
+    with pytest.raises(PointsFormatError):
+        check_points(pts, "p", len(pts), image_size=engine.size)
+    assert np.all(engine.infer(np.array([0]), np.array([[x1 + 50.0, y1 + 50.0]])) <= [x1, y1])
+
+
+def test_degenerate_points_name_their_file(tiny, tmp_path, capsys):
+    from usdexpr.io.points import write_points
+
+    sub = tiny / "subject/subject.usda"
+    from usdexpr.io.subject import read_subject
+
+    n = read_subject(sub, load_textures=False).layout.n
+    write_points(tmp_path / "same.json", np.full((n, 2), 20.0))
+    rc, err = run(["synth", sub, tmp_path / "same.json", "--out", tmp_path / "o.png"], capsys)
+    assert rc == 1 and "same.json" in err and not (tmp_path / "o.png").exists()

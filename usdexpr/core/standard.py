@@ -184,11 +184,18 @@ class FoldRepair:
 
     def describe(self, layout, label):
         """One line naming ``label``, the fold count, the first triangles and what was done."""
-        first = "; ".join(str(layout.triangles[t].tolist()) for t in self.folded[:3])
+        first = "; ".join(triangle_text(layout, layout.triangles[t]) for t in self.folded[:3])
         more = ", ..." if len(self.folded) > 3 else ""
         return (f"{label}: {len(self.folded)} of {len(layout.triangles)} triangles of layout {layout.name} fold "
                 f"(points {first}{more}); their points were relaxed by at most {self.moved:.1f} px"
                 + (f", {len(self.remaining)} still fold" if self.remaining is not None and len(self.remaining) else ""))
+
+
+def triangle_text(layout, triangle):
+    """A triangle's corners as text: layout point indices, and ``margin K`` for the margin points
+    the layout adds around the face (index ``layout.n + K`` in ``layout.with_margin``)."""
+    return "[" + ", ".join(str(int(i)) if i < layout.n else f"margin {int(i) - layout.n}"
+                           for i in np.asarray(triangle).tolist()) + "]"
 
 
 def face_size(layout, points):
@@ -270,7 +277,7 @@ def align_examples(layout, standard, images, points, size, labels=None):
         if not fix.usable:
             t = layout.triangles[fix.folded[0]]
             raise GeometryError(f"{label}: {len(fix.folded)} triangles fold over after alignment to the "
-                                f"standard shape (first: points {t.tolist()}) and relaxing them would move a "
+                                f"standard shape (first: points {triangle_text(layout, t)}) and relaxing them would move a "
                                 f"point by {fix.moved:.1f} px; the points cross each other there (swapped or "
                                 "mislabelled points), fix them or leave this example out")
         if len(fix.folded):

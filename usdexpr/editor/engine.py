@@ -114,11 +114,14 @@ class EditorEngine:
         raise NotImplementedError
 
     def check_points(self, points, what="points"):
-        """Raise :class:`InputError` unless ``points`` is a finite (n, 2) array near the image.
+        """Raise :class:`InputError` unless ``points`` is a finite (n, 2) array the image's bounds allow.
 
-        Points may lie outside the image (a chin below the frame) but within
-        one image size of it, ``[-W, 2W] x [-H, 2H]``.
+        The bounds are ``usdexpr synth``'s (:func:`usdexpr.io.points.point_bounds`): the image
+        give or take a small margin for a face cropped by the frame, so whatever the editor
+        accepts and saves, ``synth`` reads.
         """
+        from ..io.points import point_bounds
+
         pts = np.asarray(points, dtype=np.float64)
         n = self.layout.n
         if pts.ndim != 2 or pts.shape != (n, 2):
@@ -126,10 +129,11 @@ class EditorEngine:
                              f"got shape {pts.shape}")
         if not np.isfinite(pts).all():
             raise InputError(f"{what}: every point must be finite")
-        w, h = self.size
-        if (pts[:, 0] < -w).any() or (pts[:, 0] > 2 * w).any() or (pts[:, 1] < -h).any() or (pts[:, 1] > 2 * h).any():
-            raise InputError(f"{what}: points must lie within one image size of the {w}x{h} image "
-                             f"(-{w} <= x <= {2 * w}, -{h} <= y <= {2 * h})")
+        (x0, y0), (x1, y1) = point_bounds(self.size)
+        if (pts[:, 0] < x0).any() or (pts[:, 0] > x1).any() or (pts[:, 1] < y0).any() or (pts[:, 1] > y1).any():
+            w, h = self.size
+            raise InputError(f"{what}: points must lie in the {w}x{h} image or just beyond it "
+                             f"({x0:g} <= x <= {x1:g}, {y0:g} <= y <= {y1:g})")
         return pts
 
 
@@ -189,8 +193,10 @@ class SubjectEngine(EditorEngine):
         ref = self.neutral_points
         pts = ref + self._completer.displacements(idx, known - ref[idx])
         pts[idx] = known
-        w, h = self.size
-        return np.clip(pts, [-w, -h], [2 * w, 2 * h])
+        from ..io.points import point_bounds
+
+        lo, hi = point_bounds(self.size)
+        return np.clip(pts, lo, hi)
 
     def render(self, points):
         pts = np.asarray(points, dtype=np.float64)

@@ -28,6 +28,7 @@ import numpy as np
 from flask import Flask, Response, abort, jsonify, request
 
 from ..errors import InputError, UsdExprError
+from ..io.points import point_bounds
 from .session import TRANSITION_FRAMES, SessionStore, to_uint8
 
 STATIC_DIR = Path(__file__).parent / "static"
@@ -221,9 +222,9 @@ def create_app(engine, out_dir, max_sessions=8, loopback_only=True, subject_name
 
     def point_arg(data):
         index = integer(data, "index", 0, layout.n - 1)
-        w, h = engine.size
-        x = number(data, "x", -w, 2 * w)
-        y = number(data, "y", -h, 2 * h)
+        (x0, y0), (x1, y1) = point_bounds(engine.size)
+        x = number(data, "x", x0, x1)
+        y = number(data, "y", y0, y1)
         return index, (x, y)
 
     # -- API ------------------------------------------------------------

@@ -76,6 +76,18 @@ def find_examples(folder, images=True):
     return out
 
 
+def read_photo(path):
+    """An example or held-out photo, (H, W, 3) float32; an ImageReadError naming it when a pixel is NaN
+    or infinite (an EXR can hold them; synthesis would composite them as black blocks)."""
+    img = read_image(path)
+    bad = ~np.isfinite(img).all(axis=2)
+    if bad.any():
+        y, x = np.argwhere(bad)[0]
+        raise ImageReadError(f"{path}: {int(bad.sum())} pixels are NaN or infinite (first at x={int(x)}, y={int(y)}); "
+                             "photos need finite pixel values")
+    return img
+
+
 def read_heldout(folder, layout, size):
     """The photos and points of a held-out folder, each checked against the subject's photo size.
 
@@ -94,7 +106,7 @@ def read_heldout(folder, layout, size):
     for name, pts_path, img_path in find_examples(folder, images=True):
         pts, _ = read_points(pts_path)
         check_points(pts[:, :2], pts_path, layout.n, image_size=size)
-        img = read_image(img_path)
+        img = read_photo(img_path)
         if (img.shape[1], img.shape[0]) != tuple(size):
             raise ImageReadError(f"{img_path}: is {img.shape[1]}x{img.shape[0]}, the subject's photos are "
                                  f"{size[0]}x{size[1]}")
@@ -189,7 +201,7 @@ def read_example_set(folder, layout, role, target_size=None, size_ref=None):
             raise ImageReadError(f"{ipath}: image is {isize[0]}x{isize[1]}, but {size_ref[1]} is {w0}x{h0}; "
                                  "every example and teeth image must have the same size")
         pts = read_layout_points(ppath, layout, isize)
-        img = read_image(ipath)
+        img = read_photo(ipath)
         if target_size is not None and tuple(target_size) != tuple(isize):
             sx, sy = target_size[0] / isize[0], target_size[1] / isize[1]
             pts = pts * np.array([sx, sy])

@@ -372,6 +372,16 @@ def write_points(path, points, layout=None):
     write_text(path, json.dumps(payload, indent=None, separators=(",", ":")) + "\n")
 
 
+def point_bounds(image_size):
+    """Where 2D points of an image of ``image_size`` (width, height) may lie: ``((xmin, ymin), (xmax, ymax))``,
+    the image give or take ``tolerances.POINTS_OFF_IMAGE_FRACTION`` (a face cropped by the frame). Every
+    reader and the editor use these bounds."""
+    from ..tolerances import POINTS_OFF_IMAGE_FRACTION as frac
+
+    w, h = image_size
+    return (-frac * w, -frac * h), (w + frac * w, h + frac * h)
+
+
 def check_points(points, path, n_expected, image_size=None, allow_nan=False):
     """Raise :class:`PointsFormatError` unless ``points`` fits the layout and image.
 
@@ -397,7 +407,8 @@ def check_points(points, path, n_expected, image_size=None, allow_nan=False):
         from ..tolerances import POINTS_OFF_IMAGE_FRACTION as frac
 
         w, h = image_size
-        mx, my = frac * w, frac * h
+        (x0, y0), (x1, y1) = point_bounds(image_size)
+        mx, my = -x0, -y0
         fin = np.isfinite(pts).all(axis=1)
         out = np.flatnonzero(fin & ((pts[:, 0] < -mx) | (pts[:, 0] > w + mx) | (pts[:, 1] < -my) | (pts[:, 1] > h + my)))
         if len(out):
@@ -457,7 +468,8 @@ def read_sequence(path):
             if dim is not None:
                 break
     if k is None and all(fr is None for fr in frames):
-        raise PointsFormatError(f"{path}: every frame is null (all {len(frames)}); nothing was tracked")
+        raise PointsFormatError(f"{path}: every frame is null (all {len(frames)}); nothing was tracked" if frames
+                                else f"{path}: 'frames' is empty; a sequence needs at least one frame")
     dim = dim or 2
     if dim not in (2, 3):
         raise PointsFormatError(f"{path}: points need 2 or 3 coordinates, got {dim}")

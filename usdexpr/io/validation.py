@@ -227,7 +227,7 @@ def check_examples(stage, out):
     """The neutral exists, at least two face examples, points finite and inside the image, textures
     readable at the subject's size, and no example's triangles fold against the standard shape beyond
     what a small relaxation repairs (a warning when they fold at all, as the build warns)."""
-    from ..core.standard import repair_folds
+    from ..core.standard import repair_folds, triangle_text
     from .examples import check_in_image
     from .images import image_spec
 
@@ -270,13 +270,13 @@ def check_examples(stage, out):
             fix = repair_folds(layout, pts, std)
             if not fix.usable:
                 out.error(f"example {name!r}: {len(fix.folded)} triangles fold against the standard shape "
-                          f"(first: points {layout.triangles[fix.folded[0]].tolist()}) and relaxing them would "
+                          f"(first: points {triangle_text(layout, layout.triangles[fix.folded[0]])}) and relaxing them would "
                           f"move a point by {fix.moved:.1f} px: its points cross each other; rebuild without it",
                           path)
             elif len(fix.folded):
                 # what build accepts: a turned head's silhouette, a blink (aligned through relaxed points)
                 out.warn(f"example {name!r}: {len(fix.folded)} triangles fold against the standard shape "
-                         f"(first: points {layout.triangles[fix.folded[0]].tolist()}); the build aligned it "
+                         f"(first: points {triangle_text(layout, layout.triangles[fix.folded[0]])}); the build aligned it "
                          f"through points relaxed by at most {fix.moved:.1f} px", path)
         attrs = [("expr:texture", "texture", 3)]
         if layout.layered_regions():

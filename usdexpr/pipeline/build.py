@@ -49,7 +49,8 @@ from ..core import regions
 from ..core.layers import layer_texture
 from ..core.model import Example, Layout, Subject
 from ..core.pca import fit_bases, prior_basis
-from ..core.standard import align_examples, aligned_displacements, fit_standard, repair_folds, standard_shape
+from ..core.standard import (align_examples, aligned_displacements, fit_standard, repair_folds, standard_shape,
+                             triangle_text)
 from ..errors import GeometryError, InputError
 from ..io.examples import read_example_set, read_meshes, read_training_points
 from ..io.layouts import load_layout
@@ -121,7 +122,7 @@ def build(examples_dir, layout, teeth_dir=None, training_dir=None, neutral="neut
             t = layout.triangles[fix.folded[0]]
             raise GeometryError(f"{neutral_item['points_path']}: the standard shape (neutral with the teeth standard's "
                                 f"mouth) folds {len(fix.folded)} triangles of layout {layout.name} (first: points "
-                                f"{t.tolist()}) and relaxing them would move a point by {fix.moved:.1f} px; the "
+                                f"{triangle_text(layout, t)}) and relaxing them would move a point by {fix.moved:.1f} px; the "
                                 f"points are not in layout {layout.name}'s order, or the neutral is not a face "
                                 "seen from the front: check --layout, or choose another --neutral")
         if len(fix.folded):

@@ -4,6 +4,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import GeometryError
 from .complete import Completer
 from .settings import DEFAULTS
 
@@ -40,8 +41,11 @@ class Synthesis:
 def synthesize_points(subject, idx, pts, settings=DEFAULTS, source="points", subject_source="the subject"):
     """Complete known points ``(idx (k,) int64, pts (k, 2) float64)`` and synthesize the subject's image there."""
     completer = Completer(subject, settings, source=subject_source)
-    full, completion = completer.points(idx, pts, source=source)
-    result = settings.synthesizer(subject).synthesize(full, method=settings.method)
+    try:
+        full, completion = completer.points(idx, pts, source=source)
+        result = settings.synthesizer(subject).synthesize(full, method=settings.method)
+    except GeometryError as e:   # degenerate geometry: name the points file it came from
+        raise GeometryError(f"{source}: {e}") from None
     return Synthesis(result=result, points=full, completion=completion, known=int(len(idx)), settings=settings,
                      inference=completer.inference)
 
