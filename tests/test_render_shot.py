@@ -192,3 +192,48 @@ def test_lights_are_summed_in_a_fixed_order(card):
         scene = r.scene(1)
         order = [n.light.intensity for n in scene.light_nodes]
     assert order == [i for _, i in LIGHTS]
+
+
+def test_one_scene_for_the_shot_only_what_changes_is_updated(card, tmp_path):
+    """The scene and the face's node persist across frames; the head's pose follows the xformOps; the
+    texture is replaced only when the stage's texture file changes; a frame renders as it does alone."""
+    with ShotRenderer(card) as r:
+        scene = r.scene(1)
+        node = r._states[0].node
+        tex1 = node.mesh.primitives[0].material.baseColorTexture
+        assert r.scene(2) is scene and r._states[0].node is node            # static geometry: same node
+        tex2 = node.mesh.primitives[0].material.baseColorTexture
+        assert tex2 is not tex1                                              # face.0002.png replaces face.0001
+        assert r.scene(2) is scene and node.mesh.primitives[0].material.baseColorTexture is tex2  # same file
+        r.scene(3)
+        assert scene.get_pose(node)[0, 3] == pytest.approx(2.0)              # frame 3: the head moves 2 cm right
+        seq = [r.render(t) for t in (1, 2, 3)]
+    with ShotRenderer(card) as r:
+        assert np.array_equal(r.render(2), seq[1])
+
+
+def test_deforming_points_update_the_mesh(tmp_path):
+    """Time-sampled points (a point cache) give a new primitive per frame over the same material."""
+    from pxr import Usd, UsdGeom, Vt
+
+    stage_path = write_card_shot(tmp_path / "d", 2)
+    stage = Usd.Stage.Open(str(stage_path))
+    pts = np.asarray(UsdGeom.Mesh(stage.GetPrimAtPath("/Shot/Head/Face")).GetPointsAttr().Get(), np.float32)
+    attr = UsdGeom.Mesh(stage.GetPrimAtPath("/Shot/Head/Face")).GetPointsAttr()
+    attr.Set(Vt.Vec3fArray.FromNumpy(pts), 1)
+    attr.Set(Vt.Vec3fArray.FromNumpy(pts * np.float32(0.5)), 2)   # frame 2: the card shrinks to half
+    stage.GetRootLayer().Save()
+    with ShotRenderer(stage_path) as r:
+        r.scene(1)
+        first = r._states[0].node
+        material = first.mesh.primitives[0].material
+        a = r.render(1)
+        b = r.render(2)
+        second = r._states[0].node
+        assert second is not first and second.mesh.primitives[0].material is material
+        assert np.allclose(second.mesh.primitives[0].positions, pts * 0.5)
+    from usdexpr.render.shot import BACKGROUND
+
+    backdrop = np.round(np.asarray(BACKGROUND) * 255)
+    card_area = [(np.abs(img - backdrop).sum(axis=2) > 6).mean() for img in (a, b)]
+    assert card_area[0] > 0.95 and card_area[1] == pytest.approx(0.25, abs=0.05)   # half size: a quarter

@@ -25,6 +25,10 @@ def baseline_tree(rev="HEAD", into=None):
     archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, "usdexpr", "schemas"],
                              check=True, capture_output=True).stdout
     subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
+    # data the package finds beside itself (the sample face model) and git does not carry
+    for name in ("samples",):
+        if (REPO / name).exists() and not (into / name).exists():
+            (into / name).symlink_to(REPO / name)
     return into
 
 
