@@ -82,9 +82,8 @@ def mesh_blend_shapes(synth, neutral):
 def blend_shape_weights(synth, shapes, weights, example_names):
     """A frame's blend-shape weights from its 2D synthesis weights.
 
-    The same example weights :meth:`MeshSynthesizer.blend_named` uses:
-    examples without a mesh dropped, the rest renormalised, a region whose
-    weights all fall on such examples given to the first mesh example.
+    The example weights :meth:`MeshSynthesizer.blend_named` blends with
+    (:meth:`MeshSynthesizer.region_weights`).
 
     Parameters
     ----------
@@ -99,18 +98,7 @@ def blend_shape_weights(synth, shapes, weights, example_names):
     -------
     (len(shapes),) float64
     """
-    rows = {n: i for i, n in enumerate(synth.example_names)}
-    cols = [(rows[n], j) for j, n in enumerate(example_names) if n in rows]
-    per_region = []
-    for reg in synth.regions:
-        w = np.asarray(weights[reg.name], dtype=np.float64)
-        c = np.zeros(len(synth.example_names))
-        for i, j in cols:
-            c[i] = w[j]
-        if c.sum() <= 0:
-            c[:] = 0.0
-            c[rows.get(synth.example_names[0], 0)] = 1.0
-        per_region.append(c / c.sum())
+    per_region = synth.region_weights(weights, example_names)
     return np.array([per_region[s.region][s.example] for s in shapes], dtype=np.float64)
 
 

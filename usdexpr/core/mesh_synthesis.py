@@ -275,12 +275,35 @@ class MeshSynthesizer:
         -------
         (V, 3) float64
         """
-        rows = {n: i for i, n in enumerate(self.example_names)}
-        cols = [(rows[n], j) for j, n in enumerate(example_names) if n in rows]
         out = np.zeros(self.meshes.shape[1:])
-        for r, reg in enumerate(self.regions):
+        for r, c in enumerate(self.region_weights(weights, example_names)):
             vw = self.vertex_weights[:, r]
             sel = np.flatnonzero(vw > 0)
+            nz = np.flatnonzero(c > 0)
+            out[sel] += vw[sel, None] * np.tensordot(c[nz], self.meshes[nz][:, sel], 1)
+        return out
+
+    def region_weights(self, weights, example_names):
+        """Per region, the example weights :meth:`blend_named` blends with.
+
+        Examples without a mesh are dropped and the rest renormalised; a
+        region whose weights all fall on such examples takes the first mesh
+        example.
+
+        Parameters
+        ----------
+        weights : dict str -> (m,) float64
+            Per region name, weights over ``example_names``.
+        example_names : list of str
+
+        Returns
+        -------
+        list of (len(self.example_names),) float64, one per region, each summing to 1
+        """
+        rows = {n: i for i, n in enumerate(self.example_names)}
+        cols = [(rows[n], j) for j, n in enumerate(example_names) if n in rows]
+        out = []
+        for reg in self.regions:
             w = np.asarray(weights[reg.name], dtype=np.float64)
             c = np.zeros(len(self.example_names))
             for i, j in cols:
@@ -289,8 +312,7 @@ class MeshSynthesizer:
                 c[:] = 0.0
                 c[rows.get(self.example_names[0], 0)] = 1.0
             c /= c.sum()
-            nz = np.flatnonzero(c > 0)
-            out[sel] += vw[sel, None] * np.tensordot(c[nz], self.meshes[nz][:, sel], 1)
+            out.append(c)
         return out
 
     def __call__(self, points3d):
