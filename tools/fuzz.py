@@ -90,7 +90,8 @@ def npy_arrays():
     def make(shape, dtype, value):
         if np.dtype(dtype).kind in "iub":  # integers and bools hold no NaN or infinity
             return np.full(shape, 3).astype(dtype)
-        return np.full(shape, value).astype(dtype)
+        with np.errstate(over="ignore"):  # 1e300 as float32 is meant to overflow to infinity
+            return np.full(shape, value).astype(dtype)
 
     return st.builds(make, shapes, dtypes, fill)
 
