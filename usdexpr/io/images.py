@@ -8,9 +8,8 @@ by it on the way in or out (OpenImageIO's ``oiio:UnassociatedAlpha``), so
 RGB under a zero alpha survives a PNG round trip.
 
 PNG files are encoded by OpenCV's libpng with zlib's run-length strategy by
-default (:data:`PNG_COMPRESSION`): at 600x800 about 20-30 ms a frame against
-100-120 ms for zlib level 6, at about level 6's size (see
-``docs/measurements.md``). :class:`BackgroundWriter` runs such writes on a
+default (:data:`PNG_COMPRESSION`): several times faster than zlib's level 6 at
+about its size (``docs/measurements.md``). :class:`BackgroundWriter` runs such writes on a
 worker thread so a sequence's next frame is computed while the last one is
 encoded (zlib and OpenCV release the GIL).
 """
