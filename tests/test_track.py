@@ -203,9 +203,15 @@ def test_a_photo_without_a_face_is_named_and_nothing_is_written(real_data, tmp_p
     photos = tmp_path / "photos"
     write_image(photos / "a_face.png", _actress_frames(real_data, 240, 240)[0].astype(np.float32) / 255.0)
     write_image(photos / "flat.png", np.full((H, W, 3), 0.5, np.float32))
-    rc, _, err = _run(capsys, photos)
+    rc, _, err = _run(capsys, photos, "--progress", "none")
     assert rc == 1
     assert f"{photos / 'flat.png'}: no face found in the photo" in err and len(err.strip().splitlines()) == 1
+    rc, _, err = _run(capsys, photos, "--progress", "json")   # every photo is tracked, then the error
+    lines = err.strip().splitlines()
+    assert rc == 1 and len(lines) == 3 and lines[-1].endswith("nothing was written")
+    for k, line in enumerate(lines[:2]):
+        rec = json.loads(line)
+        assert rec == {**rec, "what": "track", "frame": k, "done": k + 1, "total": 2, "output": None}
     assert sorted(p.name for p in photos.iterdir()) == ["a_face.png", "flat.png"]
 
 

@@ -28,9 +28,12 @@ largest is tracked and a warning on stderr lists the frames.
 Needs MediaPipe: pip install 'usdexpr[track]'.
 """
 
+import itertools
 import json
 import sys
 from pathlib import Path
+
+from ._common import add_progress_argument, progress_for
 
 NAME = "track"
 HELP = "track a real face in a video or photo folder with MediaPipe Face Mesh (478 points)"
@@ -59,11 +62,10 @@ def add_arguments(p):
                    help="video: also write each kept frame with a face as DIR/frame.NNNN.png + .json "
                         "(DIR absent or empty)")
     p.add_argument("--json", action="store_true", help="print what was written as one JSON object")
+    add_progress_argument(p)
 
 
 def main(args):
-    from tqdm import tqdm
-
     from ..io.shot import parse_frames
     from ..pipeline.track import track
 
@@ -86,9 +88,14 @@ def main(args):
     if frames is not None and frames[0] < 0:
         args._parser.error(f"--frames {args.frames}: frame numbers start at 0")
 
-    def progress(it, n):
-        return tqdm(it, total=n, desc="track", unit="frame" if not src.is_dir() else "photo", file=sys.stderr,
-                    disable=None)
+    photo_numbers = itertools.count()
+
+    def describe(item):
+        """A video frame's (number, image) or a photo -> (frame number, output): the photo's position in
+        the folder; nothing is written before the whole input has tracked."""
+        return (item[0], None) if isinstance(item, tuple) else (next(photo_numbers), None)
+
+    progress = progress_for(args, "track", describe)
 
     s = track(src, args.out, images_out=args.images_out, layout=args.layout, frames=frames, every=args.every,
               progress=progress)
