@@ -52,7 +52,8 @@ def _index_checks(stage, out):
     from .images import image_spec
     from .layouts import check_layout
     from .subject import read_layout_prim
-    from .usdattrs import authored_asset, get, stage_folder
+    from .usdattrs import get, stage_folder
+    from .validation import subject_maps
 
     root = stage.GetDefaultPrim()
     if not root or not root.HasAPI("ExprSubjectAPI"):
@@ -83,21 +84,7 @@ def _index_checks(stage, out):
     if not isinstance(neutral, str) or not neutral:
         out.error("expr:neutral is not set (the name of the neutral example)", "/Subject")
     base = stage_folder(stage)
-    for attr in ("expr:mask", "expr:blendWeight", "expr:blendRegions", "expr:neutralImage"):
-        rel, p = authored_asset(root, attr, base)
-        if p is None:
-            out.error(f"{attr} is not set", "/Subject")
-            continue
-        if not p.is_file():
-            out.error(f"{attr} file {rel} does not exist", "/Subject")
-            continue
-        try:
-            sw, sh, _ = image_spec(p)
-        except UsdExprError as exc:
-            out.error(f"{attr}: {exc}", "/Subject")
-            continue
-        if (sw, sh) != (w, h):
-            out.error(f"{attr} {rel} is {sw}x{sh}, the subject is {w}x{h}", "/Subject")
+    subject_maps(root, base, (w, h), out, lambda p: (None, image_spec(p)[:2]))  # headers only: cheap
     fs_root = root.GetChild("FeatureSets")
     for p in (fs_root.GetChildren() if fs_root else []):
         if get(p, "expr:mean") is None:

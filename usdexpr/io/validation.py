@@ -301,6 +301,38 @@ def check_examples(stage, out):
                 out.error(f"example {name!r} {what} {rel} has {spec[2]} channels, needs {channels}", path)
 
 
+#: The subject's maps: region mask, boundary weight map, blend regions, the unwarped neutral photo.
+SUBJECT_MAPS = ("expr:mask", "expr:blendWeight", "expr:blendRegions", "expr:neutralImage")
+
+
+def subject_maps(root, base, size, out, read):
+    """The subject's maps (:data:`SUBJECT_MAPS`) that are set, exist, read and have the subject's size.
+
+    ``read(path) -> (value, (width, height))`` reads one; every map that fails is reported on
+    ``out`` (not set, missing, unreadable, another size). Returns ``{attr: value}``.
+    """
+    w, h = size
+    found = {}
+    for attr in SUBJECT_MAPS:
+        rel, p = authored_asset(root, attr, base)
+        if p is None:
+            out.error(f"{attr} is not set", "/Subject")
+            continue
+        if not p.is_file():
+            out.error(f"{attr} file {rel} does not exist", "/Subject")
+            continue
+        try:
+            value, (sw, sh) = read(p)
+        except UsdExprError as exc:
+            out.error(f"{attr}: {exc}", "/Subject")
+            continue
+        if (sw, sh) != (w, h):
+            out.error(f"{attr} {rel} is {sw}x{sh}, the subject is {w}x{h}", "/Subject")
+            continue
+        found[attr] = value
+    return found
+
+
 def check_maps(stage, out):
     """Mask and weight map exist at the subject's size, agree with each other and the layout, and
     the mask covers the face outline."""
@@ -313,24 +345,11 @@ def check_maps(stage, out):
         return
     base = stage_folder(stage)
     w, h = root.GetAttribute("expr:imageSize").Get()
-    imgs = {}
-    for attr in ("expr:mask", "expr:blendWeight", "expr:blendRegions", "expr:neutralImage"):
-        rel, p = authored_asset(root, attr, base)
-        if p is None:
-            out.error(f"{attr} is not set", "/Subject")
-            continue
-        if not p.is_file():
-            out.error(f"{attr} file {rel} does not exist", "/Subject")
-            continue
-        try:
-            img = read_image(p, channels=None)
-        except UsdExprError as exc:
-            out.error(f"{attr}: {exc}", "/Subject")
-            continue
-        if img.shape[:2] != (h, w):
-            out.error(f"{attr} {rel} is {img.shape[1]}x{img.shape[0]}, the subject is {w}x{h}", "/Subject")
-            continue
-        imgs[attr] = img
+    def read(p):
+        img = read_image(p, channels=None)
+        return img, (img.shape[1], img.shape[0])
+
+    imgs = subject_maps(root, base, (w, h), out, read)
     if "expr:mask" not in imgs:
         return
     mask = np.rint(imgs["expr:mask"][:, :, 0] * 65535.0).astype(np.int64)
