@@ -68,3 +68,32 @@ def tiny_subject(teeth=False, blend_width=4.0, natural=False):
     return Subject(layout=lay, size=(SIZE, SIZE), standard=GRID.copy(), neutral="neutral",
                    neutral_image=neutral_photo, examples=examples, mask=mask, blend_weight=weight,
                    blend_a=blend_a, blend_b=blend_b, bases=bases, training_neutral=GRID.copy())
+
+
+def tiny_track(subject, F=5, layout=None, neutral=True, head=True):
+    """A driver Track of the tiny subject: F frames mixing its examples, with a moving head unless ``head=False``."""
+    from usdexpr.core.similarity import apply_similarity
+    from usdexpr.io.trackers import Track
+
+    rng = np.random.default_rng(4)
+    ex = {e.name: e.points for e in subject.examples}
+    frames = []
+    for f in range(F):
+        w = rng.dirichlet(np.ones(3))
+        pts = w[0] * ex["neutral"] + w[1] * ex["up"] + w[2] * ex["down"]
+        a, sc = 0.03 * f, 1.0 + 0.01 * f
+        frames.append(apply_similarity((sc * np.cos(a), sc * np.sin(a), f, -f), pts) if head else pts)
+    return Track(frames=np.array(frames), indices=np.arange(9), fps=24.0,
+                 frame_numbers=np.arange(1, F + 1), layout=layout or subject.layout.name, source="tiny.usda",
+                 neutral_points=GRID.copy() if neutral else None, neutral_frame=1)
+
+
+def write_tiny_inputs(folder, frames=10):
+    """The tiny subject as ``folder/subject/subject.usda`` and a ``frames``-frame driver as ``folder/driver.usda``."""
+    from usdexpr.io.driver import write_driver
+    from usdexpr.io.subject import write_subject
+
+    s = tiny_subject()
+    write_subject(s, folder / "subject" / "subject.usda")
+    write_driver(folder / "driver.usda", tiny_track(s, F=frames), 0)
+    return folder

@@ -10,8 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from _synthetic_subject import tiny_subject
-from test_map import _tiny_track
+from _synthetic_subject import write_tiny_inputs
 from usdexpr.cli.main import main
 from usdexpr.io.shot import parse_frame_list, read_shot
 
@@ -53,13 +52,7 @@ def test_dash_is_refused_not_written(argv, tmp_path, capsys, monkeypatch):
 @pytest.fixture
 def inputs(tmp_path):
     """The tiny subject and a 10-frame driver as files."""
-    from usdexpr.io.driver import write_driver
-    from usdexpr.io.subject import write_subject
-
-    s = tiny_subject()
-    write_subject(s, tmp_path / "subject" / "subject.usda")
-    write_driver(tmp_path / "driver.usda", _tiny_track(s, F=10), 0)
-    return tmp_path
+    return write_tiny_inputs(tmp_path)
 
 
 def _map(inputs, out, *extra, capsys=None):

@@ -14,7 +14,7 @@ from usdexpr.io.trackers import Track
 from usdexpr.pipeline.map import map_shot
 
 from _mapping_fixtures import toy_layout
-from _synthetic_subject import GRID, tiny_subject
+from _synthetic_subject import GRID, tiny_subject, tiny_track
 
 
 def _sim(angle, scale, tx, ty):
@@ -69,29 +69,16 @@ def test_smoothing():
 # ------------------------------------------------------------------ shot stages on the tiny subject
 
 
-def _tiny_track(subject, F=5, layout=None, neutral=True, head=True):
-    rng = np.random.default_rng(4)
-    ex = {e.name: e.points for e in subject.examples}
-    frames = []
-    for f in range(F):
-        w = rng.dirichlet(np.ones(3))
-        pts = w[0] * ex["neutral"] + w[1] * ex["up"] + w[2] * ex["down"]
-        frames.append(apply_similarity(_sim(0.03 * f, 1.0 + 0.01 * f, f, -f), pts) if head else pts)
-    return Track(frames=np.array(frames), indices=np.arange(9), fps=24.0,
-                 frame_numbers=np.arange(1, F + 1), layout=layout or subject.layout.name, source="tiny.usda",
-                 neutral_points=GRID.copy() if neutral else None, neutral_frame=1)
-
-
 def test_map_shot_roundtrip_and_chunks(tmp_path):
     subj = tiny_subject()
-    track = _tiny_track(subj)
+    track = tiny_track(subj)
     r = map_shot(subj, track, tmp_path / "full" / "shot.usda")
     assert r["frames"] == 5 and not r["propagated"] and r["folded_frames"] == 0
     s = read_shot(tmp_path / "full" / "shot.usda")
     np.testing.assert_array_equal(s["frames"], np.arange(1, 6))
     assert check_shot(tmp_path / "full" / "shot.usda", subj) == []
     # head motion removed: the same expressions without head motion map to the same points
-    still = _tiny_track(subj, head=False)
+    still = tiny_track(subj, head=False)
     r2 = map_shot(subj, still, tmp_path / "still" / "shot.usda")
     np.testing.assert_allclose(read_shot(r2["path"])["points"], s["points"], atol=1e-4)
     assert np.abs(s["similarity"][:, 2] - np.arange(5)).max() < 1.5
@@ -119,7 +106,7 @@ def test_map_shot_roundtrip_and_chunks(tmp_path):
 
 def test_stitch_refuses_overlap_and_gaps(tmp_path):
     subj = tiny_subject()
-    track = _tiny_track(subj, F=6)
+    track = tiny_track(subj, F=6)
     out = tmp_path / "shot.usda"
     map_shot(subj, track, out, frames=(1, 3))
     map_shot(subj, track, out, frames=(3, 4))
@@ -138,15 +125,15 @@ def test_bad_input_nothing_half_written(tmp_path):
     subj = tiny_subject()
     out = tmp_path / "o" / "shot.usda"
     with pytest.raises(LayoutError, match="drives layout 'ict134' but the subject's layout is 'tiny9'"):
-        map_shot(subj, _tiny_track(subj, layout="ict134"), out)
+        map_shot(subj, tiny_track(subj, layout="ict134"), out)
     with pytest.raises(StageError, match="no performer neutral"):
-        map_shot(subj, _tiny_track(subj, neutral=False), out)
+        map_shot(subj, tiny_track(subj, neutral=False), out)
     with pytest.raises(InputError, match="selects no frame of the driver; valid: 1-5"):
-        map_shot(subj, _tiny_track(subj), out, frames=(7, 9))
+        map_shot(subj, tiny_track(subj), out, frames=(7, 9))
     blocker = tmp_path / "file"
     blocker.write_text("x")
     with pytest.raises(InputError, match="not writable"):
-        map_shot(subj, _tiny_track(subj), blocker / "shot.usda")
+        map_shot(subj, tiny_track(subj), blocker / "shot.usda")
     assert not out.exists() and not (tmp_path / "o" / "textures").exists()
 
 
@@ -163,7 +150,7 @@ def test_write_movie(tmp_path):
 
 def test_map_shot_propagates_a_subset(tmp_path):
     subj = tiny_subject()
-    full = _tiny_track(subj)
+    full = tiny_track(subj)
     idx = np.array([0, 2, 4, 6, 8, 7])
     sub = Track(frames=full.frames[:, idx], indices=idx, fps=24.0, frame_numbers=full.frame_numbers,
                 layout="tiny9", source="sub.usda", neutral_points=GRID[idx].copy())
@@ -367,7 +354,7 @@ def test_inspect_and_validate_understand_shot_stages(tmp_path, capsys):
     from usdexpr.cli.main import main
 
     subj = tiny_subject()
-    r = map_shot(subj, _tiny_track(subj), tmp_path / "shot.usda")
+    r = map_shot(subj, tiny_track(subj), tmp_path / "shot.usda")
     assert main(["validate", str(r["path"])]) == 0
     assert main(["inspect", str(r["path"])]) == 0
     assert "frames: 5 (1-5) at 24 fps" in capsys.readouterr().out

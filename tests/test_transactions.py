@@ -17,8 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from _synthetic_subject import tiny_subject
-from test_map import _tiny_track
+from _synthetic_subject import tiny_subject, write_tiny_inputs
 from usdexpr.cli.main import main
 
 
@@ -41,13 +40,7 @@ def hidden(folder):
 
 @pytest.fixture
 def work(tmp_path):
-    from usdexpr.io.driver import write_driver
-    from usdexpr.io.subject import write_subject
-
-    s = tiny_subject()
-    write_subject(s, tmp_path / "subject" / "subject.usda")
-    write_driver(tmp_path / "driver.usda", _tiny_track(s, F=10), 0)
-    return tmp_path
+    return write_tiny_inputs(tmp_path)
 
 
 def map_argv(work, out, *extra):

@@ -9,8 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from _synthetic_subject import tiny_subject
-from test_map import _tiny_track
+from _synthetic_subject import write_tiny_inputs
 from usdexpr.cli.main import main
 
 pytest.importorskip("omni.asset_validator")
@@ -98,12 +97,7 @@ def text_layers_are_light(path):
 @pytest.fixture
 def tiny(tmp_path):
     """The tiny (2D, card) subject, a 10-frame driver, the full shot, two chunks, clips and flattened."""
-    from usdexpr.io.driver import write_driver
-    from usdexpr.io.subject import write_subject
-
-    s = tiny_subject()
-    write_subject(s, tmp_path / "subject" / "subject.usda")
-    write_driver(tmp_path / "driver.usda", _tiny_track(s, F=10), 0)
+    write_tiny_inputs(tmp_path)
     base = ["map", "--subject", str(tmp_path / "subject" / "subject.usda"), "--driver",
             str(tmp_path / "driver.usda"), "--head-pose", "2d", "--progress", "none"]
     assert main(base + ["--out", str(tmp_path / "full" / "shot.usda")]) == 0
