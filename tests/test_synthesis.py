@@ -234,6 +234,21 @@ def test_deterministic(teeth_subject):
     assert syn.synthesize(pts).image.tobytes() == Synthesizer(teeth_subject).synthesize(pts).image.tobytes()
 
 
+def test_frames_from_several_threads_at_once_are_the_frames_one_at_a_time(teeth_subject):
+    """The composite, the surround and the remap's bands run on shared worker threads: synthesizers
+    called from several threads at once give every frame byte for byte as one call at a time does."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    syns = [Synthesizer(teeth_subject), Synthesizer(teeth_subject, interpolation="linear")]
+    rng = np.random.default_rng(12)
+    jobs = [(k % 2, GRID + rng.normal(0, 2.0, GRID.shape), ("usdexpr", "global", "warp_only")[k % 3])
+            for k in range(12)]
+    want = [syns[i].synthesize(p, method=m).image.tobytes() for i, p, m in jobs]
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        got = list(pool.map(lambda job: syns[job[0]].synthesize(job[1], method=job[2]).image.tobytes(), jobs))
+    assert got == want
+
+
 def test_weights_from_another_geometry(teeth_subject):
     """weights_from: the weights of one geometry, the image placed at another."""
     syn = Synthesizer(teeth_subject)

@@ -255,3 +255,53 @@ def test_whole_image_remap_matches_per_pixel_sampling_bit_for_bit():
     x0, y0, x1, y1 = warp.bounds()
     rows, cols = np.nonzero(warp.covered)
     assert (x0, y0, x1, y1) == (cols.min(), rows.min(), cols.max() + 1, rows.max() + 1)
+
+
+def test_remap_start_matches_remap():
+    """The remap started on worker threads (the image given or a callable) gives Warp.remap's pixels."""
+    rng = np.random.default_rng(10)
+    w, h = 61, 47
+    a = _grid_geometry(w, h, rng, 0.0)
+    b = _grid_geometry(w, h, np.random.default_rng(11), 2.5)
+    tris = Delaunay(a).simplices
+    img = rng.random((h, w, 3)).astype(np.float32)
+    warp = Warp(b, tris, (w, h))
+    for cubic in (True, False):
+        want = warp.remap(img, a, cubic=cubic)
+        for threads in (1, 2, 3):
+            np.testing.assert_array_equal(warp.remap_start(img, a, cubic=cubic, threads=threads)(), want)
+            np.testing.assert_array_equal(warp.remap_start(lambda: img, a, cubic=cubic, threads=threads)(), want)
+    assert warp.remap_start(img[:, :, 0], a)().shape == (h, w)
+
+
+@pytest.mark.parametrize("kind", ["sparse", "dense", "blob", "ring"])
+def test_nearest_features_match_scipy_index_for_index(kind):
+    """squared_distances + nearest_features give scipy's exact feature transform, ties included."""
+    from scipy import ndimage
+
+    from usdexpr.core.distance import nearest_features, squared_distances
+
+    rng = np.random.default_rng({"sparse": 1, "dense": 2, "blob": 3, "ring": 4}[kind])
+    h, w = 83, 67
+    yy, xx = np.mgrid[0:h, 0:w]
+    if kind == "sparse":
+        feat = rng.random((h, w)) < 0.004
+    elif kind == "dense":
+        feat = rng.random((h, w)) < 0.4                  # many equidistant features: ties everywhere
+    elif kind == "blob":
+        feat = ((yy - 40.0) / 25) ** 2 + ((xx - 30.0) / 18) ** 2 < 1
+    else:                                                # an annulus: nearest features on both sides
+        r = np.hypot(yy - 41.0, xx - 33.0)
+        feat = (r > 12) & (r < 15)
+    feat[0, 0] = True                                    # a feature in the corner, alone
+    sq = squared_distances(feat)
+    _, (ri, ci) = ndimage.distance_transform_edt(~feat, return_indices=True)
+    np.testing.assert_array_equal(sq, (ri - yy) ** 2 + (ci - xx) ** 2)
+    rows, cols = yy.ravel(), xx.ravel()
+    nr, nc = nearest_features(feat, rows, cols, sq.ravel())
+    np.testing.assert_array_equal(nr, ri.ravel())
+    np.testing.assert_array_equal(nc, ci.ravel())
+    with pytest.raises(ValueError):                      # a squared distance with no feature at it
+        free = np.flatnonzero(~feat.ravel() & (sq.ravel() > 2))[:1]
+        nearest_features(feat, rows[free], cols[free], sq.ravel()[free] - 1)
+    assert (squared_distances(np.zeros((4, 5), bool)) == -1).all()

@@ -28,8 +28,17 @@ region maps, points scaled) and of subsets of its examples
 (``--counts``; counts above the subject's own take further subjects given
 with ``--subjects``), and says which stage dominates each.
 
+With ``--baseline-tree DIR`` (another source tree with ``usdexpr/``, e.g.
+``git archive HEAD usdexpr schemas | tar -x -C DIR``) only usdexpr's frame is
+timed, in child processes that alternate between that tree and this one
+(``--rounds`` times each, ``--repeat`` frames a round), and the script prints
+the stage medians, per-frame wall and CPU time of both and their ratios, and
+the largest difference between the two trees' frames (``--check DIR``: also
+at every points file in DIR, with each method).
+
     python tools/bench_synthesis.py /tmp/s600/subject/subject.usda [--points P.json] [--repeat 7] \
         [--interpolation cubic|linear] [--sweep [--sizes 300x400,600x800,1200x1600] [--counts 5,10,20,40]]
+    python tools/bench_synthesis.py SUBJECT --baseline-tree /tmp/base --rounds 4 --repeat 15 [--check S/heldout]
 """
 
 import argparse
@@ -238,9 +247,21 @@ def frame_bytes(syn, pts):
     px = 12                                                  # float32 RGB
     comp = sum(kept[k] * (hi - lo) * px for k, lo, hi in syn.pure_slices)
     comp += sum((kept[a] + kept[b]) * (hi - lo) * px for a, b, lo, hi, _ in syn.blend_slices)
-    layers = sum(kept[k] * len(flat) * 16 for k, _, flat, *_ in syn.layers)   # RGB + visibility
+    needed = {}
+    composite_layers = syn.composite_layers
+
+    def spy(W, want=None):                                   # the layer pixels the warp samples this frame
+        needed.update({} if want is None else want)
+        return composite_layers(W, want)
+
+    syn.composite_layers = spy
+    try:
+        res = syn.synthesize(pts)
+    finally:
+        del syn.composite_layers
+    layers = sum(kept[k] * int(np.isin(flat, needed.get(piece, ())).sum()) * 16      # RGB + visibility
+                 for k, piece, flat, *_ in syn.layers)
     w, h = syn.width, syn.height
-    res = syn.synthesize(pts)
     warp = int(res.covered.sum()) * px + w * h * px          # the standard image's face once, the output once
     return {"composite+blend": comp, "layers": layers, "warp": warp}
 
@@ -270,6 +291,99 @@ def bench(subject, pts, interpolation, repeat, dense=True):
     return {"syn": syn, "setup": setup, "fast": med, "dense": medd, "cpu_fast": 1000 * np.median(cpu_fast),
             "cpu_dense": 1000 * np.median(cpu_dense) if dense else None,
             "maxdiff": float(np.abs(img_f - img_d).max()) if dense else None}
+
+
+def frames_only(args):
+    """Child of :func:`compare`: time ``--repeat`` frames of this tree's synthesis, write JSON and the image."""
+    import json
+
+    from usdexpr.core.synthesis import Synthesizer
+    from usdexpr.io.points import read_points
+    from usdexpr.io.subject import read_subject
+
+    subject = read_subject(args.subject)
+    pts = read_points(args.points)[0][:, :2] if args.points else default_points(subject)
+    t = time.perf_counter()
+    syn = Synthesizer(subject, interpolation=args.interpolation)
+    setup = time.perf_counter() - t
+    for _ in range(3):                                       # warm-up: first allocations, thread pools
+        syn.synthesize(pts)
+    wall, cpu, stages = [], [], []
+    for _ in range(args.repeat):
+        t, c = time.perf_counter(), time.process_time()
+        res = syn.synthesize(pts)
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+        stages.append(res.timings)
+    np.save(args.child + ".npy", res.image)
+    if args.check:                                           # the frames the trees' pixels are compared on
+        from pathlib import Path
+
+        for f in sorted(Path(args.check).glob("*.json")):
+            p = read_points(str(f))[0][:, :2]
+            for method in ("usdexpr", "global", "warp_only"):
+                np.save(f"{args.child}.{f.stem}.{method}.npy", syn.synthesize(p, method=method).image)
+    keys = ["weights", "composite", "blend", "layers", "warp"]
+    out = {"setup_ms": 1e3 * setup, "wall_ms": [1e3 * v for v in wall], "cpu_ms": [1e3 * v for v in cpu],
+           "stages_ms": {k: [1e3 * s[k] for s in stages] for k in keys}}
+    with open(args.child, "w") as f:
+        json.dump(out, f)
+    return 0
+
+
+def compare(args):
+    """Time usdexpr's frame on ``--baseline-tree`` and on this tree, alternately, in child processes."""
+    import json
+    import os
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    here = Path(__file__).resolve()
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    trees = {"baseline": dict(env, PYTHONPATH=str(Path(args.baseline_tree).resolve())), "current": env}
+    runs = {k: [] for k in trees}
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(args.rounds):
+            for kind, e in trees.items():
+                out = str(Path(tmp) / f"{kind}{i}.json")
+                cmd = [sys.executable, str(here), args.subject, "--repeat", str(args.repeat), "--interpolation",
+                       args.interpolation, "--child", out] + (["--points", args.points] if args.points else [])
+                if args.check and i == 0:
+                    cmd += ["--check", args.check]
+                subprocess.run(cmd, env=e, check=True)
+                runs[kind].append(json.loads(Path(out).read_text()))
+        diff = float(np.abs(np.load(str(Path(tmp) / "baseline0.json.npy"))
+                            - np.load(str(Path(tmp) / "current0.json.npy"))).max())
+        checked = sorted(Path(tmp).glob("baseline0.json.*.*.npy"))
+        worst = {}
+        for f in checked:
+            method = f.name.split(".")[-2]
+            d = float(np.abs(np.load(str(f)) - np.load(str(f).replace("baseline0", "current0"))).max())
+            worst[method] = max(worst.get(method, 0.0), d)
+    med = {}
+    print(f"{args.rounds} rounds x {args.repeat} frames each, alternating trees (wall ms unless noted)")
+    print(f"{'':<10} {'baseline':>9} {'current':>9} {'ratio':>7}")
+    rows = ["weights", "composite", "blend", "layers", "warp"]
+    for kind, rs in runs.items():
+        med[kind] = {k: float(np.median(np.concatenate([r["stages_ms"][k] for r in rs]))) for k in rows}
+        med[kind]["total"] = float(np.median(np.concatenate([r["wall_ms"] for r in rs])))
+        med[kind]["p95"] = float(np.percentile(np.concatenate([r["wall_ms"] for r in rs]), 95))
+        med[kind]["cpu"] = float(np.median(np.concatenate([r["cpu_ms"] for r in rs])))
+        med[kind]["setup"] = float(np.median([r["setup_ms"] for r in rs]))
+    for k, label in [(k, k) for k in rows] + [("total", "frame"), ("p95", "frame p95"), ("cpu", "frame CPU"),
+                                               ("setup", "setup")]:
+        b, c = med["baseline"][k], med["current"][k]
+        print(f"{label:<10} {b:>9.1f} {c:>9.1f} {b / max(c, 1e-9):>6.2f}x")
+    try:
+        print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    except OSError:
+        pass
+    print(f"max |current - baseline| = {diff:.2e}")
+    if worst:
+        print(f"on the {len(checked) // 3} frames of {args.check}: max |current - baseline| "
+              + ", ".join(f"{m} {v:.2e}" for m, v in worst.items()))
+    return med
 
 
 def resampled(subject, size):
@@ -334,7 +448,18 @@ def main(argv=None):
     ap.add_argument("--counts", default="5,10,20,40")
     ap.add_argument("--subjects", nargs="*", default=[],
                     help="further subjects (same size) for example counts beyond the first subject's")
+    ap.add_argument("--baseline-tree", help="time usdexpr's frame on this source tree and on this one, alternately")
+    ap.add_argument("--rounds", type=int, default=3, help="with --baseline-tree: child runs of each (default 3)")
+    ap.add_argument("--check", metavar="DIR",
+                    help="with --baseline-tree: also compare both trees' frames (all three methods) at every "
+                         "points file DIR/*.json (e.g. the sample's heldout/)")
+    ap.add_argument("--child", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.child:
+        return frames_only(args)
+    if args.baseline_tree:
+        compare(args)
+        return 0
 
     from usdexpr.io.points import read_points
     from usdexpr.io.subject import read_subject

@@ -46,11 +46,12 @@ examples) and ``method="warp_only"`` (the neutral photo warped to the input:
 traditional expression mapping).
 """
 
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import ndimage
 
 from .. import tolerances
 from ..errors import GeometryError, InputError
@@ -58,7 +59,8 @@ from .layers import (PIECES, apply_affine, layer_domains, layer_map, layer_piece
                      piece_anchors, pixel_centres)
 from .qp import RegionSolver, kept_weights
 from .similarity import apply_similarity, similarity
-from .warp import Warp, raster_ids, remap_footprint, sample_remap, scatter_rows
+from .distance import nearest_features, squared_distances
+from .warp import Warp, gather_rows, raster_ids, remap_footprint, sample_remap, scatter_rows
 
 __all__ = ["Synthesizer", "SynthesisResult", "METHODS", "INTERPOLATIONS", "TEETH_FROM"]
 
@@ -70,6 +72,18 @@ INTERPOLATIONS = ("cubic", "linear")
 
 #: Which examples the teeth region is composited from: every example, or the teeth examples only.
 TEETH_FROM = ("all", "teeth")
+
+
+_COMPOSITOR = []
+# a forked child has none of the parent's threads: it makes its own pool on first use
+os.register_at_fork(after_in_child=_COMPOSITOR.clear)
+
+
+def _compositor():
+    """The process-wide one-worker thread pool the composite and the surround run on (made on first use)."""
+    if not _COMPOSITOR:
+        _COMPOSITOR.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="usdexpr-composite"))
+    return _COMPOSITOR[0]
 
 
 @dataclass
@@ -91,7 +105,9 @@ class SynthesisResult:
     covered : (H, W) bool
         Pixels inside the input geometry's triangulation (synthesized).
     timings : dict str -> float
-        Seconds: ``similarity``, ``weights``, ``composite``, ``blend``, ``warp``, ``total``.
+        Seconds (wall): ``weights``, ``composite``, ``blend``, ``layers``, ``warp``, ``total``. The
+        composite and blend run on a worker thread during the warp (which includes any wait for
+        them), so the stages add up to more than ``total``.
     standard_image : (H, W, 3) float32 or None
         The composite in the standard shape, before the warp (when requested).
     labels : (H, W) int16 or None
@@ -149,6 +165,9 @@ class Synthesizer:
         displacement of the nearest warped pixel, faded by a smoothstep to 0
         at that distance. 0 pastes the warped face onto the neutral photo as
         it lies. Default ``tolerances.SURROUND_FADE``. Every method alike.
+    prepared : dict or None
+        The per-subject arrays :meth:`prepared` returned for this subject (e.g. from the
+        subject cache); None makes them.
 
     Examples
     --------
@@ -158,7 +177,7 @@ class Synthesizer:
     """
 
     def __init__(self, subject, teeth_from="all", locality=tolerances.QP_LOCALITY, antialias=True,
-                 interpolation="cubic", surround=tolerances.SURROUND_FADE):
+                 interpolation="cubic", surround=tolerances.SURROUND_FADE, prepared=None):
         self.subject = subject
         lay = subject.layout
         self.layout = lay
@@ -219,22 +238,62 @@ class Synthesizer:
         self._sample = lambda image, xy: sample_remap(image, xy, cubic)                   # noqa: E731
         self._footprint = lambda xy, width, height: remap_footprint(xy, width, height, cubic)  # noqa: E731
 
-        self._prepare_pixels()
-        self._prepare_layers()
-        # textures restricted to the face pixels, in slice order: (m, P, 3) float32
-        self.textures = np.stack([np.ascontiguousarray(e.texture, dtype=np.float32).reshape(-1, 3)[self.flat]
-                                  for e in subject.examples])
-        # the standard image outside the face: neutral aligned texture, neutral photo beyond the warp's reach
-        ids, _ = raster_ids(self.std_m, self.triangles, w, h)
-        base = np.ascontiguousarray(subject.neutral_image, dtype=np.float32).reshape(-1, 3).copy()
-        inside = ids >= 0
-        base[inside] = np.ascontiguousarray(neutral.texture, dtype=np.float32).reshape(-1, 3)[inside]
-        self.base = base
+        if prepared is not None:
+            self._restore(prepared)
+        else:
+            made = set(vars(self))
+            self._prepare_pixels()
+            self._prepare_layers()
+            # textures restricted to the face pixels, in slice order: (m, P, 3) float32
+            self.textures = np.empty((self.m, len(self.flat), 3), dtype=np.float32)
+            for i, e in enumerate(subject.examples):
+                self.textures[i] = gather_rows(np.ascontiguousarray(e.texture, dtype=np.float32).reshape(-1, 3),
+                                               self.flat)
+            # the standard image outside the face: neutral aligned texture, neutral photo beyond the warp's reach
+            ids, _ = raster_ids(self.std_m, self.triangles, w, h)
+            base = np.ascontiguousarray(subject.neutral_image, dtype=np.float32).reshape(-1, 3).copy()
+            inside = ids >= 0
+            base[inside] = np.ascontiguousarray(neutral.texture, dtype=np.float32).reshape(-1, 3)[inside]
+            self.base = base
+            self._prepared_names = sorted(set(vars(self)) - made)   # what prepared() hands out
         self.neutral_photo = np.ascontiguousarray(subject.neutral_image, dtype=np.float32)
         self.mask = np.asarray(subject.mask, dtype=np.int16)
         self.neutral_texture = np.ascontiguousarray(neutral.texture, dtype=np.float32)
 
     # ------------------------------------------------------------------ precompute
+    def prepared(self):
+        """The per-subject arrays set-up derives from the subject's textures and maps, to save and give back.
+
+        They depend on the subject alone (none of the constructor's options) and on this module's code;
+        ``Synthesizer(subject, ..., prepared=syn.prepared())`` skips making them (the gathering of the
+        textures and layers, the nearest-seen fill: most of set-up) and synthesizes the same pixels.
+
+        Returns
+        -------
+        dict
+            Every attribute the set-up's preparation sets, by name, as it holds it (not copies):
+            among them ``flat`` (P,) int64, the pure and blend slices, ``layers`` (see
+            :meth:`_prepare_layers`), ``textures`` (m, P, 3) float32 and ``base`` (H*W, 3) float32.
+        """
+        return {k: getattr(self, k) for k in self._prepared_names}
+
+    def _restore(self, prepared):
+        """Take :meth:`prepared`'s arrays instead of making them; InputError when they do not fit the subject."""
+        w, h = self.width, self.height
+        try:
+            flat, textures, base = prepared["flat"], prepared["textures"], prepared["base"]
+            ok = (isinstance(prepared["layers"], list) and flat.ndim == 1 and flat.dtype == np.int64
+                  and textures.shape == (self.m, len(flat), 3) and textures.dtype == np.float32
+                  and base.shape == (w * h, 3) and base.dtype == np.float32
+                  and all(isinstance(k, str) and k.isidentifier() and k not in vars(self) for k in prepared))
+        except (KeyError, TypeError, AttributeError):
+            ok = False
+        if not ok:
+            raise InputError("prepared synthesizer arrays do not fit the subject; prepare them from this subject")
+        for k, v in prepared.items():
+            setattr(self, k, v)
+        self._prepared_names = sorted(prepared)
+
     def _prepare_layers(self):
         """Per layered region and piece: its domain pixels, the examples' layer texels and visibility.
 
@@ -255,8 +314,10 @@ class Synthesizer:
         for k, flat in layer_domains(lay, self.standard, (self.width, self.height)):
             r = self.regions[k]
             for piece in range(len(piece_anchors(r))):
-                lt = np.stack([np.asarray(e.layer_texture[piece], dtype=np.float32).reshape(-1, 4)[flat]
-                               for e in s.examples])
+                lt = np.empty((len(s.examples), len(flat), 4), dtype=np.float32)
+                for i, e in enumerate(s.examples):
+                    lt[i] = gather_rows(np.ascontiguousarray(e.layer_texture[piece], dtype=np.float32).reshape(-1, 4),
+                                        flat)
                 tex = np.ascontiguousarray(lt[..., :3])
                 vis = np.ascontiguousarray(lt[..., 3])
                 den = vis.sum(axis=0)
@@ -276,12 +337,17 @@ class Synthesizer:
         if seen_any.all() or not seen_any.any():
             return seen, seen_any
         w, h = self.width, self.height
-        img = np.ones(h * w, dtype=bool)                 # True where not seen
-        img[flat[seen_any]] = False
-        _, (ri, ci) = ndimage.distance_transform_edt(img.reshape(h, w), return_indices=True)
+        img = np.zeros(h * w, dtype=bool)                # True where seen
+        img[flat[seen_any]] = True
+        img = img.reshape(h, w)
+        lost = np.flatnonzero(~seen_any)
+        r, c = np.divmod(flat[lost], w)
+        sq = squared_distances(img, flat[lost])
+        nr, nc = nearest_features(img, r, c, sq)
         at = np.full(h * w, -1, dtype=np.int64)
         at[flat] = np.arange(len(flat))
-        near = at[(ri * w + ci).reshape(-1)[flat]]
+        near = np.arange(len(flat))
+        near[lost] = at[nr * w + nc]
         return seen[near], np.ones(len(flat), dtype=bool)
 
     def _prepare_pixels(self):
@@ -382,10 +448,20 @@ class Synthesizer:
         lo, hi : int
             Slice of the face pixels (slice order of ``self.flat``).
         """
-        keep, wk = kept_weights(weights)
-        out = self.textures[keep[0], lo:hi] * np.float32(wk[0])
-        for i, wi in zip(keep[1:], wk[1:]):
-            out += self.textures[i, lo:hi] * np.float32(wi)
+        return self._combine_into(np.empty((hi - lo, 3), dtype=np.float32), kept_weights(weights), lo, hi)
+
+    def _combine_into(self, out, kept, lo, hi, tmp=None):
+        """:meth:`combine_textures` with :func:`kept_weights` ``kept`` written into ``out`` ``(hi - lo, 3) float32``.
+
+        ``tmp`` is scratch of ``out``'s shape.
+        """
+        keep, wk = kept
+        np.multiply(self.textures[keep[0], lo:hi], np.float32(wk[0]), out=out)
+        if len(keep) > 1:
+            tmp = np.empty_like(out) if tmp is None else tmp
+            for i, wi in zip(keep[1:], wk[1:]):
+                np.multiply(self.textures[i, lo:hi], np.float32(wi), out=tmp)
+                out += tmp
         return out
 
     def composite(self, W):
@@ -404,16 +480,19 @@ class Synthesizer:
         """
         t0 = time.perf_counter()
         comp = np.empty((len(self.flat), 3), dtype=np.float32)
+        big = max([hi - lo for _, lo, hi in self.pure_slices] + [hi - lo for *_, lo, hi, _ in self.blend_slices]
+                  + [0])
+        scratch = np.empty((2, big, 3), dtype=np.float32)
+        kept = [kept_weights(row) for row in W]                  # once per region, for all its slices
         for k, lo, hi in self.pure_slices:
-            comp[lo:hi] = self.combine_textures(W[k], lo, hi)
+            self._combine_into(comp[lo:hi], kept[k], lo, hi, scratch[0, :hi - lo])
         t1 = time.perf_counter()
         for ka, kb, lo, hi, rr in self.blend_slices:
-            ia = self.combine_textures(W[ka], lo, hi)
-            ib = self.combine_textures(W[kb], lo, hi)
+            ia = self._combine_into(comp[lo:hi], kept[ka], lo, hi, scratch[0, :hi - lo])
+            ib = self._combine_into(scratch[1, :hi - lo], kept[kb], lo, hi, scratch[0, :hi - lo])
             ia -= ib
             ia *= rr
             ia += ib
-            comp[lo:hi] = ia
         return comp, (t1 - t0, time.perf_counter() - t1)
 
     def composite_layers(self, W, needed=None):
@@ -433,27 +512,36 @@ class Synthesizer:
             return None
         out = np.zeros((PIECES, self.width * self.height, 3), dtype=np.float32)
         floor = np.float32(tolerances.LAYER_VISIBILITY_FLOOR)
+        wanted = {}                                   # piece -> (H*W,) bool, the pixels the warp samples
         for k, piece, flat, tex, vis, seen, seen_any in self.layers:
+            at = None
             if needed is not None:
-                at = np.flatnonzero(np.isin(flat, needed.get(piece, ()), assume_unique=True))
+                if piece not in wanted:
+                    wanted[piece] = np.zeros(self.width * self.height, dtype=bool)
+                    wanted[piece][np.asarray(needed.get(piece, ()), dtype=np.int64)] = True
+                at = np.flatnonzero(wanted[piece][flat])
                 if not len(at):
                     continue
-                flat, tex, vis, seen, seen_any = flat[at], tex[:, at], vis[:, at], seen[at], seen_any[at]
+                flat, seen, seen_any = flat[at], seen[at], seen_any[at]
             keep, wk = kept_weights(W[k])
             num = np.zeros((len(flat), 3), dtype=np.float32)
             plain = np.zeros((len(flat), 3), dtype=np.float32)
             den = np.full(len(flat), floor, dtype=np.float32)
+            tmp = np.empty((len(flat), 3), dtype=np.float32)
             for i, wi in zip(keep, wk.astype(np.float32)):
-                wv = vis[i] * wi
-                num += wv[:, None] * tex[i]
+                ti = tex[i] if at is None else gather_rows(tex[i], at)     # only the examples with weight
+                wv = (vis[i] if at is None else vis[i][at]) * wi
+                np.multiply(wv[:, None], ti, out=tmp)
+                num += tmp
                 den += wv
-                plain += wi * tex[i]
+                np.multiply(wi, ti, out=tmp)
+                plain += tmp
             # pixels no example sees take the plain weighted texture, the rest what any example shows
             fb = np.where(seen_any[:, None], seen, plain)
             fb *= floor
             num += fb
             num /= den[:, None]
-            out[piece, flat] = num
+            scatter_rows(out[piece], flat, num)
         return out
 
     def standard_image(self, comp):
@@ -470,7 +558,9 @@ class Synthesizer:
         region's opening are sampled from their piece's image through its
         anchor map instead of the triangulation. ``layer_image`` may be a
         callable ``f(needed) -> (PIECES, H*W, 3)`` that is told which pixels of
-        each piece the samples touch (``{piece: flat indices}``).
+        each piece the samples touch (``{piece: flat indices}``). ``std_image``
+        may be a callable that returns the image (e.g. a future's ``result``):
+        it is called from the remap's worker threads once their maps are made.
 
         Returns ``(image (H, W, 3), covered (H, W), labels or None)``.
         """
@@ -478,9 +568,18 @@ class Synthesizer:
         dst = self.layout.with_margin(points)
         src = self.std_m if src_points is None else src_points
         warp = Warp(dst, self.triangles, (w, h))
+        covered = warp.covered
+        # the surround depends on the geometry only: made on the worker thread (after any composite queued there)
+        moved = _compositor().submit(self._surround, warp, dst) if self.surround > 0 else None
+
+        def image():
+            return np.asarray(std_image() if callable(std_image) else std_image).reshape(h, w, 3)
+
+        # the remap's bands make their maps (the geometry's alone) while the composite may still be running
+        remapped = warp.remap_start(image, src, cubic=self.interpolation == "cubic")
         lab = self._carry_mask(warp, warp.positions(src)) if labels else None
         pieces = []                                   # (piece, flat pixel indices, layer-image positions)
-        layered = np.zeros(0, dtype=np.int64)          # flat pixels drawn from a layer
+        centre = None                                 # (H*W,) int16: the layered region (k + 1) drawing each pixel
         edge = None
         if layer_image is not None:
             maps = {}                                 # (region, piece) -> anchor map, once per frame
@@ -498,10 +597,9 @@ class Synthesizer:
                 centre[sel] = k + 1
                 side, lpos = self._layer_positions(k, dst, sel, piece_map)
                 pieces += [(int(piece), sel[side == piece], lpos[side == piece]) for piece in np.unique(side)]
-            layered = np.flatnonzero(centre)
             if self.antialias:
                 edge = self._opening_edges(dst, centre, piece_map)
-        out = warp.remap(std_image.reshape(h, w, 3), src, cubic=self.interpolation == "cubic").reshape(-1, 3)
+        # while the remap runs on the worker threads: every sample that does not read its output
         if (pieces or edge is not None) and callable(layer_image):
             want = {}
             for q, _, at in pieces:
@@ -519,27 +617,34 @@ class Synthesizer:
         sv = src[self.triangles]
         reach_out = ((sv < 0) | (sv > (w, h))).any(axis=(1, 2))
         cand = warp.pixels(reach_out)
-        cand = cand[~np.isin(cand, layered, assume_unique=True)] if len(layered) else cand
+        cand = cand[centre[cand] == 0] if centre is not None else cand    # not drawn from a layer
         flats, poss = [cand], [warp.positions_at(src, cand)]
+        layer_values = []
         for piece, fl, at in pieces:
-            scatter_rows(out, fl, self._sample(layer_image[piece].reshape(h, w, 3), at))
+            layer_values.append(self._sample(layer_image[piece].reshape(h, w, 3), at))
             flats.append(fl)
             poss.append(at)
         cand, pos = np.concatenate(flats), np.concatenate(poss)
         outside = cand[(pos[:, 0] < 0) | (pos[:, 0] > w) | (pos[:, 1] < 0) | (pos[:, 1] > h)]
         if len(outside):
             outside.sort()
-            scatter_rows(out, outside, self._sample(self.neutral_photo, warp.positions_at(self.neutral_m, outside)))
-        covered = warp.covered
-        np.copyto(out.reshape(h, w, 3), self.neutral_photo, where=~covered[:, :, None])
-        if self.surround > 0:
-            self._follow_surround(out, warp, dst)
+            beyond = self._sample(self.neutral_photo, warp.positions_at(self.neutral_m, outside))
+        out = remapped().reshape(-1, 3)
+        for (_, fl, _), v in zip(pieces, layer_values):
+            scatter_rows(out, fl, v)
+        if len(outside):
+            scatter_rows(out, outside, beyond)
+        uncovered = np.flatnonzero(~covered)
+        scatter_rows(out, uncovered, gather_rows(self.neutral_photo.reshape(-1, 3), uncovered))
+        moved = None if moved is None else moved.result()
+        if moved is not None:
+            scatter_rows(out, *moved)
         if edge is not None and len(edge["flat"]):
             self._blend_opening_edges(out, edge, layer_image)
         return out.reshape(h, w, 3), covered, lab
 
-    def _follow_surround(self, out, warp, dst):
-        """Displace the neutral photo beyond the warp with the face (in place on flat ``out``).
+    def _surround(self, warp, dst):
+        """The neutral photo beyond the warp, displaced with the face: ``(flat (S,) int64, values (S, 3))`` or None.
 
         A pixel at distance ``t`` (pixels) from the nearest warped pixel
         ``q``, with ``t`` under ``F = surround * face width``, samples the
@@ -549,30 +654,27 @@ class Synthesizer:
         from 1 to 0 (``1 - 3u^2 + 2u^3``). At the margin the photo then
         continues the warped face without a step, and far from it it lies
         as it was. A position beyond the photo's edge is mirrored back into it.
+        None when no pixel is within reach; the caller pastes the values onto the uncovered pixels ``flat``.
         """
         w, h = self.width, self.height
         ring = dst[np.asarray(self.layout.outline)]
         reach = self.surround * float(np.ptp(ring[:, 0]))
         bx0, by0, bx1, by1 = warp.bounds()
         if reach <= 0 or bx1 <= bx0:
-            return
+            return None
         g = int(np.ceil(reach)) + 1
         y0, y1 = max(by0 - g, 0), min(by1 + g, h)
         x0, x1 = max(bx0 - g, 0), min(bx1 + g, w)
-        sub = warp.covered[y0:y1, x0:x1]
-        ri, ci = ndimage.distance_transform_edt(~sub, return_distances=False, return_indices=True)
-        tr, tc = np.nonzero(~sub)                  # distances only where needed, as scipy computes them
-        ri, ci = ri[tr, tc], ci[tr, tc]
-        dr, dc = (ri - tr).astype(np.float64), (ci - tc).astype(np.float64)
-        dist = np.sqrt(dr * dr + dc * dc)
+        sub = np.ascontiguousarray(warp.covered[y0:y1, x0:x1])
+        free = np.flatnonzero(~sub)
+        sq = squared_distances(sub, free)
+        dist = np.sqrt(sq.astype(np.float64))
         keep = dist < reach
-        if not keep.any():
-            return
-        tr, tc, dist = tr[keep], tc[keep], dist[keep]
-        near = (ri[keep] + y0) * w + (ci[keep] + x0)
-        uniq, inv = np.unique(near, return_inverse=True)
-        q = pixel_centres(uniq, w)
-        shift = (q - warp.positions_at(self.neutral_m, uniq))[inv]
+        if not keep.all():
+            if not keep.any():
+                return None
+            free, dist, sq = free[keep], dist[keep], sq[keep]
+        tr, tc = np.divmod(free, x1 - x0)
         target = (tr + y0) * w + (tc + x0)
         xy = pixel_centres(target, w)
         # the head's motion (the stable points' similarity to the neutral) fades over the whole reach, the
@@ -582,12 +684,20 @@ class Synthesizer:
         slow = 1.0 - u * u * (3.0 - 2.0 * u)
         v = np.minimum(u * tolerances.SURROUND_EXPRESSION_RATIO, 1.0)
         fast = 1.0 - v * v * (3.0 - 2.0 * v)
+        # the nearest warped pixel matters only where the expression's displacement has not yet faded
+        # (fast > 0); elsewhere shift - head is taken as 0, and fast * 0 adds nothing
+        shift = head.copy()
+        band = np.flatnonzero(fast != 0.0)
+        if len(band):
+            nr, nc = nearest_features(sub, tr[band], tc[band], sq[band])
+            uniq, inv = np.unique((nr + y0) * w + (nc + x0), return_inverse=True)
+            shift[band] = (pixel_centres(uniq, w) - warp.positions_at(self.neutral_m, uniq))[inv]
         src = xy - slow[:, None] * head - fast[:, None] * (shift - head)
         # beyond the photo's edge, its mirror image (hair and collar), not its edge pixels drawn out in streaks
         for d, size in ((0, w), (1, h)):
             src[:, d] = np.abs(src[:, d])
             src[:, d] = size - np.abs(size - src[:, d])
-        scatter_rows(out, target, self._sample(self.neutral_photo, src))
+        return target, self._sample(self.neutral_photo, src)
 
     def _opening_edges(self, dst, centre, piece_map):
         """The pixels an opening's contour crosses, with the opening's share of each (supersampled).
@@ -771,9 +881,12 @@ class Synthesizer:
                 W = np.repeat(g[None], len(self.regions), axis=0)
             t1 = time.perf_counter()
             tm["weights"] = t1 - t0
-            comp, (tc, tb) = self.composite(W)
-            tm["composite"], tm["blend"] = tc, tb
             tm["layers"] = 0.0
+
+            def standard():
+                comp, (tc, tb) = self.composite(W)
+                tm["composite"], tm["blend"] = tc, tb
+                return self.standard_image(comp)
 
             def layers(needed):
                 t = time.perf_counter()
@@ -781,9 +894,12 @@ class Synthesizer:
                 tm["layers"] = time.perf_counter() - t
                 return out
 
+            # the composite runs on a worker thread while the warp's geometry and maps are made
             t2 = time.perf_counter()
-            std = self.standard_image(comp)
-            img, covered, lab = self.warp_to(std, pts, labels=labels, layer_image=layers if self.layers else None)
+            pending = _compositor().submit(standard)
+            img, covered, lab = self.warp_to(pending.result, pts, labels=labels,
+                                             layer_image=layers if self.layers else None)
+            std = pending.result()
             tm["warp"] = time.perf_counter() - t2 - tm["layers"]
             weights = {n: W[k].copy() for k, n in enumerate(names)}
         tm["total"] = time.perf_counter() - t0

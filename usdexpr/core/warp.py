@@ -26,6 +26,8 @@ Examples
 True
 """
 
+import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import cv2
@@ -419,16 +421,23 @@ def remap_footprint(xy, width, height, cubic=True):
     xy = np.asarray(xy, dtype=np.float64)
     i0 = np.floor(np.clip(xy[:, 0] - 0.5, 0.0, width - 1.0)).astype(np.int64)
     j0 = np.floor(np.clip(xy[:, 1] - 0.5, 0.0, height - 1.0)).astype(np.int64)
-    cell = np.zeros((height, width), dtype=bool)
-    cell[j0, i0] = True
+    if not len(xy):
+        return np.zeros(0, dtype=np.int64)
     taps = range(-1, 4) if cubic else range(0, 3)
+    # only the box the taps can reach: the positions' cells grown by the taps, within the image
+    bx0, by0 = max(int(i0.min()) + taps[0], 0), max(int(j0.min()) + taps[0], 0)
+    bx1, by1 = min(int(i0.max()) + taps[-1] + 1, width), min(int(j0.max()) + taps[-1] + 1, height)
+    bw, bh = bx1 - bx0, by1 - by0
+    cell = np.zeros((bh, bw), dtype=bool)
+    cell[j0 - by0, i0 - bx0] = True
     # taps beyond the border are clamped onto pixels already in the footprint
     read = np.zeros_like(cell)
     for b in taps:
         for a in taps:
-            read[max(b, 0):height + min(b, 0), max(a, 0):width + min(a, 0)] |= \
-                cell[max(-b, 0):height + min(-b, 0), max(-a, 0):width + min(-a, 0)]
-    return np.flatnonzero(read)
+            read[max(b, 0):bh + min(b, 0), max(a, 0):bw + min(a, 0)] |= \
+                cell[max(-b, 0):bh + min(-b, 0), max(-a, 0):bw + min(-a, 0)]
+    r, c = np.nonzero(read)
+    return (r + by0) * width + (c + bx0)
 
 
 def _keys_weights(f):
@@ -694,6 +703,45 @@ class Warp:
             list(_pool(n).map(band, cuts[:-1], cuts[1:]))
         return out if img.ndim == 3 else out[:, :, 0]
 
+    def remap_start(self, image, src_points, cubic=True, threads=None):
+        """Start :meth:`remap` on worker threads; returns a callable that waits for it and returns its result.
+
+        Each band makes its maps (they depend on the geometry alone) and
+        only then asks for the image: ``image`` may be a callable that
+        returns it (called from the worker threads, so the image can still
+        be in the making, e.g. a future's ``result``). Calling the returned
+        function joins the bands and gives what :meth:`remap` gives, pixel
+        for pixel: ``(H, W, C) float32``, ``(H, W)`` for a 2D image.
+        """
+        w, h = self.size
+        tab = self._map_table(src_points)
+        interp = cv2.INTER_CUBIC if cubic else cv2.INTER_LINEAR
+        n = max(1, min(int(cv2.getNumThreads() if threads is None else threads), h))
+        cuts = [h * i // n for i in range(n + 1)]
+        out = []                                  # the output, made by the first band to have the image
+        lock = threading.Lock()
+
+        def band(i):
+            r0, r1 = cuts[i], cuts[i + 1]
+            mx, my = self._maps_rows(tab, r0, r1)
+            img = np.ascontiguousarray(image() if callable(image) else image, dtype=np.float32)
+            with lock:
+                if not out:
+                    out.append(np.empty((h, w) + img.shape[2:], dtype=np.float32))
+            rows = out[0][r0:r1]
+            res = cv2.remap(img, mx, my, interp, dst=rows, borderMode=cv2.BORDER_REPLICATE)
+            if not np.shares_memory(res, rows):                  # OpenCV made its own array after all
+                rows[...] = res.reshape(rows.shape)
+
+        futures = [_pool(n).submit(band, i) for i in range(n)]
+
+        def join():
+            for f in futures:
+                f.result()
+            return out[0]
+
+        return join
+
     def apply(self, image, src_points, fill=0.0, cubic=False):
         """Warp ``image`` (geometry ``src_points``) onto the destination geometry.
 
@@ -728,6 +776,8 @@ class Warp:
 _MAP_BLOCK = 16384
 
 _POOLS = {}
+# a forked child has none of the parent's threads: it makes its own pools on first use
+os.register_at_fork(after_in_child=_POOLS.clear)
 
 
 def _pool(n):
