@@ -110,6 +110,8 @@ def test_synth_gives_the_same_bytes_with_and_without_the_cache(asset, tmp_path, 
         outs.append(out.read_bytes())
         assert cache.cache_folder(asset).exists() == (i > 0)
         assert bool(list(cache.cache_folder(asset).glob("d-*"))) == (i > 1)
+        # the run that writes the data keeps the synthesizer's arrays beside it; the next one reads them
+        assert bool(list(cache.cache_folder(asset).glob("d-*/derived/synthesizer-*.bin"))) == (i > 1)
     assert outs[0] == outs[1] == outs[2] == outs[3]
     assert cache.load_subject(asset) is not None
 
@@ -233,3 +235,54 @@ def test_a_subject_opened_through_a_linked_folder_shares_its_cache(asset, tmp_pa
     assert cache.load_subject(link / "subject.usda") is not None
     assert_same(open_subject(link / "subject.usda"), read_subject(asset))
     assert len(list(cache.cache_folder(asset).glob("d-*"))) == 1
+
+
+def test_derived_arrays_go_with_the_cached_data_and_its_code(asset):
+    tree = {"a": np.arange(7, dtype=np.int64), "t": [(1, 2, np.ones((3, 2), np.float32))], "n": 4}
+    stage_read = read_subject(asset)
+    assert not cache.store_derived(stage_read, "x", "code1", tree)        # not from a cache: nothing kept
+    assert cache.load_derived(stage_read, "x", "code1") is None
+    warm(asset)
+    s = cache.load_subject(asset)
+    assert cache.load_derived(s, "x", "code1") is None
+    assert cache.store_derived(s, "x", "code1", tree)
+    assert_same(cache.load_derived(s, "x", "code1"), tree)
+    assert_same(cache.load_derived(cache.load_subject(asset), "x", "code1"), tree)   # another open of the same data
+    assert cache.load_derived(s, "x", "code2") is None and cache.load_derived(s, "y", "code1") is None
+    assert cache.store_derived(s, "x", "code2", {"a": np.zeros(2)})
+    assert cache.load_derived(s, "x", "code1") is None                  # one code's derivation kept per name
+    assert len(list(cache.cache_folder(asset).glob("d-*/derived/x-*.bin"))) == 1
+    # new data (a changed texture) has nothing derived; the old derivation goes with the old data
+    tex = asset.parent / "textures" / "up.png"
+    write_image(tex, 1.0 - read_image(tex))
+    warm(asset)
+    fresh = cache.load_subject(asset)
+    assert fresh is not None and cache.load_derived(fresh, "x", "code2") is None
+    assert not list(cache.cache_folder(asset).glob("d-*/derived/x-*"))
+    assert cache.source_hash(cache) == cache.source_hash(cache) != cache.source_hash(np)
+
+
+def test_a_synthesizer_from_cached_arrays_synthesizes_the_same_pixels(asset):
+    from usdexpr.core.synthesis import Synthesizer
+    from usdexpr.pipeline.synthesize import subject_synthesizer
+
+    warm(asset)
+    s = cache.load_subject(asset)
+    points = s.example("up").points * 0.5 + s.example("down").points * 0.5
+    plain = Synthesizer(s)
+    made = subject_synthesizer(s)           # makes the arrays and keeps them
+    kept = subject_synthesizer(cache.load_subject(asset))
+    assert list(cache.cache_folder(asset).glob("d-*/derived/synthesizer-*.bin"))
+    base = kept.textures
+    while isinstance(base, np.ndarray) and base.base is not None:
+        base = base.base
+    assert isinstance(base, memoryview)                                 # mapped from the cache, not made
+    assert_same(kept.prepared(), plain.prepared(), "prepared")
+    for syn in (made, kept):
+        for method in ("usdexpr", "global", "warp_only"):
+            assert np.array_equal(syn.synthesize(points, method=method).image,
+                                  plain.synthesize(points, method=method).image), method
+    from usdexpr.errors import InputError
+
+    with pytest.raises(InputError, match="do not fit the subject"):
+        Synthesizer(s, prepared={**plain.prepared(), "textures": plain.textures[:1]})

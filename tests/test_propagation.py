@@ -282,3 +282,40 @@ def test_prior_with_the_head_similarity_is_covariant_and_converges(layout, span)
     # one step is the prior fit under the starting similarity (the stable points' one)
     disp, s1, steps, _ = prior_pose_fit(T, truth[T], neutral, prior, sim, max_iter=1)
     assert steps == 1 and np.allclose(s1, sim)
+
+
+def test_prior_fit_made_once_per_known_set_is_the_per_frame_fit_to_the_bit(layout):
+    """PriorFit keeps what the known set fixes; every call equals prior_fit exactly (local and global prior),
+    and the Completer makes one per known set."""
+    from types import SimpleNamespace
+
+    from usdexpr.core.pca import prior_basis
+    from usdexpr.core.propagation import PriorFit, prior_fit
+    from usdexpr.pipeline.complete import Completer
+    from usdexpr.pipeline.settings import SynthesisSettings
+
+    modes = _modes(layout, 6, 21)
+    train = np.einsum("tk,knd->tnd", np.random.default_rng(22).normal(0, 1, (80, 6)), modes)
+    prior = prior_basis(train, n_components=6)
+    T = np.asarray(layout.subsets["track17"])
+    rng = np.random.default_rng(23)
+    frames = [np.einsum("k,knd->nd", rng.normal(0, 1, 6), modes)[T] + rng.normal(0, 0.1, (len(T), 2))
+              for _ in range(6)]
+    for neighbours in (15, None):
+        fit = PriorFit(T, prior, 0.3, neighbours)
+        for dv in frames:
+            assert np.array_equal(fit(dv), prior_fit(T, dv, prior, 0.3, neighbours))
+    with pytest.raises(SolverError, match="known displacements must be"):
+        PriorFit(T, prior, 0.3)(frames[0][:-1])
+    with pytest.raises(SolverError, match="indices in 0"):
+        PriorFit(np.array([0, layout.n]), prior, 0.3)
+
+    subject = SimpleNamespace(layout=layout, prior=prior, bases={"x": None})
+    comp = Completer(subject, SynthesisSettings(inference="prior", prior_noise=0.3))
+    assert comp.inference == "prior"
+    got = [comp.displacements(T, dv) for dv in frames]
+    assert comp.prior_fit(T) is comp.prior_fit(T.copy())             # one fit for the known set
+    for g, dv in zip(got, frames):
+        assert np.array_equal(g, prior_fit(T, dv, prior, 0.3))
+    other = T[:-2]
+    assert np.array_equal(comp.displacements(other, frames[0][:-2]), prior_fit(other, frames[0][:-2], prior, 0.3))

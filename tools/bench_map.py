@@ -2,70 +2,129 @@
 the time of a frame goes, and the texture encoders.
 
 1. End to end: ``usdexpr map --subject S --driver D --out ... --frames F``
-   of both trees, alternating (``--repeats`` each). Per run: the process's
-   wall time, the command's ``seconds`` (from reading the inputs through the
+   of the baseline (``--rev`` or ``--baseline-tree``) and of the current
+   tree (``--tree``, default this working tree) with each ``--workers``
+   count, alternating (``--repeats`` each). Per run: the process's wall and
+   CPU time, the command's ``seconds`` (from reading the inputs through the
    stage's commit, textures included), frames a second over those seconds,
    and the median per-frame seconds of the progress lines after the first.
-   The current tree's textures are compared byte for byte run to run.
+   Every run's files (stage, layers, textures) are compared byte for byte
+   with the baseline's first run.
 2. Where a frame's time goes (current tree, in this process, one thread):
    completion of the untracked points, fold repair, synthesis, the 3D head
    pose hook, the texture-space resampling of a 3D face, the PNG encode and
    write, and the USD time samples (``ShotWriter.write_frame`` less the
    texture, which it hands to its writer thread), medians over ``--steps``
    frames; plus the head-pose tracking of the whole driver that ``map``
-   does once before the first frame.
+   does once before the first frame; and the shape prior's completion
+   solved whole per frame against the fit made once per known set
+   (``PriorFit``), with their largest difference.
 3. Encoders: one synthesized 600x800 texture written by ``write_image`` with
    each PNG compression (``rle``, zlib levels) and each lossless EXR
    compression, and by OpenImageIO's PNG writer at levels 1 and 6 (the
    writer before), median ms and file size.
 
     python tools/bench_map.py --subject S/subject.usda --driver D/driver.usda [--frames 1-48]
-        [--repeats 2] [--steps 12] [--rev HEAD]
+        [--repeats 2] [--steps 12] [--rev HEAD | --baseline-tree DIR] [--tree DIR] [--workers 1,2]
 """
 
 import argparse
 import hashlib
+import json
+import os
+import re
+import resource
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+# the breakdown below runs map's steps in this process with numpy's OpenBLAS on one thread, as the usdexpr
+# command runs them (usdexpr.cli.main.run); the map processes get the environment as it was given
+USER_BLAS_THREADS = os.environ.get("OPENBLAS_NUM_THREADS")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _bench_common import REPO, baseline_tree, median, run_cli  # noqa: E402
+from _bench_common import REPO, baseline_tree, median  # noqa: E402
+
+
+def run_map(src, argv, cwd):
+    """``python -m usdexpr map ARGV --progress json --json`` with ``src`` first on the path:
+    ``(wall s, CPU s of the child, progress lines, the JSON it printed)``."""
+    env = dict(os.environ, PYTHONPATH=str(src), PYOPENGL_PLATFORM=os.environ.get("PYOPENGL_PLATFORM", "egl"))
+    if USER_BLAS_THREADS is None:
+        env.pop("OPENBLAS_NUM_THREADS", None)
+    t0 = time.perf_counter()
+    p = subprocess.Popen([sys.executable, "-m", "usdexpr", "map", *map(str, argv), "--progress", "json", "--json"],
+                         cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out, err = p.communicate()
+    wall = time.perf_counter() - t0
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if p.returncode != 0:
+        raise SystemExit(f"usdexpr map {' '.join(map(str, argv))} failed ({p.returncode}):\n{err[-2000:]}")
+    lines = [json.loads(x) for x in err.splitlines() if x.startswith("{")]
+    return wall, ru, lines, json.loads(out)
+
+
+def digest(folder):
+    """``{relative path: sha256}`` of every file a map run wrote under ``folder`` (stage, layers, textures).
+
+    In the ``.usda`` stage, the subject's path it records and the content version made from it are left
+    out (``--baseline-subject`` runs the baseline on a copy of the subject elsewhere)."""
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        if not p.is_file():
+            continue
+        data = p.read_bytes()
+        if p.suffix == ".usda":
+            data = re.sub(rb'(string expr:subject|string version) = "[^"]*"', rb"\1 = ...", data)
+        out[p.relative_to(folder).as_posix()] = hashlib.sha256(data).hexdigest()
+    return out
 
 
 def end_to_end(a, work):
-    base = baseline_tree(a.rev, work / "baseline-src")
-    trees = {f"baseline ({a.rev})": base, "current": REPO}
-    stats = {k: [] for k in trees}
+    base = Path(a.baseline_tree) if a.baseline_tree else baseline_tree(a.rev, work / "baseline-src")
+    cur = Path(a.tree) if a.tree else REPO
+    runs = {f"baseline ({a.baseline_tree or a.rev})": (base, [], a.baseline_subject or a.subject)}
+    for w in a.workers:
+        runs[f"current, {w or 'default'} workers"] = (cur, ["--workers", str(w)] if w else [], a.subject)
+    stats = {k: [] for k in runs}
     for rep in range(a.repeats):
-        for name, src in trees.items():
-            out = work / f"{'base' if src == base else 'cur'}{rep}" / "shot.usda"
-            wall, lines, doc = run_cli(src, ["map", "--subject", Path(a.subject).resolve(), "--driver",
-                                             Path(a.driver).resolve(), "--out", out, "--frames", a.frames],
-                                       cwd=work)
+        for i, (name, (src, extra, subject)) in enumerate(runs.items()):
+            out = work / f"run{i}-{rep}" / "shot.usda"
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            wall, after, lines, doc = run_map(src, ["--subject", Path(subject).resolve(), "--driver",
+                                                    Path(a.driver).resolve(), "--out", out, "--frames", a.frames,
+                                                    *extra], cwd=work)
+            cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
             per = [x["seconds"] for x in lines]
             n = doc["frames"]
-            stats[name].append((wall, doc["seconds"], n / doc["seconds"], median(per[1:]), out.parent))
-            print(f"{name:16s} run {rep}: wall {wall:6.2f} s, map {doc['seconds']:6.2f} s = "
+            stats[name].append((wall, cpu, doc["seconds"], n / doc["seconds"], median(per[1:]), out.parent))
+            print(f"{name:24s} run {rep}: wall {wall:6.2f} s, cpu {cpu:6.2f} s, map {doc['seconds']:6.2f} s = "
                   f"{n / doc['seconds']:5.2f} frames/s, {1e3 * median(per[1:]):6.1f} ms a frame in the loop",
                   flush=True)
-    print(f"\n{n} frames of {a.driver} onto {a.subject}")
-    print(f"{'':16s} {'wall s':>8s} {'map s':>8s} {'frames/s':>9s} {'ms/frame':>9s}  (medians over {a.repeats})")
-    meds = []
+    print(f"\n{n} frames of {a.driver} onto {a.subject}; load average {os.getloadavg()[0]:.1f} on "
+          f"{os.cpu_count()} CPUs")
+    print(f"{'':24s} {'wall s':>8s} {'cpu s':>8s} {'map s':>8s} {'frames/s':>9s} {'ms/frame':>9s}  "
+          f"(medians over {a.repeats})")
+    meds = {}
     for name, rows in stats.items():
-        m = [median([r[k] for r in rows]) for k in range(4)]
-        meds.append(m)
-        print(f"{name:16s} {m[0]:8.2f} {m[1]:8.2f} {m[2]:9.2f} {1e3 * m[3]:9.1f}")
-    print(f"speed-up: {meds[0][1] / meds[1][1]:.2f}x map seconds, {meds[0][3] / meds[1][3]:.2f}x a frame in the loop")
-    if a.repeats > 1:
-        def digest(folder):
-            return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
-                    for p in sorted(folder.rglob("face.*.png"))}
-        one, two = digest(stats["current"][0][4]), digest(stats["current"][1][4])
-        print(f"current textures byte-identical run to run: {bool(one) and one == two} ({len(one)} files)")
+        m = [median([r[k] for r in rows]) for k in range(5)]
+        meds[name] = m
+        print(f"{name:24s} {m[0]:8.2f} {m[1]:8.2f} {m[2]:8.2f} {m[3]:9.2f} {1e3 * m[4]:9.1f}")
+    names = list(stats)
+    for name in names[1:]:
+        print(f"{name}: {meds[names[0]][2] / meds[name][2]:.2f}x the baseline's map seconds, "
+              f"{meds[names[0]][4] / meds[name][4]:.2f}x a frame in the loop, "
+              f"{meds[names[0]][1] / meds[name][1]:.2f}x its CPU")
+    ref = digest(stats[names[0]][0][5])
+    for name in names:
+        same = all(digest(r[5]) == ref for r in stats[name])
+        print(f"{name}: every file byte-identical to the baseline's first run: {same} ({len(ref)} files; "
+              "in the stage, the subject's path and content version left out)")
 
 
 def breakdown(a):
@@ -132,7 +191,39 @@ def breakdown(a):
     print(f"  {'sum':18s} {1e3 * total:7.1f}   = {1 / total:.1f} frames/s on one core")
     print(f"  head-pose tracking of the whole driver, once before the first frame: {pose_all:.2f} s "
           f"({1e3 * pose_all / len(track.frame_numbers):.1f} ms a driver frame, {len(track.frame_numbers)} frames)")
+    if completer is not None and completer.inference == "prior":
+        completion(track, mapping, completer, subject, sel)
     return image, work
+
+
+def completion(track, mapping, completer, subject, sel, rounds=3):
+    """The shape prior's completion of the frames ``sel``: ``prior_fit`` solved whole per frame (as ``map``
+    did before) against the ``PriorFit`` made once for the known set (``Completer``), interleaved."""
+    from usdexpr.core.propagation import PriorFit, prior_fit
+
+    idx, disp = track.indices, mapping.result.displacements
+    noise = float(completer.settings.prior_noise)
+    t = time.perf_counter()
+    fit = PriorFit(idx, subject.prior, noise)
+    once = time.perf_counter() - t
+    per = {"per frame": [], "once per known set": []}
+    cpu = {k: 0.0 for k in per}
+    diff = 0.0
+    for _ in range(rounds):
+        for f in sel:
+            for k in per:
+                t, c = time.perf_counter(), time.process_time()
+                out = prior_fit(idx, disp[f], subject.prior, noise) if k == "per frame" else fit(disp[f])
+                per[k].append(time.perf_counter() - t)
+                cpu[k] += time.process_time() - c
+                if k == "per frame":
+                    ref = out
+            diff = max(diff, float(np.abs(out - ref).max()))
+    n = rounds * len(sel)
+    print(f"\ncompletion by the shape prior ({len(idx)} known points, {rounds} x {len(sel)} frames; median ms, "
+          f"CPU ms a frame): " + ", ".join(f"{k} {1e3 * median(v):.2f} / {1e3 * cpu[k] / n:.2f}"
+                                           for k, v in per.items())
+          + f"; making the fit once {1e3 * once:.1f} ms; max |difference| {diff:g} px")
 
 
 def encoders(image, work, repeat):
@@ -181,10 +272,18 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--steps", type=int, default=12, help="frames of the per-step breakdown")
     ap.add_argument("--rev", default="HEAD")
+    ap.add_argument("--baseline-tree", default=None, help="a source tree to run as the baseline instead of --rev")
+    ap.add_argument("--baseline-subject", default=None,
+                    help="a copy of --subject for the baseline, with its own subject cache (two trees whose "
+                         "cache code differs would each make the other's cache stale)")
+    ap.add_argument("--tree", default=None, help="the source tree to time (default: this working tree)")
+    ap.add_argument("--workers", type=lambda t: [int(v) for v in t.split(",")], default=[0],
+                    help="the current tree's --workers, comma-separated (0: its default), each run in turn")
     ap.add_argument("--work", default=None)
     ap.add_argument("--skip-end-to-end", action="store_true")
     a = ap.parse_args(argv)
     work = Path(a.work or tempfile.mkdtemp(prefix="bench-map-"))
+    work.mkdir(parents=True, exist_ok=True)
     if not a.skip_end_to_end:
         end_to_end(a, work)
     image, steps_dir = breakdown(a)

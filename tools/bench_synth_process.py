@@ -7,7 +7,10 @@ Runs, interleaved, ``--repeat`` times each:
   put first on ``PYTHONPATH``;
 - ``no-cache``: this tree with ``USDEXPR_SUBJECT_CACHE=0`` (the stage opened, checked and
   decoded every time);
-- ``cached``: this tree with a fresh subject cache (``.subject.usda.cache/``);
+- ``cached``: this tree with a fresh subject cache (``.subject.usda.cache/``; with the
+  synthesizer's per-subject arrays in it, where the tree keeps them);
+- ``baseline-cached`` (with ``--baseline-subject COPY``): the baseline tree with a fresh cache
+  of its own beside a copy of the subject;
 
 plus, once, ``cold``: the run that writes the cache (the second after it is removed: the first
 records the subject's files).
@@ -18,7 +21,7 @@ the cache, the Synthesizer's set-up, writing the PNG). Wall and CPU times are me
 peak memory is the child's ``ru_maxrss``.
 
     python tools/bench_synth_process.py /tmp/t23a/subject/subject.usda /tmp/t23a/S/heldout/h01_grimace.json \\
-        --baseline-tree /tmp/t23a/base --repeat 7
+        --baseline-tree /tmp/t23a/base [--baseline-subject /tmp/copy/subject.usda] --repeat 7
 
 The outputs of every run are compared byte for byte (same inputs, same code: same PNG).
 """
@@ -36,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 IMPORTS = ("import usdexpr.cli.main, usdexpr.cli.synth, usdexpr.io.checks, usdexpr.io.cache, "
-           "usdexpr.pipeline.synthesize, usdexpr.pipeline.complete, OpenImageIO")
+           "usdexpr.pipeline.synthesize, usdexpr.pipeline.complete")
 
 
 def run(cmd, env, cwd="/"):
@@ -63,6 +66,10 @@ def main(argv=None):
     parser.add_argument("subject")
     parser.add_argument("points")
     parser.add_argument("--baseline-tree", help="a source tree (with usdexpr/) to compare against")
+    parser.add_argument("--baseline-subject",
+                        help="a copy of SUBJECT for the baseline tree, run with its own subject cache (kind "
+                             "'baseline-cached'; one cache would be rewritten by each tree in turn)")
+    parser.add_argument("--tree", help="the source tree to time (default: the usdexpr this python imports)")
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--json", help="also write the numbers here")
     args = parser.parse_args(argv)
@@ -70,10 +77,14 @@ def main(argv=None):
     from usdexpr.io.cache import CACHE_ENV, clear_cache
 
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", CACHE_ENV)}
+    if args.tree:
+        env["PYTHONPATH"] = str(Path(args.tree).resolve())
     envs = {"cached": dict(env), "no-cache": dict(env, **{CACHE_ENV: "0"})}
     if args.baseline_tree:
-        envs = {"baseline": dict(env, PYTHONPATH=str(Path(args.baseline_tree).resolve()), **{CACHE_ENV: "0"}),
-                **envs}
+        base_env = dict(env, PYTHONPATH=str(Path(args.baseline_tree).resolve()))   # replaces --tree
+        envs = {"baseline": dict(base_env, **{CACHE_ENV: "0"}), **envs}
+        if args.baseline_subject:
+            envs["baseline-cached"] = base_env
     py = sys.executable
     args.subject, args.points = str(Path(args.subject).resolve()), str(Path(args.points).resolve())
     trees = {}
@@ -83,12 +94,15 @@ def main(argv=None):
         print(f"{kind:9s} runs {Path(trees[kind]).parent.parent}")
     if args.baseline_tree and trees["baseline"] == trees["cached"]:
         raise SystemExit(f"the baseline tree {args.baseline_tree} is not the one imported")
+    subjects = {k: args.subject for k in envs}
+    if "baseline-cached" in envs:
+        subjects["baseline-cached"] = str(Path(args.baseline_subject).resolve())
     res = {k: [] for k in envs}
     outputs = {}
     with tempfile.TemporaryDirectory() as tmp:
         def synth(kind, name):
             out = Path(tmp) / f"{name}.png"
-            r = run([py, "-m", "usdexpr", "synth", args.subject, args.points, "--out", str(out)], envs[kind])
+            r = run([py, "-m", "usdexpr", "synth", subjects[kind], args.points, "--out", str(out)], envs[kind])
             outputs.setdefault(kind, out.read_bytes())
             if outputs[kind] != out.read_bytes():
                 raise SystemExit(f"{kind}: two runs gave different images")
@@ -97,6 +111,10 @@ def main(argv=None):
         clear_cache(args.subject)
         synth("cached", "first")  # records the subject's files
         cold = synth("cached", "cold")  # the same files again: writes the cache
+        if "baseline-cached" in envs:
+            clear_cache(subjects["baseline-cached"])
+            synth("baseline-cached", "first")
+            synth("baseline-cached", "cold")
         start, imports = [], []
         for i in range(args.repeat):  # interleaved, so that a change of the machine's load hits every kind alike
             for kind in envs:

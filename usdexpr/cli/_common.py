@@ -56,6 +56,24 @@ def smooth_type(text):
     return v
 
 
+#: The most threads ``--workers`` takes.
+MAX_WORKERS = 64
+
+
+def workers_type(text):
+    """An argparse ``type`` for ``--workers N``: an integer in 1..MAX_WORKERS, else a usage error."""
+    import argparse
+
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid thread count {text!r}; valid: an integer in 1..{MAX_WORKERS}") \
+            from None
+    if not 1 <= v <= MAX_WORKERS:
+        raise argparse.ArgumentTypeError(f"thread count must be in 1..{MAX_WORKERS}, got {text}")
+    return v
+
+
 def setting_type(name):
     """An argparse ``type`` running the validator of setting ``name`` (``usdexpr.pipeline.settings``).
 

@@ -145,8 +145,20 @@ def _say(command, text):
     print(f"usdexpr {command}: {' '.join(str(text).split())}", file=sys.stderr)
 
 
+#: The BLAS thread count the commands run numpy's OpenBLAS with, unless the environment sets one.
+BLAS_THREADS_ENV = "OPENBLAS_NUM_THREADS"
+
+
 def run():
-    """Console-script entry point."""
+    """Console-script entry point.
+
+    Before anything imports numpy, sets :data:`BLAS_THREADS_ENV` to 1 when it is unset: the
+    commands' matrices are small (the largest product of a frame is the shape prior's
+    covariance over its training expressions), and a threaded BLAS call waits for its threads,
+    which beside ``map``'s frame threads and OpenCV's on a loaded machine takes far longer than
+    the product itself (docs/measurements.md). The results are the same either way.
+    """
+    os.environ.setdefault(BLAS_THREADS_ENV, "1")
     sys.exit(main())
 
 

@@ -33,6 +33,10 @@ neutral use the whole driver, so chunks equal the same frames of one map.
 --smooth SIGMA smooths every trajectory with a Gaussian of SIGMA frames
 before mapping (sec. 14.1).
 
+--workers N synthesizes N frames at once on threads and encodes N textures
+at once (default: the CPU cores, at most 4; 1: one frame after another);
+frames are written in order and the files do not depend on N.
+
 Progress: --progress (default: a bar on a terminal, else one JSON line per
 finished frame on stderr: {"what", "frame", "done", "total", "seconds",
 "output"}). --json prints one object on stdout: the stage written, the
@@ -57,7 +61,7 @@ def add_arguments(p):
     from ..core.synthesis import METHODS
     from ..pipeline.settings import DEFAULTS
     from ._common import (add_inference_arguments, add_json_argument, add_progress_argument, add_synthesis_arguments,
-                          frames_type, smooth_type)
+                          frames_type, smooth_type, workers_type)
 
     p.add_argument("--subject", required=True, help="subject asset (usdexpr build)")
     p.add_argument("--driver", required=True, help="driver stage (usdexpr import-curves)")
@@ -84,6 +88,9 @@ def add_arguments(p):
                         "(default %(default)s; recorded in the shot)")
     p.add_argument("--camera", default=None, metavar="FILE.json",
                    help="performer camera intrinsics (camera.json); default: the subject's camera")
+    p.add_argument("--workers", type=workers_type, default=None, metavar="N",
+                   help="frames synthesized at once, and textures encoded at once, on threads (default: the "
+                        "CPU cores, at most 4); the output is the same byte for byte whatever N")
     add_inference_arguments(p)
     add_synthesis_arguments(p)
     add_progress_argument(p)
@@ -123,7 +130,7 @@ def main(args):
     r = map_shot(subject, track, args.out, settings, frames=args.frames, smooth=args.smooth,
                  texture_dir=args.textures, subject_path=args.subject, driver_path=args.driver,
                  progress=progress_for(args, "map", describe), repair=not args.no_unfold, frame_hook=hook,
-                 mesh=args.mesh, texture_format=args.texture_format, run=run)
+                 mesh=args.mesh, texture_format=args.texture_format, run=run, workers=args.workers)
     if args.json:
         print_json({"command": "map", "stage": r["path"], "chunk": args.frames is not None,
                     "frames": r["frames"], "first": r["first"], "last": r["last"],

@@ -29,7 +29,6 @@ Pure numpy/scipy: no files, no printing.
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 from ..errors import GeometryError, InputError
 from .similarity import apply_similarity, invert_similarity, similarity
@@ -121,6 +120,8 @@ def smooth_tracks(frames, sigma):
         raise InputError(f"smoothing sigma must be >= 0 frames, got {sigma}")
     if sigma == 0:
         return frames.copy()
+    from scipy.ndimage import gaussian_filter1d   # here: scipy.ndimage is slow to import, most commands never smooth
+
     return gaussian_filter1d(frames, float(sigma), axis=0, mode="nearest")
 
 

@@ -47,7 +47,7 @@ from .mapping import stable_rows
 from .similarity import apply_similarity, invert_similarity, similarity
 
 __all__ = ["PropagationResult", "MotionPropagation", "propagate", "infer_points", "global_pca_fit", "prior_fit",
-           "prior_neighbours", "similarity_to_neutral", "prior_pose_fit", "INFERENCE"]
+           "PriorFit", "prior_neighbours", "similarity_to_neutral", "prior_pose_fit", "INFERENCE"]
 
 
 @dataclass
@@ -407,39 +407,89 @@ def prior_fit(known_idx, known_disp, prior, noise=tolerances.PRIOR_NOISE_PX2,
     -------
     (n, 2) float64
     """
-    T = np.asarray(known_idx, dtype=np.int64)
-    dv = np.asarray(known_disp, dtype=np.float64)
-    B = np.asarray(prior.basis, dtype=np.float64)
-    mean = np.asarray(prior.mean, dtype=np.float64)
-    var = np.asarray(prior.variance, dtype=np.float64)
-    n = len(mean) // 2
-    if dv.shape != (len(T), 2) or (len(T) and (T.min() < 0 or T.max() >= n)):
-        raise SolverError(f"prior fit: known displacements must be (k, 2) for k = {len(T)} indices in 0..{n - 1}, "
-                          f"got {dv.shape}")
-    if not noise > 0 or B.shape != (2 * n, len(var)) or not np.all(var > 0):
-        raise SolverError(f"prior fit: needs noise > 0 (got {noise}) and a basis (2n, c) with c positive "
-                          f"variances (got {B.shape}, {len(var)} variances)")
-    sel = np.stack([2 * T, 2 * T + 1], axis=1).reshape(-1)
-    Bt = B[sel]
-    r = dv.reshape(-1) - mean[sel]
-    K = prior_neighbours(prior, neighbours)
-    if K is None:
-        lhs = Bt.T @ Bt / noise + np.diag(1.0 / var)
-        z = np.linalg.solve(lhs, Bt.T @ r / noise)
+    return PriorFit(known_idx, prior, noise, neighbours)(known_disp)
+
+
+class PriorFit:
+    """:func:`prior_fit` for one fixed set of known points, ready for many frames.
+
+    What does not depend on the known displacements is computed once: the
+    prior's rows of the known points ``B_T``, their mean, the training
+    expressions' coefficients seen on them ``Z B_T^T`` (m, 2k) (the local
+    prior's distances) and, for the global prior, the normal matrix. Calling
+    the object runs the same operations on the same arrays as
+    :func:`prior_fit` did before, so the result is the same to the bit; the
+    local prior is not linear in the known points (its kernel weights follow
+    them), so what is left per call is the weighted covariance and a
+    ``2k x 2k`` solve. Thread-safe: calls share only read-only arrays.
+
+    Parameters
+    ----------
+    known_idx : (k,) int
+    prior, noise, neighbours
+        As :func:`prior_fit` takes them.
+
+    Raises
+    ------
+    SolverError
+        An index outside the prior's points, ``noise <= 0``, a malformed basis, or ``neighbours < 2``.
+    """
+
+    def __init__(self, known_idx, prior, noise=tolerances.PRIOR_NOISE_PX2, neighbours=tolerances.PRIOR_NEIGHBOURS):
+        T = np.asarray(known_idx, dtype=np.int64)
+        self.known = T
+        self.basis = B = np.asarray(prior.basis, dtype=np.float64)
+        self.mean = mean = np.asarray(prior.mean, dtype=np.float64)
+        var = np.asarray(prior.variance, dtype=np.float64)
+        self.n = n = len(mean) // 2
+        self.noise = noise
+        if T.ndim != 1 or (len(T) and (T.min() < 0 or T.max() >= n)):
+            raise SolverError(f"prior fit: known displacements must be (k, 2) for k = {len(T)} indices in "
+                              f"0..{n - 1}, got indices {T.shape} from {int(T.min(initial=0))} to "
+                              f"{int(T.max(initial=0))}")
+        if not noise > 0 or B.shape != (2 * n, len(var)) or not np.all(var > 0):
+            raise SolverError(f"prior fit: needs noise > 0 (got {noise}) and a basis (2n, c) with c positive "
+                              f"variances (got {B.shape}, {len(var)} variances)")
+        sel = np.stack([2 * T, 2 * T + 1], axis=1).reshape(-1)
+        self.sel = sel
+        self.Bt = Bt = B[sel]
+        self.mean_t = mean[sel]
+        self.K = K = prior_neighbours(prior, neighbours)
+        if K is None:
+            self.lhs = Bt.T @ Bt / noise + np.diag(1.0 / var)
+            return
+        if K < 2:
+            raise SolverError(f"prior fit: neighbours must be 2 or more (got {neighbours}), or None for the "
+                              "global prior")
+        self.samples = Z = np.asarray(prior.samples, dtype=np.float64)
+        self.seen = Z @ Bt.T                                                # (m, 2k) the samples on the known rows
+        self.eye = noise * np.eye(len(sel))
+
+    def __call__(self, known_disp):
+        """All points' displacements (n, 2) float64 from the known points' (k, 2) displacements."""
+        dv = np.asarray(known_disp, dtype=np.float64)
+        if dv.shape != (len(self.known), 2):
+            raise SolverError(f"prior fit: known displacements must be (k, 2) for k = {len(self.known)} indices "
+                              f"in 0..{self.n - 1}, got {dv.shape}")
+        B, mean, Bt, noise = self.basis, self.mean, self.Bt, self.noise
+        r = dv.reshape(-1) - self.mean_t
+        K = self.K
+        if K is None:
+            z = np.linalg.solve(self.lhs, Bt.T @ r / noise)
+            return (mean + B @ z).reshape(-1, 2)
+        Z = self.samples
+        d = self.seen - r
+        d *= d
+        d = np.sqrt(np.add.reduce(d, axis=1))                                # np.linalg.norm(axis=1), in place
+        h = max(float(np.partition(d, K - 1)[K - 1]), 1e-9)
+        w = np.exp(-0.5 * (d / h) ** 2)
+        w /= w.sum()
+        mu = w @ Z
+        C = Z - mu
+        S = (C * w[:, None]).T @ C                                             # (c, c) weighted covariance
+        SBt = S @ Bt.T
+        z = mu + SBt @ np.linalg.solve(Bt @ SBt + self.eye, r - Bt @ mu)
         return (mean + B @ z).reshape(-1, 2)
-    if K < 2:
-        raise SolverError(f"prior fit: neighbours must be 2 or more (got {neighbours}), or None for the global prior")
-    Z = np.asarray(prior.samples, dtype=np.float64)
-    d = np.linalg.norm(Z @ Bt.T - r, axis=1)
-    h = max(float(np.partition(d, K - 1)[K - 1]), 1e-9)
-    w = np.exp(-0.5 * (d / h) ** 2)
-    w /= w.sum()
-    mu = w @ Z
-    C = Z - mu
-    S = (C * w[:, None]).T @ C                                             # (c, c) weighted covariance
-    SBt = S @ Bt.T
-    z = mu + SBt @ np.linalg.solve(Bt @ SBt + noise * np.eye(len(sel)), r - Bt @ mu)
-    return (mean + B @ z).reshape(-1, 2)
 
 
 def prior_pose_fit(known_idx, known_points, neutral, prior, sim, max_iter=tolerances.PROPAGATION_MAX_ITER,
@@ -483,12 +533,13 @@ def prior_pose_fit(known_idx, known_points, neutral, prior, sim, max_iter=tolera
     T = np.asarray(known_idx, dtype=np.int64)
     kp = np.asarray(known_points, dtype=np.float64)
     neutral = np.asarray(neutral, dtype=np.float64)
+    fit = PriorFit(T, prior, noise, neighbours)
     prev = disp = None
     steps, converged = 0, False
     for steps in range(1, max(int(max_iter), 1) + 1):
         if disp is not None and len(T) >= 2:
             sim = similarity(neutral[T] + disp[T], kp)
-        disp = prior_fit(T, apply_similarity(invert_similarity(sim), kp) - neutral[T], prior, noise, neighbours)
+        disp = fit(apply_similarity(invert_similarity(sim), kp) - neutral[T])
         pts = apply_similarity(sim, neutral + disp)
         if prev is not None and float(np.abs(pts - prev).max()) < tol:
             converged = True

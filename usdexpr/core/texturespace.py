@@ -27,6 +27,7 @@ instead of the surface in front of them.
 """
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -133,17 +134,26 @@ class TextureSpace:
             out[self.texels] = sample_remap(img, src, cubic=False).reshape(-1, c)
         else:
             out = flat.copy()
-        unseen = np.flatnonzero(self.nearest != np.arange(h * w))
+        unseen, seen, src, den = self._fill
         if len(unseen):
             # normalized convolution of the seen texels: a local average of skin, not one texel's streak
-            seen = np.zeros((h, w), dtype=np.float32)
-            seen.reshape(-1)[self.texels] = 1.0
             sigma = FILL_SIGMA * max(w, h)
             num = cv2.GaussianBlur(out.reshape(h, w, c) * seen[..., None], (0, 0), sigma).reshape(h * w, c)
-            den = cv2.GaussianBlur(seen, (0, 0), sigma).reshape(h * w, 1)
-            src = self.nearest[unseen]
-            out[unseen] = num[src] / np.maximum(den[src], 1e-6)
+            out[unseen] = num[src] / den
         return out.reshape(img.shape)
+
+    @cached_property
+    def _fill(self):
+        """What :meth:`apply`'s fill takes from the texture space alone, made at the first frame: the
+        unseen texels (U,) int64, the seen mask (H, W) float32, each unseen texel's nearest seen
+        texel (U,) int64 and the blurred mask there (U, 1) float32, floored at 1e-6."""
+        w, h = self.size
+        unseen = np.flatnonzero(self.nearest != np.arange(h * w))
+        seen = np.zeros((h, w), dtype=np.float32)
+        seen.reshape(-1)[self.texels] = 1.0
+        src = self.nearest[unseen]
+        den = cv2.GaussianBlur(seen, (0, 0), FILL_SIGMA * max(w, h)).reshape(h * w, 1)
+        return unseen, seen, src, np.maximum(den[src], 1e-6)
 
     def hidden_st(self, st):
         """``st`` (V, 2) with every hidden vertex moved to the nearest filled texel (:attr:`filled`).

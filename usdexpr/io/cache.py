@@ -42,6 +42,13 @@ read-only asset library) just has no cache.
 Size: the arrays are stored as they are in memory (float32 textures), about
 420 MB beside the 25 MB of PNGs of the 600x800 sample; the second open after a
 change writes them (a second or two more than reading).
+
+Derived arrays: what a consumer computes from a cached subject alone (the
+synthesizer's gathered textures and layers, :func:`load_derived`,
+:func:`store_derived`) is kept in the subject's data folder as
+``d-<key>/derived/NAME-<code>.{json,bin}``, keyed by the subject's data (its
+content hash) and a hash of the source of the modules that compute it, and
+mapped the same way; it goes with the data it was derived from.
 """
 
 import hashlib
@@ -50,7 +57,9 @@ import math
 import mmap
 import os
 import shutil
+import threading
 import time
+import weakref
 from dataclasses import fields, is_dataclass
 from pathlib import Path
 
@@ -60,7 +69,7 @@ from ..core import model
 from ..errors import UsdExprError
 
 __all__ = ["CACHE_ENV", "FORMAT", "cache_enabled", "cache_folder", "load_subject", "store_subject",
-           "subject_dependencies", "clear_cache"]
+           "subject_dependencies", "clear_cache", "load_derived", "store_derived", "source_hash"]
 
 #: Environment variable: ``0``, ``off``, ``no`` or ``false`` turn the subject cache off.
 CACHE_ENV = "USDEXPR_SUBJECT_CACHE"
@@ -85,6 +94,10 @@ _READER_MODULES = ("io/cache.py", "io/subject.py", "io/checks.py", "io/validatio
 _CLASS_PACKAGE = "usdexpr.core."
 
 _HASH_CHUNK = 1 << 20
+
+# id(subject) -> (weak reference to it, the data folder it is the contents of), for the derived arrays
+_ORIGINS = {}
+_ORIGINS_LOCK = threading.Lock()
 
 
 def cache_enabled():
@@ -319,23 +332,54 @@ def load_subject(path):
         if (record.get("data") is None or record.get("format") != FORMAT or record.get("code") != _code_hash()
                 or not _fresh(record, path)):
             return None
-        data = folder / record["data"] / "arrays.bin"
-        with open(data, "rb") as f:
-            size = os.fstat(f.fileno()).st_size
-            if size != record["bytes"]:
-                return None
-            mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_COPY) if size else b""
-        arrays = []
-        for spec in record["arrays"]:
-            dtype = np.dtype(spec["dtype"])
-            shape = tuple(spec["shape"])
-            count = math.prod(shape)
-            arrays.append(np.frombuffer(mm, dtype=dtype, count=count, offset=spec["offset"]).reshape(shape)
-                          if count else np.zeros(shape, dtype))
+        arrays = _map_arrays(folder / record["data"] / "arrays.bin", record)
+        if arrays is None:
+            return None
         subject = _decode(record["subject"], arrays)
     except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError, ImportError):
         return None  # a missing, partial or foreign cache is only a cache miss
-    return subject if isinstance(subject, model.Subject) else None
+    if not isinstance(subject, model.Subject):
+        return None
+    _remember(subject, folder / record["data"])
+    return subject
+
+
+def _map_arrays(data, record):
+    """The arrays ``record["arrays"]`` lays out in the file ``data``, mapped copy-on-write; None when the
+    file's size is not ``record["bytes"]``."""
+    with open(data, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        if size != record["bytes"]:
+            return None
+        mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_COPY) if size else b""
+    arrays = []
+    for spec in record["arrays"]:
+        dtype = np.dtype(spec["dtype"])
+        shape = tuple(spec["shape"])
+        count = math.prod(shape)
+        arrays.append(np.frombuffer(mm, dtype=dtype, count=count, offset=spec["offset"]).reshape(shape)
+                      if count else np.zeros(shape, dtype))
+    return arrays
+
+
+def _remember(subject, data_folder):
+    """Note that ``subject`` is the contents of the cache's ``data_folder`` (for :func:`load_derived`)."""
+    key = id(subject)
+
+    def forget(_ref):
+        with _ORIGINS_LOCK:
+            if _ORIGINS.get(key, (None,))[0] is _ref:
+                del _ORIGINS[key]
+
+    with _ORIGINS_LOCK:
+        _ORIGINS[key] = (weakref.ref(subject, forget), Path(data_folder))
+
+
+def _origin(subject):
+    """The data folder ``subject`` was loaded from or stored as, or None."""
+    with _ORIGINS_LOCK:
+        ref, folder = _ORIGINS.get(id(subject), (None, None))
+    return folder if ref is not None and ref() is subject else None
 
 
 def store_subject(path, subject, stage):
@@ -397,6 +441,7 @@ def store_subject(path, subject, stage):
             _write_arrays(data, arrays, specs)
         write_text(folder / "current.json", json.dumps(record, separators=(",", ":")) + "\n")
         _remove_data(folder, keep=name)
+        _remember(subject, folder / name)
         return True
     except (UsdExprError, OSError, TypeError, ValueError):
         return False
@@ -414,3 +459,94 @@ def _remove_data(folder, keep):
 def clear_cache(path):
     """Remove the cache folder of the stage at ``path`` (nothing happens when there is none)."""
     shutil.rmtree(cache_folder(path), ignore_errors=True)
+
+
+# ------------------------------------------------------------------ derived arrays
+
+def source_hash(*modules):
+    """SHA-256 (hex) of the source of ``modules``, with the numpy version: the code key of :func:`load_derived`.
+
+    ``modules`` are module objects: one of usdexpr's stands for its source (a package for every ``.py``
+    file under its folder), any other for its name and ``__version__`` (e.g. ``cv2``)."""
+    h = hashlib.sha256(f"format {FORMAT} numpy {np.__version__}".encode())
+    for mod in modules:
+        if mod.__name__.partition(".")[0] != __name__.partition(".")[0]:
+            h.update(f"{mod.__name__} {getattr(mod, '__version__', '')}\n".encode())
+            continue
+        path = Path(mod.__file__)
+        files = sorted(path.parent.rglob("*.py")) if path.name == "__init__.py" else [path]
+        for f in files:
+            h.update(f"{mod.__name__}/{f.relative_to(path.parent).as_posix()}\n".encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def _derived_paths(folder, name, code):
+    stem = f"{name}-{code[:20]}"
+    return folder / "derived" / f"{stem}.json", folder / "derived" / f"{stem}.bin"
+
+
+def load_derived(subject, name, code):
+    """What :func:`store_derived` kept under ``name`` for ``subject`` with code key ``code``, or None.
+
+    Parameters
+    ----------
+    subject : usdexpr.core.model.Subject
+        As :func:`load_subject` returned it (or as :func:`store_subject` wrote it); another
+        subject (read from its stage) has nothing derived.
+    name : str
+        What was derived (letters, digits, ``_``), e.g. ``"synthesizer"``.
+    code : str
+        The key of the code that derives it (:func:`source_hash`).
+
+    Returns
+    -------
+    tree or None
+        The dicts, lists, tuples, numbers, strings and arrays stored, the arrays mapped
+        copy-on-write from the cache; None when there is none, the cache is off, or it is unreadable.
+    """
+    folder = _origin(subject) if cache_enabled() else None
+    if folder is None:
+        return None
+    meta, data = _derived_paths(folder, name, code)
+    try:
+        record = json.loads(meta.read_text(encoding="utf-8"))
+        if record.get("format") != FORMAT or record.get("code") != code or record.get("name") != name:
+            return None
+        arrays = _map_arrays(data, record)
+        return None if arrays is None else _decode(record["tree"], arrays)
+    except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError, ImportError):
+        return None
+
+
+def store_derived(subject, name, code, tree):
+    """Keep ``tree`` (dicts, lists, tuples, numbers, strings, numpy arrays) derived from ``subject`` by the
+    code keyed ``code``, beside the subject's cached data; best effort.
+
+    Returns
+    -------
+    bool
+        True when written; False when ``subject`` did not come from (or go into) a cache, the cache is
+        off, the folder cannot be written or ``tree`` holds something else. Older derivations of the
+        same ``name`` are removed.
+    """
+    folder = _origin(subject) if cache_enabled() else None
+    if folder is None or not folder.is_dir():
+        return False
+    from .atomic import write_text
+
+    meta, data = _derived_paths(folder, name, code)
+    try:
+        arrays = []
+        encoded = _encode(tree, arrays)
+        specs, total = _layout_arrays(arrays)
+        data.parent.mkdir(exist_ok=True)
+        _write_arrays(data, arrays, specs)
+        write_text(meta, json.dumps({"format": FORMAT, "name": name, "code": code, "bytes": total,
+                                     "arrays": specs, "tree": encoded}, separators=(",", ":")) + "\n")
+        for old in meta.parent.glob(f"{name}-*"):
+            if old not in (meta, data):
+                old.unlink(missing_ok=True)
+        return True
+    except (UsdExprError, OSError, TypeError, ValueError):
+        return False

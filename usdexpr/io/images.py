@@ -219,8 +219,6 @@ def write_image(path, image, bits=None, compression=None):
     OutputError
         The file cannot be written (the previous file, if any, is unchanged).
     """
-    import OpenImageIO as oiio
-
     path = Path(path)
     ext = path.suffix.lower()
     image = np.asarray(image)
@@ -234,7 +232,6 @@ def write_image(path, image, bits=None, compression=None):
             img = img / np.float32(255.0)
     h, w, c = img.shape
     if ext == ".exr":
-        fmt = oiio.HALF if bits is None else oiio.FLOAT
         data = img
         exr = EXR_COMPRESSION if compression is None else compression
         if exr not in EXR_COMPRESSIONS:
@@ -243,7 +240,6 @@ def write_image(path, image, bits=None, compression=None):
         if compression is not None and ext != ".png":
             raise InputError(f"{path}: compression {compression!r} is for PNG and EXR files; valid for "
                              f"{ext or '(no extension)'}: None")
-        fmt = oiio.UINT16 if bits == 16 else oiio.UINT8
         scale = 65535.0 if bits == 16 else 255.0
         dtype = np.uint16 if bits == 16 else np.uint8
         if img.dtype == np.uint8:
@@ -252,6 +248,12 @@ def write_image(path, image, bits=None, compression=None):
             data = np.clip(np.rint(np.clip(img, 0.0, 1.0) * scale), 0, scale).astype(dtype)
     if ext == ".png" and c in (1, 3, 4):
         return _write_png(path, data, _png_params(compression, path))
+    import OpenImageIO as oiio   # every other format (a PNG needs OpenCV alone)
+
+    if ext == ".exr":
+        fmt = oiio.HALF if bits is None else oiio.FLOAT
+    else:
+        fmt = oiio.UINT16 if bits == 16 else oiio.UINT8
     spec = oiio.ImageSpec(w, h, c, fmt)
     spec.attribute("oiio:UnassociatedAlpha", 1)
     if ext == ".exr":

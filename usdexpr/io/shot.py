@@ -297,6 +297,9 @@ class ShotWriter:
     run : str or None
         Put the textures in a folder of this run's own, ``texture_dir / STEM.RUN``
         (see the module docstring); None names them ``texture_dir / face.####.png``.
+    texture_workers : int
+        Threads that make and encode the frames' textures (:class:`usdexpr.io.images.BackgroundWriter`);
+        at most ``texture_workers + 1`` frames are queued. The files do not depend on the count.
 
     Nothing is written where the previous result lies until :meth:`close`;
     :meth:`abort` (or leaving a ``with`` block by an exception) removes what
@@ -305,7 +308,8 @@ class ShotWriter:
 
     def __init__(self, path, size, fps, frames, region_names, example_names,
                  texture_dir=None, camera=None, mesh=None, subject=None, driver=None, chunk=None,
-                 blend_shapes=None, data_path=None, texture_format="png", name=None, run=None):
+                 blend_shapes=None, data_path=None, texture_format="png", name=None, run=None,
+                 texture_workers=1):
         from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, UsdSkel, Vt
 
         if texture_format not in TEXTURE_FORMATS:
@@ -318,8 +322,9 @@ class ShotWriter:
         self.camera = camera if camera is not None else card_camera(self.size)
         self.name = name or self.path.name.split(".")[0]
         self.written = []
-        # textures are made and written on one worker thread, in order, at most 2 frames behind
-        self._textures = BackgroundWriter(workers=1, max_pending=2)
+        # textures are made and written on worker threads, at most texture_workers + 1 frames behind
+        workers = max(1, int(texture_workers))
+        self._textures = BackgroundWriter(workers=workers, max_pending=workers + 1)
         if run is not None and not re.fullmatch(r"[0-9A-Za-z_-]+", str(run)):
             raise InputError(f"{self.path}: run {run!r}; valid: letters, digits, '_' and '-'")
         self.run = None if run is None else str(run)

@@ -11,7 +11,7 @@ neutral frame), ``map`` through :meth:`Completer.displacements`.
 
 import numpy as np
 
-from ..core.propagation import MotionPropagation, infer_points, prior_fit
+from ..core.propagation import MotionPropagation, PriorFit, infer_points
 from ..errors import InputError
 from ..io.points import check_points
 from .settings import DEFAULTS, resolve_inference
@@ -56,6 +56,7 @@ class Completer:
         #: The method used: the settings' inference, 'auto' resolved for this subject.
         self.inference = resolve_inference(settings.inference, subject)
         self._propagation = propagation
+        self._prior = None
 
     def prepare(self):
         """Raise now what completing a partial set would raise: no shape prior, or no PCA basis.
@@ -73,6 +74,23 @@ class Completer:
             mp = MotionPropagation(self.layout, self.subject.bases)
             self._propagation = lambda idx, disp: mp.run(idx, disp, max_iter=self.settings.iterations,
                                                          tol=self.settings.tolerance).disp
+
+    def prior_fit(self, idx):
+        """The shape prior's fit for the known points ``idx`` (k,) int64
+        (:class:`usdexpr.core.propagation.PriorFit`), made once per known set and kept.
+
+        Raises
+        ------
+        InputError
+            The subject has no shape prior.
+        """
+        idx = np.asarray(idx, dtype=np.int64)
+        key = idx.tobytes()
+        kept = self._prior
+        if kept is None or kept[0] != key:
+            kept = (key, PriorFit(idx, require_prior(self.subject, self.source), float(self.settings.prior_noise)))
+            self._prior = kept          # one assignment: threads calling at once at worst make it twice
+        return kept[1]
 
     def _require_bases(self, known, what):
         if not self.subject.bases:
@@ -127,10 +145,12 @@ class Completer:
         (n, 2) float64
             Displacements of every point (the known ones as inferred; callers
             put their own positions back).
+
+        Safe to call from several threads at once (``map`` completes frames in parallel).
         """
         s = self.settings
         if self.inference == "prior":
-            return prior_fit(idx, disp, self.subject.prior, float(s.prior_noise))
+            return self.prior_fit(idx)(disp)
         if self._propagation is None:
             self.prepare()
         return self._propagation(idx, disp)

@@ -21,7 +21,10 @@ performer camera of :func:`performer_camera`.
 
 import hashlib
 import json
+import os
 import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,9 +40,11 @@ from ..io.shot import ShotWriter, chunk_path, shot_data_path
 from ..io.transaction import stage_files
 from .complete import Completer, is_full_set
 from .settings import DEFAULTS
+from .synthesize import subject_synthesizer
 
 __all__ = ["run_id", "check_compatible", "frame_selection", "subject_mesh", "performer_camera", "head_pose_hook",
-           "subject_blend_shapes", "ShotMapping", "prepare_mapping", "complete_frame", "repair_folds", "map_shot"]
+           "subject_blend_shapes", "ShotMapping", "prepare_mapping", "complete_frame", "repair_folds",
+           "default_workers", "map_shot"]
 
 #: The intrinsics a camera.json must give (pixels).
 CAMERA_KEYS = ("width", "height", "fx", "fy", "cx", "cy")
@@ -365,11 +370,12 @@ def run_id(subject, track, settings=DEFAULTS, frames=None, smooth=0.0, subject_p
 
 def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, texture_dir=None, subject_path=None,
              driver_path=None, progress=None, frame_hook=None, repair=True, mesh=False, texture_format="png",
-             run=None):
+             run=None, workers=None):
     """Map a driver onto a subject and write the shot stage (or one chunk of it).
 
-    At most three frames' images are held at a time: the one being synthesized and two whose
-    textures :class:`usdexpr.io.shot.ShotWriter` is still making and encoding on its writer thread.
+    At most ``2 * workers + 2`` frames' images are held at a time: ``workers + 1`` being
+    synthesized or waiting to be written, and ``workers + 1`` whose textures
+    :class:`usdexpr.io.shot.ShotWriter` is still making and encoding on its writer threads.
 
     Parameters
     ----------
@@ -409,6 +415,13 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
     run : str or None
         The run's name, the textures' folder ``STEM.RUN``; default :func:`run_id` of the inputs
         (a ``frame_hook`` that changes the mesh points should pass its own).
+    workers : int or None
+        Frames synthesized at once on threads, and textures made and encoded at once
+        (default :func:`default_workers`); 1 does everything on the calling thread but the
+        texture files, which one writer thread makes. The output is the same byte for byte
+        whatever the count. Run numpy's OpenBLAS on one thread (``OPENBLAS_NUM_THREADS=1``
+        before numpy is imported, as the ``usdexpr`` command does): its threads wait for cores
+        the frame threads hold.
 
     Returns
     -------
@@ -424,6 +437,9 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
     file of its own.
     """
     t0 = time.perf_counter()
+    workers = default_workers() if workers is None else int(workers)
+    if workers < 1:
+        raise InputError(f"--workers {workers}: valid: 1 or more threads")
     check_compatible(subject, track)
     sel = frame_selection(track, frames)
     lay = subject.layout
@@ -437,7 +453,7 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
     if not mapping.full_set:
         completer = Completer(subject, settings, source=subject_path or "the subject")
         completer.prepare()
-    syn = settings.synthesizer(subject)
+    syn = subject_synthesizer(subject, settings)
     face_mesh, camera = subject_mesh(subject)
     synth3d = shapes = None
     if mesh:
@@ -448,12 +464,14 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
                         syn.example_names, texture_dir=texture_dir, camera=camera, mesh=face_mesh,
                         subject=subject_path, driver=driver_path,
                         chunk=(first, last) if frames is not None else None, blend_shapes=shapes,
-                        data_path=shot_data_path(out), texture_format=texture_format, run=run)
+                        data_path=shot_data_path(out), texture_format=texture_format, run=run,
+                        texture_workers=workers)
     it = progress(sel, len(sel)) if progress is not None else sel
     res = mapping.result
     try:
-        folded_frames, left_folded = _write_frames(writer, it, mapping, track, nums, completer, lay, ref,
-                                                   collapsible, repair, syn, settings, frame_hook, synth3d, shapes)
+        folded_frames, left_folded = _write_frames(writer, it, sel, mapping, track, nums, completer, lay, ref,
+                                                   collapsible, repair, syn, settings, frame_hook, synth3d, shapes,
+                                                   workers)
         writer.close()
     finally:
         writer.abort()   # nothing after a close; after a failure or an interrupt, what the run staged goes
@@ -463,23 +481,59 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
             "seconds": time.perf_counter() - t0}
 
 
-def _write_frames(writer, it, mapping, track, nums, completer, lay, ref, collapsible, repair, syn, settings,
-                  frame_hook, synth3d, shapes):
+def default_workers():
+    """The frames :func:`map_shot` synthesizes at once by default: the CPU cores, at most 4 (int >= 1)."""
+    return max(1, min(4, os.cpu_count() or 1))
+
+
+def _write_frames(writer, it, sel, mapping, track, nums, completer, lay, ref, collapsible, repair, syn, settings,
+                  frame_hook, synth3d, shapes, workers):
     """Complete, repair, synthesize and write every frame of ``it``; returns the counts of frames that
-    folded as mapped and that are still folded as written."""
+    folded as mapped and that are still folded as written.
+
+    With ``workers`` > 1, frames are completed, repaired and synthesized on that many threads (numpy and
+    OpenCV release the GIL), at most ``workers + 1`` frames ahead of the one written; the frame hook,
+    the blend-shape weights and the writer see every frame in order on the calling thread, so the
+    output does not depend on ``workers``.
+    """
     res = mapping.result
     folded_frames = left_folded = 0
-    for f in it:
+
+    def frame(f):
         pts = complete_frame(mapping, track.indices, f, completer)
         pts, folded, still = repair_folds(pts, mapping.neutral, lay, ref, collapsible, repair)
-        folded_frames += folded
-        left_folded += still
-        out_res = syn.synthesize(pts, method=settings.method)
-        extra = dict(frame_hook(int(nums[f]), pts, out_res, f) or {}) if frame_hook is not None else {}
-        if shapes is not None:
-            extra["blend_shape_weights"] = blend_shape_weights(synth3d, shapes, out_res.weights,
-                                                               out_res.example_names)
-        writer.write_frame(int(nums[f]), out_res.image, pts, out_res.weights, res.similarity[f],
-                           subject_similarity=mapping.subject_similarity(f), **extra)
-        del out_res
+        return pts, folded, still, syn.synthesize(pts, method=settings.method)
+
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="usdexpr-map") if workers > 1 else None
+    ahead, pending = iter(sel), deque()
+    try:
+        for f in it:
+            if pool is None:
+                done = frame(f)
+            else:
+                while len(pending) <= workers:
+                    g = next(ahead, None)
+                    if g is None:
+                        break
+                    pending.append((g, pool.submit(frame, g)))
+                g, fut = pending.popleft()
+                if g != f:
+                    raise RuntimeError(f"frame {g} synthesized for frame {f}; the progress wrapper must yield "
+                                       "the frames it is given, in order")
+                done = fut.result()
+            pts, folded, still, out_res = done
+            folded_frames += folded
+            left_folded += still
+            extra = dict(frame_hook(int(nums[f]), pts, out_res, f) or {}) if frame_hook is not None else {}
+            if shapes is not None:
+                extra["blend_shape_weights"] = blend_shape_weights(synth3d, shapes, out_res.weights,
+                                                                   out_res.example_names)
+            writer.write_frame(int(nums[f]), out_res.image, pts, out_res.weights, res.similarity[f],
+                               subject_similarity=mapping.subject_similarity(f), **extra)
+            del out_res, done
+    finally:
+        if pool is not None:
+            for _, fut in pending:
+                fut.cancel()
+            pool.shutdown(wait=True)   # a frame being synthesized finishes (well under a second)
     return folded_frames, left_folded

@@ -139,12 +139,13 @@ class SynthesisSettings:
         """A copy with ``changes`` applied (and validated)."""
         return replace(self, **changes)
 
-    def synthesizer(self, subject):
-        """The :class:`usdexpr.core.synthesis.Synthesizer` of ``subject`` with these settings."""
+    def synthesizer(self, subject, prepared=None):
+        """The :class:`usdexpr.core.synthesis.Synthesizer` of ``subject`` with these settings (``prepared``:
+        its per-subject arrays, :meth:`usdexpr.core.synthesis.Synthesizer.prepared`, when known)."""
         from ..core.synthesis import Synthesizer
 
         return Synthesizer(subject, teeth_from=self.teeth_from, locality=self.locality,
-                           interpolation=self.interpolation)
+                           interpolation=self.interpolation, prepared=prepared)
 
     def to_dict(self):
         """The settings as JSON-ready values (recorded beside what they made)."""

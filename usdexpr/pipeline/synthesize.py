@@ -4,11 +4,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import GeometryError
+from ..errors import GeometryError, InputError
 from .complete import Completer
 from .settings import DEFAULTS
 
-__all__ = ["Synthesis", "synthesize_points", "weights_record", "synthesize_mesh"]
+__all__ = ["Synthesis", "subject_synthesizer", "synthesize_points", "weights_record", "synthesize_mesh"]
+
+#: Name of the synthesizer's per-subject arrays in the subject cache (:func:`usdexpr.io.cache.store_derived`).
+PREPARED = "synthesizer"
 
 
 @dataclass
@@ -38,12 +41,44 @@ class Synthesis:
     inference: str
 
 
+def subject_synthesizer(subject, settings=DEFAULTS):
+    """``settings.synthesizer(subject)``, its per-subject arrays kept in the subject cache.
+
+    For a subject from its cache (:func:`usdexpr.io.checks.open_subject`), the arrays the
+    synthesizer's set-up gathers from the textures and layers
+    (:meth:`usdexpr.core.synthesis.Synthesizer.prepared`) are taken from the cache when a
+    synthesizer of the same code made them before, else made and stored there
+    (:func:`usdexpr.io.cache.store_derived`, keyed by the subject's data, the source of
+    ``usdexpr.core`` and the numpy and OpenCV versions). Any other subject: made as always. The
+    synthesizer is the same either way.
+
+    Returns
+    -------
+    usdexpr.core.synthesis.Synthesizer
+    """
+    import cv2
+
+    from .. import core
+    from ..io.cache import load_derived, source_hash, store_derived
+
+    code = source_hash(core, cv2)
+    prepared = load_derived(subject, PREPARED, code)
+    if prepared is not None:
+        try:
+            return settings.synthesizer(subject, prepared=prepared)
+        except InputError:
+            pass    # arrays that do not fit (a foreign cache): made again below
+    syn = settings.synthesizer(subject)
+    store_derived(subject, PREPARED, code, syn.prepared())
+    return syn
+
+
 def synthesize_points(subject, idx, pts, settings=DEFAULTS, source="points", subject_source="the subject"):
     """Complete known points ``(idx (k,) int64, pts (k, 2) float64)`` and synthesize the subject's image there."""
     completer = Completer(subject, settings, source=subject_source)
     try:
         full, completion = completer.points(idx, pts, source=source)
-        result = settings.synthesizer(subject).synthesize(full, method=settings.method)
+        result = subject_synthesizer(subject, settings).synthesize(full, method=settings.method)
     except GeometryError as e:   # degenerate geometry: name the points file it came from
         raise GeometryError(f"{source}: {e}") from None
     return Synthesis(result=result, points=full, completion=completion, known=int(len(idx)), settings=settings,
