@@ -237,3 +237,33 @@ def test_deforming_points_update_the_mesh(tmp_path):
     backdrop = np.round(np.asarray(BACKGROUND) * 255)
     card_area = [(np.abs(img - backdrop).sum(axis=2) > 6).mean() for img in (a, b)]
     assert card_area[0] > 0.95 and card_area[1] == pytest.approx(0.25, abs=0.05)   # half size: a quarter
+
+
+def test_prefetched_textures_render_the_same_and_fail_at_their_frame(tmp_path):
+    """prefetch(t) reads t's texture ahead on the reader thread: the frames are the same, and a texture
+    that cannot be read is the error of the frame that needs it, not of the one being rendered."""
+    from usdexpr.errors import StageError
+
+    stage = write_card_shot(tmp_path / "p", 3)
+    with ShotRenderer(stage) as r:
+        plain = [r.render(t) for t in (1, 2, 3)]
+    with ShotRenderer(stage) as r:
+        ahead = []
+        for t in (1, 2, 3):
+            r.prefetch(t + 1 if t < 3 else t)
+            ahead.append(r.render(t))
+    assert all(np.array_equal(a, b) for a, b in zip(plain, ahead))
+    (tmp_path / "p" / "textures" / "face.0003.png").unlink()
+    with ShotRenderer(stage) as r:
+        r.prefetch(3)
+        assert np.array_equal(r.render(2), plain[1])
+        with pytest.raises(StageError, match=r"face\.0003\.png does not exist"):
+            r.render(3)
+
+
+def test_face_program_draws_the_shot(card):
+    """The shot's mesh is drawn by the face program (usdexpr.render.shading), not pyrender's mesh.frag."""
+    with ShotRenderer(card) as r:
+        r.render(1)
+        keys = list(r._renderer._r._renderer._program_cache._program_cache)
+    assert any("face.frag" in k for k in keys) and not any(("mesh.frag", 1) in k for k in keys)

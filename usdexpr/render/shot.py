@@ -20,8 +20,11 @@ vertical aperture is fitted to the output height and pixels are square.
 Lighting is fixed (:data:`LIGHTS`): a soft frontal light, a key from the
 upper left and a fill from the right, all from the camera's side, so the
 texture (a photo with its own shading) keeps its look where the face turns
-to the camera. The same stage renders the same pixels on the same machine:
-no randomness, one renderer per run, meshes uploaded in a fixed order.
+to the camera. The shading is pyrender's metallic-roughness BRDF (metallic 0,
+roughness 1) in :mod:`usdexpr.render.shading`'s copy of pyrender's shader
+without the light loops these scenes leave empty. The same stage renders the
+same pixels on the same machine: no randomness, one renderer per run, meshes
+uploaded in a fixed order.
 
 Frames are written as ``DIR/<stage stem>.####.png`` (#### = the time code),
 the names :func:`frame_path` gives and render-comparison checks look for.
@@ -149,6 +152,8 @@ class ShotRenderer:
             else:
                 self._cam_prim = next((p for p in self.stage.Traverse() if p.IsA(UsdGeom.Camera)), None)
         self._tex_cache = {}
+        self._pending = {}          # texture path -> Future of _read_texture (prefetch)
+        self._reader = None         # the prefetch thread, made on first use
         self._looks = {}
         first = self.frames()[0]
         if size is None:
@@ -280,29 +285,58 @@ class ShotRenderer:
         return self._material_inputs(mesh, time)[0]
 
     def _load_texture(self, path):
-        """A texture file as (H, W, 4) uint8 sRGB (linear EXR/HDR encoded to sRGB), cached by path."""
-        from ..io.images import read_image
+        """A texture file as (H, W, 4) uint8 sRGB (linear EXR/HDR encoded to sRGB), cached by path.
 
+        A file :meth:`prefetch` is reading is taken from its reader (its errors raised here)."""
         img = self._tex_cache.get(path)
         if img is None:
-            if not Path(path).is_file():
-                raise StageError(f"{self.path}: texture {path} does not exist")
-            # RGBA: 4-byte texels keep every row 4-byte aligned (GL's default unpack
-            # alignment), whatever the width; RGB rows of odd widths would shear.
-            if Path(path).suffix.lower() in (".exr", ".hdr"):
-                # linear data: encode to sRGB, which is what pyrender decodes base colour textures from
-                rgb = np.clip(read_image(path), 0.0, None)
-                rgb = np.where(rgb <= 0.0031308, 12.92 * rgb, 1.055 * np.power(rgb, 1 / 2.4) - 0.055)
-                img = np.full(rgb.shape[:2] + (4,), 255, dtype=np.uint8)
-                img[..., :3] = (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-            else:
-                rgb = read_image(path, dtype=np.uint8)   # an 8-bit file's own values; others rounded
-                img = np.full(rgb.shape[:2] + (4,), 255, dtype=np.uint8)
-                img[..., :3] = rgb
+            pending = self._pending.pop(path, None)
+            img = pending.result() if pending is not None else self._read_texture(path)
             if len(self._tex_cache) > 4:
                 self._tex_cache.clear()
             self._tex_cache[path] = img
         return img
+
+    def _read_texture(self, path):
+        """Read a texture file: (H, W, 4) uint8 sRGB (linear EXR/HDR encoded to sRGB). Safe on any thread."""
+        from ..io.images import read_image
+
+        if not Path(path).is_file():
+            raise StageError(f"{self.path}: texture {path} does not exist")
+        # RGBA: 4-byte texels keep every row 4-byte aligned (GL's default unpack
+        # alignment), whatever the width; RGB rows of odd widths would shear.
+        if Path(path).suffix.lower() in (".exr", ".hdr"):
+            # linear data: encode to sRGB, which is what pyrender decodes base colour textures from
+            rgb = np.clip(read_image(path), 0.0, None)
+            rgb = np.where(rgb <= 0.0031308, 12.92 * rgb, 1.055 * np.power(rgb, 1 / 2.4) - 0.055)
+            img = np.full(rgb.shape[:2] + (4,), 255, dtype=np.uint8)
+            img[..., :3] = (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+        else:
+            rgb = read_image(path, dtype=np.uint8)   # an 8-bit file's own values; others rounded
+            img = np.full(rgb.shape[:2] + (4,), 255, dtype=np.uint8)
+            img[..., :3] = rgb
+        return img
+
+    def prefetch(self, time):
+        """Start reading the texture files of time code ``time`` on a reader thread.
+
+        The files (one per visible textured mesh) are decoded while the caller
+        renders another frame; :meth:`render` of ``time`` then takes them from
+        the reader. Nothing else changes: the same files give the same texels.
+        """
+        from concurrent.futures import ThreadPoolExecutor
+
+        from pxr import UsdGeom
+
+        for mesh in self.meshes:
+            if UsdGeom.Imageable(mesh.GetPrim()).ComputeVisibility(time) == UsdGeom.Tokens.invisible:
+                continue
+            tex = self._material_inputs(mesh, time)[0]
+            if tex is None or tex in self._tex_cache or tex in self._pending:
+                continue
+            if self._reader is None:
+                self._reader = ThreadPoolExecutor(max_workers=1, thread_name_prefix="usdexpr-texture")
+            self._pending[tex] = self._reader.submit(self._read_texture, tex)
 
     def _varies(self, mesh):
         """Whether a mesh's render geometry (points, blend shapes, normals, st, topology) may change in time."""
@@ -505,13 +539,19 @@ class ShotRenderer:
     def render(self, time):
         """Render time code ``time``; returns (H, W, 3) uint8."""
         from .offscreen import OffscreenRenderer
+        from .shading import face_program_cache
 
         if self._renderer is None:
-            self._renderer = OffscreenRenderer(self.width, self.height)
-        color, _ = self._renderer.render(self.scene(time))
-        return np.ascontiguousarray(color[:, :, :3])
+            self._renderer = OffscreenRenderer(self.width, self.height,
+                                               program_cache=face_program_cache(len(LIGHTS)))
+        return np.ascontiguousarray(self._renderer.render_color(self.scene(time)))
 
     def close(self):
+        """Free the GL context and stop the texture reader (reads in flight are waited for, unused)."""
+        if self._reader is not None:
+            self._reader.shutdown(wait=True, cancel_futures=True)
+            self._reader = None
+            self._pending.clear()
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
@@ -571,7 +611,8 @@ def _rendered(renderer, times, writer, path_of, movie=None):
 
     The PNG encoding and the movie frame of one time code run on ``writer``'s
     thread (:class:`usdexpr.io.images.BackgroundWriter`, one worker: in order)
-    while the next one renders.
+    while the next one renders, and the texture of the next time code is read
+    on the renderer's reader thread (:meth:`ShotRenderer.prefetch`) meanwhile.
     """
     from collections import deque
 
@@ -583,7 +624,9 @@ def _rendered(renderer, times, writer, path_of, movie=None):
             movie.append(img)
 
     queue = deque()
-    for t in times:
+    for k, t in enumerate(times):
+        if k + 1 < len(times):
+            renderer.prefetch(times[k + 1])   # the next frame's texture decodes while this one renders
         queue.append((t, writer.submit(write, path_of(t), renderer.render(t))))
         while queue and (len(queue) > 1 or queue[0][1].done()):
             t0, job = queue.popleft()
