@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import time
 from dataclasses import fields, is_dataclass
 from pathlib import Path
 
@@ -136,6 +137,58 @@ def test_a_changed_stage_or_texture_rebuilds_it(asset):
     assert open_subject(asset).neutral == "up"
     warm(asset)
     assert cache.load_subject(asset).neutral == "up"
+
+
+def _new_status_time(path, since):
+    """Set ``path``'s times to what they are (a ``touch -r`` of itself) until its status-change time is not
+    ``since``."""
+    while True:
+        st = os.stat(path)
+        os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+        if os.stat(path).st_ctime_ns != since:
+            return
+        time.sleep(0.005)   # the same tick of the file system's clock
+
+
+@pytest.mark.skipif(os.name != "posix", reason="st_ctime is the status-change time on POSIX only")
+def test_a_layer_is_hashed_again_only_when_its_status_changed(asset, monkeypatch):
+    monkeypatch.setattr(cache, "SETTLED_NS", 0)   # as for a stage written long before it was opened
+    warm(asset)
+    hashed = []
+    sha256 = cache._sha256
+    monkeypatch.setattr(cache, "_sha256", lambda path: hashed.append(Path(path).name) or sha256(path))
+    assert cache.load_subject(asset) is not None and hashed == []   # its status is as recorded: no hash
+    # the same bytes with a new status-change time: hashed, and still fresh
+    recorded = os.stat(asset).st_ctime_ns
+    _new_status_time(asset, recorded)
+    assert cache.load_subject(asset) is not None and hashed == ["subject.usda"]
+    # a byte changed in place, keeping the size and the modification time: hashed, and stale
+    st = os.stat(asset)
+    data = asset.read_bytes()
+    at = data.index(b'"neutral"') + 1
+    with open(asset, "r+b") as f:
+        f.seek(at)
+        f.write(b"N")
+    os.utime(asset, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert (os.stat(asset).st_size, os.stat(asset).st_mtime_ns, os.stat(asset).st_ino) == \
+        (st.st_size, st.st_mtime_ns, st.st_ino)
+    assert cache.load_subject(asset) is None
+    with open(asset, "r+b") as f:   # the old byte back: the recorded content again
+        f.seek(at)
+        f.write(data[at:at + 1])
+    os.utime(asset, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert cache.load_subject(asset) is not None
+
+
+def test_a_layer_written_just_before_it_was_recorded_is_always_hashed(asset, monkeypatch):
+    monkeypatch.setattr(cache, "SETTLED_NS", 10 ** 15)   # every write is recent: no status-change time trusted
+    warm(asset)
+    record = json.loads((cache.cache_folder(asset) / "current.json").read_text())
+    assert [stamp[4] for kind, _, stamp in record["deps"] if kind == "layer"] == [None]
+    hashed = []
+    sha256 = cache._sha256
+    monkeypatch.setattr(cache, "_sha256", lambda path: hashed.append(Path(path).name) or sha256(path))
+    assert cache.load_subject(asset) is not None and hashed == ["subject.usda"]
 
 
 def test_a_deleted_texture_is_the_stage_error_not_the_cached_image(asset):

@@ -120,3 +120,19 @@ def test_parser_for_one_command_equals_the_full_one():
                      if isinstance(a, argparse._SubParsersAction)).choices
         assert list(alone) == [name]
         assert [a.option_strings for a in alone[name]._actions] == [a.option_strings for a in choices[name]._actions]
+
+
+def test_the_console_script_freezes_its_set_up_and_a_call_from_python_does_not(tmp_path):
+    import gc
+
+    missing = [str(tmp_path / "none.usda"), str(tmp_path / "none.json"), "--out", str(tmp_path / "x.png")]
+    before = gc.get_freeze_count()
+    assert cli_main.main(["synth", *missing]) == 1
+    assert gc.get_freeze_count() == before and gc.isenabled()
+    code = ("import gc, sys\nfrom usdexpr.cli import main as m\n"
+            f"code = m.main(['synth', *{missing!r}], process=True)\n"
+            "print(code, gc.get_freeze_count() > 1000, gc.isenabled(), 'usdexpr.cli.synth' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["1", "True", "True", "True"]
+    assert "none.json" in r.stderr

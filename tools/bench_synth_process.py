@@ -13,15 +13,23 @@ Runs, interleaved, ``--repeat`` times each:
   of its own beside a copy of the subject;
 
 plus, once, ``cold``: the run that writes the cache (the second after it is removed: the first
-records the subject's files).
+records the subject's files). ``--cached-only`` leaves out the two kinds without a cache (each
+takes seconds), so that many rounds of ``cached`` against ``baseline-cached`` fit.
+
+Bytecode: before timing, every tree's ``usdexpr`` package is compiled (``compileall``, into its
+``__pycache__`` folders, as an installed package has it), because where
+``PYTHONDONTWRITEBYTECODE`` is set (this project's environment sets it) a module whose
+``.pyc`` is missing or older than its source is compiled again by every process, tens of
+milliseconds for the modules a command imports; ``--no-compile`` times the trees as they are.
 The split of a ``cached`` run: the interpreter's start (``python -c pass``), the imports
-the command needs (``python -c 'import ...'``, the same modules), the synthesis itself (the
+the command needs (``python -c 'import ...'``, the same modules, with the garbage collector paused and
+then frozen as the command does), the synthesis itself (the
 milliseconds ``usdexpr synth`` reports on stderr) and the rest (reading the points, opening
 the cache, the Synthesizer's set-up, writing the PNG). Wall and CPU times are medians;
 peak memory is the child's ``ru_maxrss``.
 
     python tools/bench_synth_process.py /tmp/t23a/subject/subject.usda /tmp/t23a/S/heldout/h01_grimace.json \\
-        --baseline-tree /tmp/t23a/base [--baseline-subject /tmp/copy/subject.usda] --repeat 7
+        --baseline-tree /tmp/t23a/base [--baseline-subject /tmp/copy/subject.usda] --repeat 7 [--cached-only]
 
 The outputs of every run are compared byte for byte (same inputs, same code: same PNG).
 """
@@ -71,6 +79,10 @@ def main(argv=None):
                              "'baseline-cached'; one cache would be rewritten by each tree in turn)")
     parser.add_argument("--tree", help="the source tree to time (default: the usdexpr this python imports)")
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--cached-only", action="store_true",
+                        help="time only the kinds with a cache (cached, baseline-cached): no 'no-cache', 'baseline'")
+    parser.add_argument("--no-compile", action="store_true",
+                        help="do not compile the trees' bytecode first (time them as they are)")
     parser.add_argument("--json", help="also write the numbers here")
     args = parser.parse_args(argv)
 
@@ -85,6 +97,8 @@ def main(argv=None):
         envs = {"baseline": dict(base_env, **{CACHE_ENV: "0"}), **envs}
         if args.baseline_subject:
             envs["baseline-cached"] = base_env
+    if args.cached_only:
+        envs = {k: v for k, v in envs.items() if k in ("cached", "baseline-cached")}
     py = sys.executable
     args.subject, args.points = str(Path(args.subject).resolve()), str(Path(args.points).resolve())
     trees = {}
@@ -92,7 +106,11 @@ def main(argv=None):
         trees[kind] = subprocess.run([py, "-c", "import usdexpr; print(usdexpr.__file__)"], env=e, cwd="/",
                                      capture_output=True, text=True, check=True).stdout.strip()
         print(f"{kind:9s} runs {Path(trees[kind]).parent.parent}")
-    if args.baseline_tree and trees["baseline"] == trees["cached"]:
+    if not args.no_compile:
+        for package in sorted({str(Path(t).parent) for t in trees.values()}):
+            subprocess.run([py, "-m", "compileall", "-q", package], env=env, cwd="/", check=True,
+                           stdout=subprocess.DEVNULL)
+    if args.baseline_tree and trees.get("baseline", trees.get("baseline-cached")) == trees["cached"]:
         raise SystemExit(f"the baseline tree {args.baseline_tree} is not the one imported")
     subjects = {k: args.subject for k in envs}
     if "baseline-cached" in envs:
@@ -120,15 +138,17 @@ def main(argv=None):
             for kind in envs:
                 res[kind].append(synth(kind, f"{kind}{i}"))
             start.append(run([py, "-c", "pass"], env)[:3])
-            imports.append(run([py, "-c", IMPORTS], env)[:3])
-        same = outputs["cached"] == outputs["no-cache"]
-        same_as_baseline = outputs.get("baseline") == outputs["cached"] if args.baseline_tree else None
+            # as the command imports them: the collector paused, then frozen (usdexpr.cli.main.main, process=True)
+            imports.append(run([py, "-c", f"import gc; gc.disable(); {IMPORTS}; gc.freeze()"], env)[:3])
+        same = outputs["cached"] == outputs.get("no-cache", outputs["cached"])
+        same_as_baseline = (outputs.get("baseline", outputs.get("baseline-cached")) == outputs["cached"]
+                            if args.baseline_tree else None)
 
     def med(rows, i):
         return float(np.median([r[i] for r in rows]))
 
     out = {"subject": args.subject, "points": args.points, "repeat": args.repeat, "cpus": os.cpu_count(),
-           "trees": trees,
+           "trees": trees, "compiled": not args.no_compile,
            "load_average": os.getloadavg()[0], "cached_equals_uncached": same,
            "cached_equals_baseline": same_as_baseline,
            "cold": {"wall_s": cold[0], "cpu_s": cold[1], "peak_mib": cold[2], "synthesis_ms": synth_ms(cold[3])}}
@@ -143,17 +163,20 @@ def main(argv=None):
     split["beyond_synthesis_s"] = c["wall_s"] - split["synthesis_s"]
     split["imports_cpu_s"] = med(imports, 1) - med(start, 1)
     out["cached_split"] = split
+    ref = out.get("baseline-cached")
     for kind in res:
         o = out[kind]
-        print(f"{kind:9s} wall {o['wall_s']:.2f} s  cpu {o['cpu_s']:.2f} s  peak {o['peak_mib']:.0f} MiB  "
-              f"(synthesis {o['synthesis_ms']:.0f} ms, beyond it {o['wall_s'] - o['synthesis_ms'] / 1e3:.2f} s)")
+        ratio = f"  x{o['wall_s'] / ref['wall_s']:.3f} of baseline-cached" if ref is not None else ""
+        print(f"{kind:9s} wall {o['wall_s'] * 1e3:.0f} ms  cpu {o['cpu_s'] * 1e3:.0f} ms  "
+              f"peak {o['peak_mib']:.0f} MiB  (synthesis {o['synthesis_ms']:.0f} ms, "
+              f"beyond it {o['wall_s'] * 1e3 - o['synthesis_ms']:.0f} ms){ratio}")
     o = out["cold"]
     print(f"{'cold':9s} wall {o['wall_s']:.2f} s  cpu {o['cpu_s']:.2f} s  peak {o['peak_mib']:.0f} MiB  "
           "(the run that writes the cache)")
     print(f"cached split: interpreter {split['interpreter_s']:.3f} s, imports {split['imports_s']:.3f} s "
           f"(cpu {split['imports_cpu_s']:.3f} s), synthesis {split['synthesis_s']:.3f} s, "
           f"rest {split['rest_s']:.3f} s; load average {out['load_average']:.1f} on {os.cpu_count()} CPUs")
-    print(f"cached image equals uncached: {same}" +
+    print(f"cached image equals uncached: {same if 'no-cache' in res else '(not run)'}" +
           (f"; equals the baseline's: {same_as_baseline}" if args.baseline_tree else ""))
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2) + "\n")

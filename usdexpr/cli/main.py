@@ -8,6 +8,7 @@ terminated command leaves the previous result whole and none of its own files.
 
 import argparse
 import contextlib
+import gc
 import importlib
 import os
 import pkgutil
@@ -67,10 +68,27 @@ def build_parser(only=None):
     return parser
 
 
-def main(argv=None):
-    """Parse ``argv`` and run the subcommand; return the exit status."""
+def main(argv=None, process=False):
+    """Parse ``argv`` and run the subcommand; return the exit status.
+
+    ``process``: True when the call is the whole process (:func:`run`, the console script). The
+    garbage collector then pauses while the command's set-up imports its modules and builds the
+    parser, and the objects made so far (tens of thousands, alive until the process ends) are moved
+    out of its reach (:func:`gc.freeze`), so that neither the collections while the command runs nor
+    the one at interpreter exit traverse them; objects made afterwards are collected as always.
+    False (a call from Python, e.g. a test) leaves the collector as it is.
+    """
     argv = sys.argv[1:] if argv is None else list(argv)
-    parser = build_parser(only=argv[0] if argv and not argv[0].startswith("-") else None)
+    collecting = process and gc.isenabled()
+    if collecting:
+        gc.disable()
+    try:
+        parser = build_parser(only=argv[0] if argv and not argv[0].startswith("-") else None)
+    finally:
+        if process:
+            gc.freeze()
+        if collecting:
+            gc.enable()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help(sys.stderr)
@@ -156,10 +174,11 @@ def run():
     commands' matrices are small (the largest product of a frame is the shape prior's
     covariance over its training expressions), and a threaded BLAS call waits for its threads,
     which beside ``map``'s frame threads and OpenCV's on a loaded machine takes far longer than
-    the product itself (docs/measurements.md). The results are the same either way.
+    the product itself (docs/measurements.md). The results are the same either way. The
+    command runs with ``process=True`` (:func:`main`).
     """
     os.environ.setdefault(BLAS_THREADS_ENV, "1")
-    sys.exit(main())
+    sys.exit(main(process=True))
 
 
 if __name__ == "__main__":

@@ -20,9 +20,16 @@ standard library is imported, so a fresh cache is opened without loading USD
 or an image library at all.
 
 Staleness: ``current.json`` lists every file the subject was read from: each
-layer of the stage with its size, modification time and SHA-256, and each
-asset (textures, maps, meshes) with its size, modification time (ns) and
-inode; and a hash of the source of the modules that read and check a subject.
+layer of the stage with its size, modification time, inode, SHA-256 and (on
+POSIX) status-change time, and each asset (textures, maps, meshes) with its
+size, modification time (ns) and inode; and a hash of the source of the
+modules that read and check a subject. A layer is hashed again on open unless
+its inode and status-change time are still the recorded ones and that time was
+at least :data:`SETTLED_NS` older than the hash when it was recorded: every write,
+and every change of its times (``touch -r`` included), sets the status-change
+time to the present, so a layer whose status-change time is unchanged has its
+recorded content (the margin covers the clock's granularity: a write in the same
+tick as the recorded time, after the hash, is caught by hashing).
 :func:`load_subject` gives None unless every one still matches, and then the
 caller reads the stage and :func:`store_subject` records it, writing the
 data the second time the same files are read (a subject opened once costs
@@ -86,6 +93,10 @@ WRITING = "writing.lock"
 #: Age (seconds) past which a :data:`WRITING` marker is taken for one a crashed writer left behind.
 STALE_LOCK_S = 600
 
+#: How much older (ns) than its recorded hash a layer's status-change time must be for an open to
+#: trust that time instead of hashing the layer again (far beyond any file system's time granularity).
+SETTLED_NS = 2_000_000_000
+
 #: Modules whose code decides what a subject read from its stage is (their source is part of the key).
 _READER_MODULES = ("io/cache.py", "io/subject.py", "io/checks.py", "io/validation.py", "io/images.py",
                    "io/usdattrs.py", "io/stages.py", "io/layouts.py", "core/model.py")
@@ -122,15 +133,35 @@ def _sha256(path):
 
 
 def _stamp(path, content):
-    """``[size, mtime_ns, inode]`` of a file, plus its SHA-256 when ``content``; None when it is gone."""
+    """``[size, mtime_ns, inode]`` of a file; None when it is gone.
+
+    With ``content``, ``[size, mtime_ns, inode, sha256, ctime_ns]``: the SHA-256 of its bytes and its
+    status-change time when that time lets a later open skip the hash (:func:`_fresh`), else None
+    (not POSIX, where ``st_ctime`` is the creation time, or a time not :data:`SETTLED_NS` before now).
+    """
     try:
         st = os.stat(path)
     except OSError:
         return None
     stamp = [int(st.st_size), int(st.st_mtime_ns), int(st.st_ino)]
     if content:
+        now = time.time_ns()     # before the hash: the bytes hashed are at least this new
         stamp.append(_sha256(path))
+        settled = os.name == "posix" and now - int(st.st_ctime_ns) >= SETTLED_NS
+        stamp.append(int(st.st_ctime_ns) if settled else None)
     return stamp
+
+
+def _same_files(deps, other):
+    """Whether two dependency lists name the same files with the same contents (the layers'
+    status-change times, which a copy or a ``touch`` changes without changing a byte, aside)."""
+    def key(d):
+        return [[kind, rel, list(stamp[:4])] for kind, rel, stamp in d] if isinstance(d, list) else d
+
+    try:
+        return key(deps) == key(other)
+    except (TypeError, ValueError):
+        return False
 
 
 def _code_hash():
@@ -215,12 +246,19 @@ def _fresh(record, stage_path):
         return False
     if deps[0][0] != "layer" or os.path.realpath(base / deps[0][1]) != os.path.realpath(stage_path):
         return False  # the root layer is not the stage asked for (a copied cache folder)
-    # cheap checks (stat) of every file first, the layers' contents last
+    # cheap checks (stat) of every file first, the contents of the layers whose status changed last
+    hash_again = []
     for kind, rel, stamp in deps:
-        now = _stamp(base / rel, content=False)
-        if now is None or now[:2] != stamp[:2] or (kind == "asset" and now[2] != stamp[2]):
+        try:
+            st = os.stat(base / rel)
+        except OSError:
             return False
-    return all(_sha256(base / rel) == stamp[3] for kind, rel, stamp in deps if kind == "layer")
+        if [st.st_size, st.st_mtime_ns] != stamp[:2] or (kind == "asset" and st.st_ino != stamp[2]):
+            return False
+        if kind == "layer" and not (len(stamp) > 4 and stamp[4] is not None and st.st_ino == stamp[2]
+                                    and st.st_ctime_ns == stamp[4]):
+            hash_again.append((rel, stamp[3]))
+    return all(_sha256(base / rel) == sha for rel, sha in hash_again)
 
 
 # ------------------------------------------------------------------ the Subject as JSON + arrays
@@ -414,7 +452,8 @@ def store_subject(path, subject, stage):
             previous = json.loads((folder / "current.json").read_text(encoding="utf-8"))
         except (OSError, ValueError):
             previous = None
-        if not isinstance(previous, dict) or any(previous.get(k) != v for k, v in source.items()):
+        if (not isinstance(previous, dict) or not _same_files(previous.get("deps"), source["deps"])
+                or any(previous.get(k) != v for k, v in source.items() if k != "deps")):
             write_text(folder / "current.json", json.dumps({**source, "data": None}, separators=(",", ":")) + "\n")
             _remove_data(folder, keep=None)
             return False

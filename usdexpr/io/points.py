@@ -5,7 +5,6 @@ corner. Single-expression files give ``(n, 2)`` or ``(n, 3)`` float64 arrays;
 sequences give ``(frames, k, 2|3)`` float64 arrays with NaN for lost points.
 """
 
-import csv
 import json
 from pathlib import Path
 
@@ -279,6 +278,8 @@ def _read_pts(path):
 
 
 def _read_csv(path):
+    import csv
+
     try:
         with open(path, newline="", encoding="utf-8") as fh:
             rows = [r for r in csv.reader(fh) if r]
@@ -489,7 +490,7 @@ def read_sequence(path):
         indices = _index_list(indices, path)
         if len(indices) != k:
             raise PointsFormatError(f"{path}: 'indices' lists {len(indices)} points but the frames have {k}")
-        if len(np.unique(indices)) != len(indices):
+        if not _distinct(indices):
             raise PointsFormatError(f"{path}: 'indices' repeats a point; each row is a different point")
     fps = data.get("fps")
     if fps is not None:
@@ -528,6 +529,15 @@ def write_sequence(path, frames, layout=None, indices=None, fps=None):
         payload["fps"] = fps
     payload["frames"] = rows
     write_text(path, json.dumps(payload, separators=(",", ":")) + "\n")
+
+
+def _distinct(indices):
+    """Whether the integers ``indices`` ((k,) array or list) are all different.
+
+    By sorting (not ``np.unique``, whose first call imports ``numpy.ma``: milliseconds of a
+    one-frame command's start-up)."""
+    s = np.sort(np.asarray(indices, dtype=np.int64).reshape(-1))
+    return not bool((s[1:] == s[:-1]).any())
 
 
 def _file_indices(path):
@@ -602,7 +612,7 @@ def read_known_points(path, layout, known=None):
                 f"{path}: has {len(pts)} rows; valid: all {layout.n} points of layout {layout.name!r}, the "
                 f"points named by --known, a JSON file with 'indices', or a named subset "
                 f"({', '.join(f'{k} = {len(v)}' for k, v in layout.subsets.items())})")
-    if idx.min(initial=0) < 0 or idx.max(initial=0) >= layout.n or len(np.unique(idx)) != len(idx):
+    if idx.min(initial=0) < 0 or idx.max(initial=0) >= layout.n or not _distinct(idx):
         raise PointsFormatError(f"{path}: point indices must be distinct and in 0..{layout.n - 1}")
     fin = np.isfinite(pts).all(axis=1)
     idx, pts = idx[fin], pts[fin]
