@@ -10,22 +10,27 @@ the time of a frame goes, and the texture encoders.
    and the median per-frame seconds of the progress lines after the first.
    Every run's files (stage, layers, textures) are compared byte for byte
    with the baseline's first run.
-2. Where a frame's time goes (current tree, in this process, one thread):
-   completion of the untracked points, fold repair, synthesis, the 3D head
-   pose hook, the texture-space resampling of a 3D face, the PNG encode and
-   write, and the USD time samples (``ShotWriter.write_frame`` less the
-   texture, which it hands to its writer thread), medians over ``--steps``
-   frames; plus the head-pose tracking of the whole driver that ``map``
-   does once before the first frame; and the shape prior's completion
-   solved whole per frame against the fit made once per known set
-   (``PriorFit``), with their largest difference.
-3. Encoders: one synthesized 600x800 texture written by ``write_image`` with
-   each PNG compression (``rle``, zlib levels) and each lossless EXR
-   compression, and by OpenImageIO's PNG writer at levels 1 and 6 (the
-   writer before), median ms and file size.
+2. Where a frame's time goes (one thread): completion of the untracked
+   points, fold repair, synthesis, the 3D head pose hook, the texture-space
+   resampling and fill of a 3D face, the PNG encode (the shot's texture
+   compression) and write, and the USD time samples (``ShotWriter.write_frame``
+   less the texture, which it hands to its writer thread), wall and CPU
+   medians over ``--steps`` frames; plus the head-pose tracking that ``map``
+   does once before the first frame, of the whole driver and of the rows
+   ``--frames`` needs. Run for the baseline and the current tree in child
+   processes, alternating (``--breakdown-rounds``), then for the current tree
+   in this process with the shape prior's completion solved whole per frame
+   against the fit made once per known set (``PriorFit``), with their largest
+   difference.
+3. Encoders: one 600x800 texture (a synthesized frame through the texture
+   space) written by ``write_image`` with each PNG compression (``rle``,
+   ``rle-avg``, zlib levels) and each lossless EXR compression, encoded by
+   ``cv2.imencode`` with zlib's RLE and each single PNG row filter, and by
+   OpenImageIO's PNG writer at levels 1 and 6, median ms and file size.
 
     python tools/bench_map.py --subject S/subject.usda --driver D/driver.usda [--frames 1-48]
         [--repeats 2] [--steps 12] [--rev HEAD | --baseline-tree DIR] [--tree DIR] [--workers 1,2]
+        [--breakdown-rounds 1]
 """
 
 import argparse
@@ -128,7 +133,9 @@ def end_to_end(a, work):
 
 
 def breakdown(a):
-    from usdexpr.core.camera import project
+    """Time map's steps frame by frame in this process (the ``usdexpr`` on the path: ``--tree``'s or the
+    baseline's when run by :func:`breakdown_runs`); print wall and CPU medians a frame."""
+    import usdexpr.io.shot as shot_module
     from usdexpr.io.checks import open_subject
     from usdexpr.io.driver import read_driver
     from usdexpr.io.images import write_image
@@ -139,12 +146,21 @@ def breakdown(a):
                                       repair_folds, subject_mesh)
     from usdexpr.pipeline.settings import DEFAULTS
 
+    import usdexpr
+    print(f"\nusdexpr from {Path(usdexpr.__file__).parent}")
     subject, track = open_subject(a.subject), read_driver(a.driver)
     lay = subject.layout
-    sel = frame_selection(track, parse_frame_list(a.frames))[: a.steps]
-    t = time.perf_counter()
-    hook, _ = map_frame_hook(subject, track, intrinsics=performer_camera(subject, None, a.subject))
-    pose_all = time.perf_counter() - t
+    mapped = frame_selection(track, parse_frame_list(a.frames))
+    sel = mapped[: a.steps]
+    intrinsics = performer_camera(subject, None, a.subject)
+    t, c = time.perf_counter(), time.process_time()
+    hook, _ = map_frame_hook(subject, track, intrinsics=intrinsics)
+    pose_all = (time.perf_counter() - t, time.process_time() - c)
+    pose_rows = None
+    if "rows" in map_frame_hook.__code__.co_varnames:   # the tree estimates only the rows the frames need
+        t, c = time.perf_counter(), time.process_time()
+        map_frame_hook(subject, track, intrinsics=intrinsics, rows=mapped)
+        pose_rows = (time.perf_counter() - t, time.process_time() - c)
     mapping = prepare_mapping(subject, track)
     completer = None if mapping.full_set else Completer(subject, DEFAULTS, source=a.subject)
     if completer is not None:
@@ -157,43 +173,74 @@ def breakdown(a):
     writer = ShotWriter(work / "shot.usda", subject.size, track.fps, (int(track.frame_numbers[sel[0]]),
                         int(track.frame_numbers[sel[-1]])), [r.name for r in lay.regions], syn.example_names,
                         camera=camera, mesh=face_mesh)
+    png = {"compression": shot_module.TEXTURE_PNG_COMPRESSION} if hasattr(shot_module, "TEXTURE_PNG_COMPRESSION") \
+        else {}
     steps = {k: [] for k in ("complete", "repair", "synthesize", "head pose", "texture space", "png encode+write",
                              "usd samples")}
+    cpu = {k: [] for k in steps}
     nums = np.asarray(track.frame_numbers)
     image = None
+    if writer.space is not None:
+        writer.space.apply(np.zeros((subject.size[1], subject.size[0], 3), np.float32))   # its one-off fill set-up
     for f in sel:
-        t0 = time.perf_counter()
+        t = [(time.perf_counter(), time.process_time())]
         pts = complete_frame(mapping, track.indices, f, completer)
-        t1 = time.perf_counter()
+        t.append((time.perf_counter(), time.process_time()))
         pts, _, _ = repair_folds(pts, mapping.neutral, lay, ref, collapsible)
-        t2 = time.perf_counter()
+        t.append((time.perf_counter(), time.process_time()))
         res = syn.synthesize(pts, method=DEFAULTS.method)
-        t3 = time.perf_counter()
+        t.append((time.perf_counter(), time.process_time()))
         extra = hook(int(nums[f]), pts, res, f)
-        t4 = time.perf_counter()
+        t.append((time.perf_counter(), time.process_time()))
         tex = writer.space.apply(res.image, None) if writer.space is not None else res.image
-        t5 = time.perf_counter()
-        write_image(work / "t.png", tex)
-        t6 = time.perf_counter()
+        t.append((time.perf_counter(), time.process_time()))
+        write_image(work / "t.png", tex, **png)
+        t.append((time.perf_counter(), time.process_time()))
         writer.write_frame(int(nums[f]), res.image, pts, res.weights, mapping.result.similarity[f], **extra)
         writer._textures.wait()   # the texture job of write_frame, not counted in its USD samples
-        t7 = time.perf_counter()
-        samples = (t7 - t6) - ((t6 - t4))   # write_frame less its texture job (space + encode)
-        for k, v in zip(steps, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, max(samples, 0.0))):
-            steps[k].append(v)
-        image = res.image
+        t.append((time.perf_counter(), time.process_time()))
+        for i, k in enumerate(list(steps)[:-1]):
+            steps[k].append(t[i + 1][0] - t[i][0])
+            cpu[k].append(t[i + 1][1] - t[i][1])
+        # write_frame less its texture job (space + encode, timed just before)
+        steps["usd samples"].append(max((t[7][0] - t[6][0]) - (t[6][0] - t[4][0]), 0.0))
+        cpu["usd samples"].append(max((t[7][1] - t[6][1]) - (t[6][1] - t[4][1]), 0.0))
+        image = tex
     writer.abort()
-    print(f"\nwhere a frame's time goes (current tree, one thread, median of {len(sel)} frames; ms):")
-    total = 0.0
+    print(f"where a frame's time goes (one thread, median of {len(sel)} frames; ms wall / ms CPU):")
+    total = total_cpu = 0.0
     for k, v in steps.items():
         total += median(v)
-        print(f"  {k:18s} {1e3 * median(v):7.1f}")
-    print(f"  {'sum':18s} {1e3 * total:7.1f}   = {1 / total:.1f} frames/s on one core")
-    print(f"  head-pose tracking of the whole driver, once before the first frame: {pose_all:.2f} s "
-          f"({1e3 * pose_all / len(track.frame_numbers):.1f} ms a driver frame, {len(track.frame_numbers)} frames)")
-    if completer is not None and completer.inference == "prior":
+        total_cpu += median(cpu[k])
+        print(f"  {k:18s} {1e3 * median(v):7.1f} {1e3 * median(cpu[k]):7.1f}")
+    print(f"  {'sum':18s} {1e3 * total:7.1f} {1e3 * total_cpu:7.1f}   = {1 / total_cpu:.1f} frames/s a core of CPU")
+    print(f"  head-pose tracking of the whole driver, once before the first frame: {pose_all[0]:.2f} s wall, "
+          f"{pose_all[1]:.2f} s CPU ({1e3 * pose_all[1] / len(track.frame_numbers):.1f} ms CPU a driver frame, "
+          f"{len(track.frame_numbers)} frames)")
+    if pose_rows is not None:
+        print(f"  head-pose tracking of the rows frames {a.frames} need: {pose_rows[0]:.2f} s wall, "
+              f"{pose_rows[1]:.2f} s CPU")
+    if completer is not None and completer.inference == "prior" and not a.breakdown_only:
         completion(track, mapping, completer, subject, sel)
     return image, work
+
+
+def breakdown_runs(a, work):
+    """:func:`breakdown` of the baseline and of the current tree, each in a child process with that tree
+    first on the path (``--breakdown-only``), alternating ``--breakdown-rounds`` times."""
+    base = Path(a.baseline_tree) if a.baseline_tree else baseline_tree(a.rev, work / "baseline-src")
+    cur = Path(a.tree) if a.tree else REPO
+    trees = [("baseline", base, a.baseline_subject or a.subject), ("current", cur, a.subject)]
+    for rnd in range(a.breakdown_rounds):
+        for name, src, subject in trees:
+            env = dict(os.environ, PYTHONPATH=str(src), PYOPENGL_PLATFORM=os.environ.get("PYOPENGL_PLATFORM", "egl"),
+                       OPENBLAS_NUM_THREADS="1")
+            out = subprocess.run([sys.executable, __file__, "--subject", str(subject), "--driver", a.driver,
+                                  "--frames", a.frames, "--steps", str(a.steps), "--breakdown-only"],
+                                 env=env, capture_output=True, text=True)
+            if out.returncode != 0:
+                raise SystemExit(f"the {name} breakdown failed:\n{out.stderr[-2000:]}")
+            print(f"\n[{name} breakdown, round {rnd + 1}]" + out.stdout.rstrip())
 
 
 def completion(track, mapping, completer, subject, sel, rounds=3):
@@ -227,6 +274,7 @@ def completion(track, mapping, completer, subject, sel, rounds=3):
 
 
 def encoders(image, work, repeat):
+    import cv2
     import OpenImageIO as oiio
 
     from usdexpr.io.images import EXR_COMPRESSIONS, write_image
@@ -254,10 +302,17 @@ def encoders(image, work, repeat):
             out.close()
         ms = timed(oiio_png)
         print(f"  OpenImageIO PNG level {level:<5d} {ms:7.1f} ms {p.stat().st_size / 1e3:8.1f} kB")
-    for comp in ("rle", 1, 3, 6, 9):
+    for comp in ("rle", "rle-avg", 1, 3, 6, 9):
         p = work / f"png-{comp}.png"
         ms = timed(lambda: write_image(p, image, compression=comp))
         print(f"  write_image PNG {str(comp):11s} {ms:7.1f} ms {p.stat().st_size / 1e3:8.1f} kB")
+    bgr = np.ascontiguousarray(u8[..., ::-1])
+    for name in ("NONE", "SUB", "UP", "AVG", "PAETH"):
+        params = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,
+                  cv2.IMWRITE_PNG_FILTER, getattr(cv2, f"IMWRITE_PNG_FILTER_{name}")]
+        size = len(cv2.imencode(".png", bgr, params)[1])
+        ms = timed(lambda: cv2.imencode(".png", bgr, params))
+        print(f"  imencode PNG rle, filter {name.lower():6s} {ms:7.1f} ms {size / 1e3:8.1f} kB (encode only)")
     for comp in EXR_COMPRESSIONS:
         p = work / f"exr-{comp}.exr"
         ms = timed(lambda: write_image(p, image, compression=comp))
@@ -281,11 +336,20 @@ def main(argv=None):
                     help="the current tree's --workers, comma-separated (0: its default), each run in turn")
     ap.add_argument("--work", default=None)
     ap.add_argument("--skip-end-to-end", action="store_true")
+    ap.add_argument("--breakdown-rounds", type=int, default=1,
+                    help="per-step breakdowns of the baseline and the current tree, alternating (0: only the "
+                         "current tree's, in this process)")
+    ap.add_argument("--breakdown-only", action="store_true", help="only the per-step breakdown, in this process")
     a = ap.parse_args(argv)
+    if a.breakdown_only:
+        breakdown(a)
+        return
     work = Path(a.work or tempfile.mkdtemp(prefix="bench-map-"))
     work.mkdir(parents=True, exist_ok=True)
     if not a.skip_end_to_end:
         end_to_end(a, work)
+    if a.breakdown_rounds > 0:
+        breakdown_runs(a, work)
     image, steps_dir = breakdown(a)
     encoders(image, steps_dir, 5)
 

@@ -126,7 +126,8 @@ def main(args):
 
     hook = None
     if args.head_pose == "3d":
-        hook = head_pose_hook(subject, track, camera=args.camera, subject_path=args.subject, smooth=args.smooth)
+        hook = head_pose_hook(subject, track, camera=args.camera, subject_path=args.subject, smooth=args.smooth,
+                              frames=args.frames)
     r = map_shot(subject, track, args.out, settings, frames=args.frames, smooth=args.smooth,
                  texture_dir=args.textures, subject_path=args.subject, driver_path=args.driver,
                  progress=progress_for(args, "map", describe), repair=not args.no_unfold, frame_hook=hook,

@@ -363,7 +363,7 @@ def pose_point_indices(layout, available=None):
     return np.asarray(idx, dtype=np.int64)
 
 
-def estimate_head_poses(points_seq, layout, model3d, intrinsics):
+def estimate_head_poses(points_seq, layout, model3d, intrinsics, count=None):
     """Per-frame 3D head poses of a tracked sequence (sec. 12.1), warm-started frame to frame.
 
     Parameters
@@ -377,11 +377,15 @@ def estimate_head_poses(points_seq, layout, model3d, intrinsics):
         The generic face model's positions of every layout point, cm (NaN
         where unknown, e.g. teeth).
     intrinsics : see :func:`intrinsics_matrix`
+    count : int or None
+        Estimate only the first ``count`` frames (the same poses as for the whole
+        sequence: each frame starts from the one before, and the points used are chosen
+        over the whole sequence); None: every frame.
 
     Returns
     -------
     (F, 4, 4) float64
-        Model to OpenCV camera transforms.
+        Model to OpenCV camera transforms; NaN for the frames after ``count``.
     """
     seq = np.asarray(points_seq, dtype=np.float64)
     model3d = np.asarray(model3d, dtype=np.float64)
@@ -394,9 +398,9 @@ def estimate_head_poses(points_seq, layout, model3d, intrinsics):
         idx = pose_point_indices(layout, avail)
     else:
         idx = np.asarray(layout, dtype=np.int64)
-    out = np.empty((len(seq), 4, 4))
+    out = np.full((len(seq), 4, 4), np.nan)
     prev = None
-    for f, pts in enumerate(seq):
+    for f, pts in enumerate(seq[: len(seq) if count is None else max(0, int(count))]):
         res = estimate_pose(pts[idx], model3d[idx], intrinsics, init=prev)
         out[f] = res.matrix
         prev = res.matrix

@@ -34,13 +34,65 @@ import numpy as np
 
 from .warp import raster_ids, sample_remap
 
-__all__ = ["FACING_COS", "TextureSpace", "texture_space", "mesh_st", "srgb_to_linear", "linear_to_srgb"]
+__all__ = ["FACING_COS", "FILL_SIGMA", "FILL_COARSE_SIGMA", "TextureSpace", "texture_space", "mesh_st",
+           "fill_decimation", "gaussian_at", "srgb_to_linear", "linear_to_srgb"]
+
+#: A texel is seen when its surface's normal is within acos(FACING_COS) (about 78 degrees) of the view ray.
+FACING_COS = 0.2
 
 #: Width of the local skin average that fills unseen texels, as a fraction of the texture's larger side.
 FILL_SIGMA = 0.02
 
-#: A texel is seen when its surface's normal is within acos(FACING_COS) (about 78 degrees) of the view ray.
-FACING_COS = 0.2
+#: The fill's Gaussian is evaluated on the texture area-averaged by an integer factor that leaves it at
+#: least this many cells wide there (:func:`fill_decimation`); 1 (no decimation) for small textures.
+FILL_COARSE_SIGMA = 4.0
+
+
+def fill_decimation(sigma, coarse_sigma=FILL_COARSE_SIGMA):
+    """The integer factor the fill's Gaussian of ``sigma`` texels is evaluated at: ``max(1, floor(sigma /
+    coarse_sigma))`` (int); 1 means the full-resolution Gaussian."""
+    return max(1, int(float(sigma) // float(coarse_sigma)))
+
+
+def gaussian_at(image, rows, cols, sigma, factor=1):
+    """A Gaussian blur of ``image`` sampled at some texels: (N, C) float32.
+
+    Parameters
+    ----------
+    image : (H, W, C) or (H, W) float32
+    rows, cols : (N,) int64
+        The texels.
+    sigma : float
+        Standard deviation in texels.
+    factor : int
+        1: OpenCV's ``GaussianBlur`` of the whole image (reflected border) read at the texels.
+        k > 1: the image area-averaged onto a grid k times coarser (``cv2.resize``, ``INTER_AREA``),
+        blurred there by the Gaussian whose variance plus the averaging box's, ``(k**2 - 1) / 12``
+        texels squared, is ``sigma**2``, and read bilinearly at the texels' centres: about ``k**2``
+        times less work. For values in [0, 1] at ``sigma / k = 4`` it is within about 3e-3 of the
+        full-resolution blur on smooth content with sharp edges (skin inside a face's outline; under
+        1e-2 on white noise), under one 8-bit code value (``docs/measurements.md``).
+
+    Returns
+    -------
+    (N, C) float32
+    """
+    img = np.ascontiguousarray(image, dtype=np.float32)
+    h, w = img.shape[:2]
+    c = 1 if img.ndim == 2 else img.shape[2]
+    rows, cols = np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64)
+    if factor <= 1:
+        return cv2.GaussianBlur(img, (0, 0), sigma).reshape(h * w, c)[rows * w + cols]
+    wc, hc = max(1, -(-w // factor)), max(1, -(-h // factor))
+    coarse = cv2.resize(img, (wc, hc), interpolation=cv2.INTER_AREA)
+    sx, sy = wc / w, hc / h
+    var = max(float(sigma) ** 2 - (factor * factor - 1) / 12.0, 0.25)
+    blurred = cv2.GaussianBlur(coarse, (0, 0), sigmaX=np.sqrt(var) * sx, sigmaY=np.sqrt(var) * sy)
+    mx = ((cols + 0.5) * sx - 0.5).astype(np.float32)[None]
+    my = ((rows + 0.5) * sy - 0.5).astype(np.float32)[None]
+    out = cv2.remap(blurred, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
+    return out.reshape(len(rows), c)
+
 
 
 def srgb_to_linear(image):
@@ -121,7 +173,9 @@ class TextureSpace:
         (H, W, C) float32
             Seen texels read at their surface point's position in the frame,
             the others the local average of the seen texels (a Gaussian of
-            :data:`FILL_SIGMA`) at the nearest seen texel.
+            :data:`FILL_SIGMA`) at the nearest seen texel, evaluated by :func:`gaussian_at`
+            at the decimation :func:`fill_decimation` gives (1, exact, for textures up to about
+            200 texels on their larger side; 4 at 600x800).
         """
         w, h = self.size
         img = np.ascontiguousarray(image, dtype=np.float32)
@@ -134,26 +188,43 @@ class TextureSpace:
             out[self.texels] = sample_remap(img, src, cubic=False).reshape(-1, c)
         else:
             out = flat.copy()
-        unseen, seen, src, den = self._fill
+        unseen, seen, at, which, den, factor = self._fill
         if len(unseen):
-            # normalized convolution of the seen texels: a local average of skin, not one texel's streak
+            # normalized convolution of the seen texels: a local average of skin, not one texel's streak;
+            # only its values at the nearest seen texels of the unseen ones are read
             sigma = FILL_SIGMA * max(w, h)
-            num = cv2.GaussianBlur(out.reshape(h, w, c) * seen[..., None], (0, 0), sigma).reshape(h * w, c)
-            out[unseen] = num[src] / den
+            ys, xs = np.divmod(at, w)
+            mask = seen if c == 1 else self._seen_channels(c)
+            num = gaussian_at(cv2.multiply(out.reshape(h, w, c) if c > 1 else out.reshape(h, w), mask),
+                              ys, xs, sigma, factor)
+            # texels as single c-float items: one gather of the N values and one scatter, not per float
+            item = np.dtype((np.void, 4 * c))
+            np.put(out.reshape(-1).view(item), unseen, np.take(np.ascontiguousarray(num / den).view(item), which))
         return out.reshape(img.shape)
+
+    def _seen_channels(self, c):
+        """The seen mask repeated over ``c`` channels, (H, W, c) float32, kept per ``c``."""
+        masks = self.__dict__.setdefault("_seen_masks", {})
+        if c not in masks:
+            masks[c] = np.ascontiguousarray(np.repeat(self._fill[1][..., None], c, axis=2))
+        return masks[c]
 
     @cached_property
     def _fill(self):
         """What :meth:`apply`'s fill takes from the texture space alone, made at the first frame: the
-        unseen texels (U,) int64, the seen mask (H, W) float32, each unseen texel's nearest seen
-        texel (U,) int64 and the blurred mask there (U, 1) float32, floored at 1e-6."""
+        unseen texels (U,) int64, the seen mask (H, W) float32, the distinct nearest seen texels of the
+        unseen ones (N,) int64, which of them each unseen texel takes (U,) int64, the blurred mask at
+        them (N, 1) float32 (floored at 1e-6) and the fill's decimation (:func:`fill_decimation`)."""
         w, h = self.size
         unseen = np.flatnonzero(self.nearest != np.arange(h * w))
         seen = np.zeros((h, w), dtype=np.float32)
         seen.reshape(-1)[self.texels] = 1.0
-        src = self.nearest[unseen]
-        den = cv2.GaussianBlur(seen, (0, 0), FILL_SIGMA * max(w, h)).reshape(h * w, 1)
-        return unseen, seen, src, np.maximum(den[src], 1e-6)
+        at, which = np.unique(self.nearest[unseen], return_inverse=True)
+        sigma = FILL_SIGMA * max(w, h)
+        factor = fill_decimation(sigma)
+        ys, xs = np.divmod(at, w)
+        den = gaussian_at(seen, ys, xs, sigma, factor)
+        return unseen, seen, at, which.reshape(-1), np.maximum(den, 1e-6), factor
 
     def hidden_st(self, st):
         """``st`` (V, 2) with every hidden vertex moved to the nearest filled texel (:attr:`filled`).

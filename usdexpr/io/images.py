@@ -187,10 +187,13 @@ def _png_params(compression, path):
         compression = PNG_COMPRESSION
     if compression == "rle":
         return [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+    if compression == "rle-avg":   # the same with libpng's Average filter on every row: about half the time
+        return [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,
+                cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_AVG]
     if isinstance(compression, (int, np.integer)) and not isinstance(compression, bool) and 0 <= compression <= 9:
         return [cv2.IMWRITE_PNG_COMPRESSION, int(compression),
                 cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_DEFAULT]
-    raise InputError(f"{path}: PNG compression {compression!r}; valid: 'rle' or a zlib level 0-9")
+    raise InputError(f"{path}: PNG compression {compression!r}; valid: 'rle', 'rle-avg' or a zlib level 0-9")
 
 
 def write_image(path, image, bits=None, compression=None):
@@ -207,9 +210,10 @@ def write_image(path, image, bits=None, compression=None):
         float for EXR.
     compression : str or int or None
         PNG: ``'rle'`` (zlib's run-length strategy, :data:`PNG_COMPRESSION`, the
-        default) or a zlib level 0-9 with zlib's default strategy (6 is libpng's
-        usual default). EXR: one of :data:`EXR_COMPRESSIONS` (default
-        :data:`EXR_COMPRESSION`). Other formats take None. Every choice is
+        default), ``'rle-avg'`` (the same with the Average row filter on every row instead of
+        libpng's adaptive choice: about half the time, a few percent larger) or a zlib level
+        0-9 with zlib's default strategy (6 is libpng's usual default). EXR: one of
+        :data:`EXR_COMPRESSIONS` (default :data:`EXR_COMPRESSION`). Other formats take None. Every choice is
         lossless and deterministic: the same pixels give the same bytes.
 
     Raises
@@ -245,7 +249,11 @@ def write_image(path, image, bits=None, compression=None):
         if img.dtype == np.uint8:
             data = img
         else:
-            data = np.clip(np.rint(np.clip(img, 0.0, 1.0) * scale), 0, scale).astype(dtype)
+            # rint(clip(v, 0, 1) * scale) in one float32 buffer (NaN stays NaN, as before): already in 0..scale
+            data = np.clip(img, 0.0, 1.0)
+            data *= scale
+            np.rint(data, out=data)
+            data = data.astype(dtype)
     if ext == ".png" and c in (1, 3, 4):
         return _write_png(path, data, _png_params(compression, path))
     import OpenImageIO as oiio   # every other format (a PNG needs OpenCV alone)

@@ -99,13 +99,19 @@ from .transaction import Transaction, collect, sibling_stage_files, stage_files
 
 __all__ = ["ShotWriter", "stitch", "chunk_path", "clip_files", "find_chunks", "parse_frames", "parse_frame_list",
            "FRAME_LIST_FORMS", "chunk_frames", "read_shot", "describe_shot", "shot_summary", "check_shot",
-           "TEXTURE_PATTERN", "TEXTURE_FORMATS", "texture_pattern", "shot_frames_path", "shot_data_path"]
+           "TEXTURE_PATTERN", "TEXTURE_FORMATS", "TEXTURE_PNG_COMPRESSION", "texture_pattern", "shot_frames_path",
+           "shot_data_path"]
 
 #: Per-frame texture file names, relative to the texture folder (PNG, the default format).
 TEXTURE_PATTERN = "face.{frame:04d}.png"
 
 #: The per-frame texture formats: 8-bit sRGB PNG for review, half-float linear EXR for compositing.
 TEXTURE_FORMATS = ("png", "exr")
+
+#: The per-frame PNG textures' compression (:func:`usdexpr.io.images.write_image`): zlib's run-length
+#: strategy with the Average row filter on every row, 0.6x the encode time of libpng's adaptive filters
+#: for 4% more bytes on the 600x800 sample (``docs/measurements.md``); the pixels are the same.
+TEXTURE_PNG_COMPRESSION = "rle-avg"
 
 
 def texture_pattern(texture_format="png"):
@@ -513,8 +519,9 @@ class ShotWriter:
         if self.space is not None:
             image = self.space.apply(image, None if deformed is None else project(self.camera, deformed))
         if self.texture_format == "exr":
-            image = srgb_to_linear(image)
-        write_image(path, image)
+            write_image(path, srgb_to_linear(image))
+        else:
+            write_image(path, image, compression=TEXTURE_PNG_COMPRESSION)
 
     def close(self):
         """Write the stage's files as one transaction and switch them in; returns the stage's path.

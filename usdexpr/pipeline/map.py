@@ -165,16 +165,20 @@ def performer_camera(subject, camera=None, subject_path=None):
                      "performer camera's intrinsics (give --camera FILE.json, or use --head-pose 2d)")
 
 
-def head_pose_hook(subject, track, camera=None, subject_path=None, smooth=0.0):
+def head_pose_hook(subject, track, camera=None, subject_path=None, smooth=0.0, frames=None):
     """The 3D head pose ``frame_hook`` of :func:`map_shot`, with the camera of :func:`performer_camera`.
 
     See :func:`usdexpr.pipeline.headpose.map_frame_hook`; ``smooth`` (sigma in
-    frames) smooths the poses as :func:`map_shot` smooths the points.
+    frames) smooths the poses as :func:`map_shot` smooths the points. ``frames``
+    (as :func:`map_shot` takes them) limits the poses estimated to those the frames
+    mapped need (the driver up to the last of them, the neutral and the smoothing's
+    reach), the same poses as for the whole driver; None: every frame.
     """
     from .headpose import map_frame_hook
 
     intrinsics = performer_camera(subject, camera, subject_path)
-    hook, _ = map_frame_hook(subject, track, intrinsics=intrinsics, smooth=smooth)
+    rows = None if frames is None else frame_selection(track, frames)
+    hook, _ = map_frame_hook(subject, track, intrinsics=intrinsics, smooth=smooth, rows=rows)
     return hook
 
 
