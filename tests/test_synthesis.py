@@ -228,6 +228,26 @@ def test_labels_and_bad_points(teeth_subject):
         syn.synthesize(bad)
 
 
+def test_a_failed_frame_and_the_reused_standard_image_leave_the_next_frames_whole(teeth_subject):
+    """Input whose stable points coincide raises the alignment's GeometryError, and the next frame (same
+    thread, same standard image buffer) is the frame of a fresh synthesizer, its kept standard image its
+    own copy, not the buffer the frame after it writes into."""
+    from usdexpr.errors import GeometryError
+
+    syn = Synthesizer(teeth_subject)
+    bad = GRID.copy()
+    bad[np.asarray(teeth_subject.layout.stable)] = GRID[0]
+    for method in ("usdexpr", "global"):
+        with pytest.raises(GeometryError, match="cannot align the input"):
+            syn.synthesize(bad, method=method)
+    pts = GRID + np.random.default_rng(5).normal(0, 1.5, GRID.shape)
+    first = syn.synthesize(pts, keep_standard=True)
+    syn.synthesize(GRID + 3.0)
+    fresh = Synthesizer(teeth_subject).synthesize(pts, keep_standard=True)
+    assert first.image.tobytes() == fresh.image.tobytes()
+    assert first.standard_image.tobytes() == fresh.standard_image.tobytes()
+
+
 def test_deterministic(teeth_subject):
     syn = Synthesizer(teeth_subject)
     pts = GRID + np.random.default_rng(4).normal(0, 2.0, GRID.shape)

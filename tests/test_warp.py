@@ -274,6 +274,43 @@ def test_remap_start_matches_remap():
     assert warp.remap_start(img[:, :, 0], a)().shape == (h, w)
 
 
+def test_raster_ids_fill_matches_writing_every_run_in_order():
+    """raster_ids' one-pass fill gives what writing each (triangle, row) run in ascending id order gives,
+    overlaps (repeated and folded triangles, centres on shared edges) included."""
+    from usdexpr.core.warp import raster_ids
+
+    rng = np.random.default_rng(13)
+    for trial in range(60):
+        w, h = (int(v) for v in rng.integers(4, 40, 2))
+        pts = rng.random((12, 2)) * (w * 1.3, h * 1.3) - (w * 0.15, h * 0.15)
+        if trial % 3 == 0:
+            pts = np.round(pts * 2) / 2                      # vertices on half pixels: centres on edges
+        tris = Delaunay(pts).simplices
+        if trial % 2:
+            pts = pts + rng.normal(0, 3.0, pts.shape)        # folds
+        tris = np.concatenate([tris, tris[rng.permutation(len(tris))[:2]]])
+        ids, _ = raster_ids(pts, tris, w, h)
+        want = np.full(h * w, -1, dtype=np.int32)
+        yy, xx = np.divmod(np.arange(h * w), w)
+        cx, cy = xx + 0.5, yy + 0.5
+        for t, (i, j, k) in enumerate(tris):
+            inside = np.zeros(h * w, dtype=bool)
+            for r in range(h):                               # the run of row r: the edge crossings, as raster_ids
+                xs = []
+                for u, v in ((i, j), (j, k), (k, i)):
+                    lo, hi = (u, v) if u < v else (v, u)
+                    (x0, y0), (x1, y1) = pts[lo], pts[hi]
+                    yc = r + 0.5
+                    if y1 != y0 and min(y0, y1) <= yc <= max(y0, y1):
+                        x = x0 + (yc - y0) * ((x1 - x0) / (y1 - y0))
+                        xs.append(min(max(x, min(x0, x1)), max(x0, x1)))
+                e1, e2 = pts[j] - pts[i], pts[k] - pts[i]
+                if xs and abs(e1[0] * e2[1] - e1[1] * e2[0]) > 1e-9:
+                    inside[r * w:(r + 1) * w] = (cx[:w] >= min(xs)) & (cx[:w] <= max(xs))
+            want[inside] = t
+        np.testing.assert_array_equal(ids, want)
+
+
 @pytest.mark.parametrize("kind", ["sparse", "dense", "blob", "ring"])
 def test_nearest_features_match_scipy_index_for_index(kind):
     """squared_distances + nearest_features give scipy's exact feature transform, ties included."""

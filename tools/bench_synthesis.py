@@ -28,6 +28,11 @@ region maps, points scaled) and of subsets of its examples
 (``--counts``; counts above the subject's own take further subjects given
 with ``--subjects``), and says which stage dominates each.
 
+``--serial`` (with ``--baseline-tree``) runs each frame on one thread,
+the worker threads' jobs inline and OpenCV single-threaded: its CPU time is
+the work a frame does, which a machine shared with other processes distorts
+far less than the threaded wall time.
+
 With ``--baseline-tree DIR`` (another source tree with ``usdexpr/``, e.g.
 ``git archive HEAD usdexpr schemas | tar -x -C DIR``) only usdexpr's frame is
 timed, in child processes that alternate between that tree and this one
@@ -303,6 +308,8 @@ def frames_only(args):
 
     subject = read_subject(args.subject)
     pts = read_points(args.points)[0][:, :2] if args.points else default_points(subject)
+    if args.serial:
+        serial_threads()
     t = time.perf_counter()
     syn = Synthesizer(subject, interpolation=args.interpolation)
     setup = time.perf_counter() - t
@@ -331,6 +338,93 @@ def frames_only(args):
     return 0
 
 
+def serial_threads():
+    """Run every worker-thread job of synthesis inline, on the calling thread, and OpenCV on one thread.
+
+    A frame's CPU time is then the work it does, without what waiting threads and a loaded machine add
+    (``--serial``); whatever pool a tree's synthesis and warp modules keep is replaced.
+    """
+    from concurrent.futures import Future
+
+    import cv2
+
+    import usdexpr.core.synthesis as synthesis
+    import usdexpr.core.warp as warp
+
+    class Inline:
+        def submit(self, fn, *args, **kwargs):
+            f = Future()
+            try:
+                f.set_result(fn(*args, **kwargs))
+            except BaseException as exc:                     # handed to whoever asks for the result
+                f.set_exception(exc)
+            return f
+
+        def map(self, fn, *iterables):
+            return [fn(*a) for a in zip(*iterables)]
+
+    cv2.setNumThreads(1)
+    for module, name in ((synthesis, "_worker"), (synthesis, "_compositor"), (warp, "_pool")):
+        if hasattr(module, name):
+            setattr(module, name, lambda *a: Inline())
+
+
+def interleave(args):
+    """Frames of this tree and of ``--baseline-tree`` alternately in one process (``--interleave``).
+
+    The baseline tree's package is imported under another name (its modules import each other
+    relatively), so both synthesizers run side by side on the same subject and points, frame after
+    frame: a machine shared with other processes slows both alike. Prints the per-frame wall and CPU
+    medians and minima of both, their ratios, and the largest difference between their frames.
+    """
+    import importlib
+    import os
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    from usdexpr.core.synthesis import Synthesizer
+    from usdexpr.io.points import read_points
+    from usdexpr.io.subject import read_subject
+
+    subject = read_subject(args.subject)
+    pts = read_points(args.points)[0][:, :2] if args.points else default_points(subject)
+    with tempfile.TemporaryDirectory() as tmp:
+        shutil.copytree(Path(args.baseline_tree) / "usdexpr", Path(tmp) / "usdexpr_baseline",
+                        ignore=shutil.ignore_patterns("__pycache__"))
+        sys.path.insert(0, tmp)
+        try:
+            base_module = importlib.import_module("usdexpr_baseline.core.synthesis")
+        finally:
+            sys.path.remove(tmp)
+    syns = {"baseline": base_module.Synthesizer(subject, interpolation=args.interpolation),
+            "current": Synthesizer(subject, interpolation=args.interpolation)}
+    images = {k: s.synthesize(pts).image for k, s in syns.items()}
+    for _ in range(2):                                       # warm-up: first allocations, thread pools
+        for s in syns.values():
+            s.synthesize(pts)
+    wall = {k: [] for k in syns}
+    cpu = {k: [] for k in syns}
+    for i in range(args.rounds * args.repeat):
+        for k in (("baseline", "current") if i % 2 == 0 else ("current", "baseline")):
+            t, c = time.perf_counter(), time.process_time()
+            syns[k].synthesize(pts)
+            wall[k].append(1e3 * (time.perf_counter() - t))
+            cpu[k].append(1e3 * (time.process_time() - c))
+    print(f"{args.rounds * args.repeat} frames of each tree, alternating in one process (ms)")
+    print(f"{'':<12} {'baseline':>9} {'current':>9} {'ratio':>7}")
+    for label, data, fn in (("frame", wall, np.median), ("frame min", wall, np.min), ("frame p95", wall,
+                            lambda v: np.percentile(v, 95)), ("frame CPU", cpu, np.median), ("CPU min", cpu, np.min)):
+        b, c = float(fn(data["baseline"])), float(fn(data["current"]))
+        print(f"{label:<12} {b:>9.1f} {c:>9.1f} {b / max(c, 1e-9):>6.2f}x")
+    try:
+        print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    except OSError:
+        pass
+    print(f"max |current - baseline| = {float(np.abs(images['current'] - images['baseline']).max()):.2e}")
+    return 0
+
+
 def compare(args):
     """Time usdexpr's frame on ``--baseline-tree`` and on this tree, alternately, in child processes."""
     import json
@@ -351,6 +445,8 @@ def compare(args):
                        args.interpolation, "--child", out] + (["--points", args.points] if args.points else [])
                 if args.check and i == 0:
                     cmd += ["--check", args.check]
+                if args.serial:
+                    cmd += ["--serial"]
                 subprocess.run(cmd, env=e, check=True)
                 runs[kind].append(json.loads(Path(out).read_text()))
         diff = float(np.abs(np.load(str(Path(tmp) / "baseline0.json.npy"))
@@ -369,10 +465,13 @@ def compare(args):
         med[kind] = {k: float(np.median(np.concatenate([r["stages_ms"][k] for r in rs]))) for k in rows}
         med[kind]["total"] = float(np.median(np.concatenate([r["wall_ms"] for r in rs])))
         med[kind]["p95"] = float(np.percentile(np.concatenate([r["wall_ms"] for r in rs]), 95))
+        med[kind]["min"] = float(np.min(np.concatenate([r["wall_ms"] for r in rs])))
         med[kind]["cpu"] = float(np.median(np.concatenate([r["cpu_ms"] for r in rs])))
+        med[kind]["cpu_min"] = float(np.min(np.concatenate([r["cpu_ms"] for r in rs])))
         med[kind]["setup"] = float(np.median([r["setup_ms"] for r in rs]))
-    for k, label in [(k, k) for k in rows] + [("total", "frame"), ("p95", "frame p95"), ("cpu", "frame CPU"),
-                                               ("setup", "setup")]:
+    # the minima: what a frame takes when the other processes on the machine leave it alone
+    for k, label in [(k, k) for k in rows] + [("total", "frame"), ("p95", "frame p95"), ("min", "frame min"),
+                                               ("cpu", "frame CPU"), ("cpu_min", "CPU min"), ("setup", "setup")]:
         b, c = med["baseline"][k], med["current"][k]
         print(f"{label:<10} {b:>9.1f} {c:>9.1f} {b / max(c, 1e-9):>6.2f}x")
     try:
@@ -453,10 +552,20 @@ def main(argv=None):
     ap.add_argument("--check", metavar="DIR",
                     help="with --baseline-tree: also compare both trees' frames (all three methods) at every "
                          "points file DIR/*.json (e.g. the sample's heldout/)")
+    ap.add_argument("--serial", action="store_true",
+                    help="with --baseline-tree: run every frame on one thread (worker jobs inline, OpenCV on one "
+                         "thread): its CPU time is the frame's work, less sensitive to a loaded machine")
+    ap.add_argument("--interleave", action="store_true",
+                    help="with --baseline-tree: alternate the two trees' frames in one process (--rounds x "
+                         "--repeat frames each) instead of alternating child processes")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
         return frames_only(args)
+    if args.baseline_tree and args.interleave:
+        if args.serial:
+            serial_threads()
+        return interleave(args)
     if args.baseline_tree:
         compare(args)
         return 0

@@ -47,6 +47,7 @@ traditional expression mapping).
 """
 
 import os
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -74,16 +75,19 @@ INTERPOLATIONS = ("cubic", "linear")
 TEETH_FROM = ("all", "teeth")
 
 
-_COMPOSITOR = []
-# a forked child has none of the parent's threads: it makes its own pool on first use
-os.register_at_fork(after_in_child=_COMPOSITOR.clear)
+_WORKERS = {}
+# a forked child has none of the parent's threads: it makes its own pools on first use
+os.register_at_fork(after_in_child=_WORKERS.clear)
 
 
-def _compositor():
-    """The process-wide one-worker thread pool the composite and the surround run on (made on first use)."""
-    if not _COMPOSITOR:
-        _COMPOSITOR.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="usdexpr-composite"))
-    return _COMPOSITOR[0]
+def _worker(name):
+    """The process-wide one-worker thread pool ``name`` (``'composite'``, ``'surround'``), made on first use.
+
+    A frame's composite and its surround run on two of them, beside the caller's thread and the remap's.
+    """
+    if name not in _WORKERS:
+        _WORKERS[name] = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"usdexpr-{name}")
+    return _WORKERS[name]
 
 
 @dataclass
@@ -257,6 +261,7 @@ class Synthesizer:
             self.base = base
             self._prepared_names = sorted(set(vars(self)) - made)   # what prepared() hands out
         self.neutral_photo = np.ascontiguousarray(subject.neutral_image, dtype=np.float32)
+        self._frame = threading.local()           # per calling thread: the standard image buffer its frames reuse
         self.mask = np.asarray(subject.mask, dtype=np.int16)
         self.neutral_texture = np.ascontiguousarray(neutral.texture, dtype=np.float32)
 
@@ -480,15 +485,25 @@ class Synthesizer:
         """
         t0 = time.perf_counter()
         comp = np.empty((len(self.flat), 3), dtype=np.float32)
-        big = max([hi - lo for _, lo, hi in self.pure_slices] + [hi - lo for *_, lo, hi, _ in self.blend_slices]
-                  + [0])
+        big = max([hi - lo for _, lo, hi in self.pure_slices] + [len(self.flat) - self.n_pure])
         scratch = np.empty((2, big, 3), dtype=np.float32)
         kept = [kept_weights(row) for row in W]                  # once per region, for all its slices
         for k, lo, hi in self.pure_slices:
             self._combine_into(comp[lo:hi], kept[k], lo, hi, scratch[0, :hi - lo])
         t1 = time.perf_counter()
-        for ka, kb, lo, hi, rr in self.blend_slices:
-            ia = self._combine_into(comp[lo:hi], kept[ka], lo, hi, scratch[0, :hi - lo])
+        # the blended slices are sorted by their first region: each first region's I^a over all its slices at
+        # once (the same arithmetic per pixel as slice by slice), then I^b and eq. 7 slice by slice
+        sl = self.blend_slices
+        g = 0
+        while g < len(sl):
+            e = g
+            while e < len(sl) and sl[e][0] == sl[g][0] and (e == g or sl[e][2] == sl[e - 1][3]):
+                e += 1
+            lo, hi = sl[g][2], sl[e - 1][3]
+            self._combine_into(comp[lo:hi], kept[sl[g][0]], lo, hi, scratch[0, :hi - lo])
+            g = e
+        for ka, kb, lo, hi, rr in sl:
+            ia = comp[lo:hi]
             ib = self._combine_into(scratch[1, :hi - lo], kept[kb], lo, hi, scratch[0, :hi - lo])
             ia -= ib
             ia *= rr
@@ -512,14 +527,17 @@ class Synthesizer:
             return None
         out = np.zeros((PIECES, self.width * self.height, 3), dtype=np.float32)
         floor = np.float32(tolerances.LAYER_VISIBILITY_FLOOR)
-        wanted = {}                                   # piece -> (H*W,) bool, the pixels the warp samples
+        wanted = {}                                   # piece -> ascending unique pixels the warp samples
         for k, piece, flat, tex, vis, seen, seen_any in self.layers:
             at = None
             if needed is not None:
                 if piece not in wanted:
-                    wanted[piece] = np.zeros(self.width * self.height, dtype=bool)
-                    wanted[piece][np.asarray(needed.get(piece, ()), dtype=np.int64)] = True
-                at = np.flatnonzero(wanted[piece][flat])
+                    want = np.asarray(needed.get(piece, ()), dtype=np.int64).reshape(-1)
+                    wanted[piece] = want if (np.diff(want) > 0).all() else np.unique(want)
+                # the domain pixels (flat, ascending) among them, in ascending order
+                want = wanted[piece]
+                pos = np.minimum(np.searchsorted(flat, want), max(len(flat) - 1, 0))
+                at = pos[flat[pos] == want] if len(flat) else pos[:0]
                 if not len(at):
                     continue
                 flat, seen, seen_any = flat[at], seen[at], seen_any[at]
@@ -530,7 +548,7 @@ class Synthesizer:
             tmp = np.empty((len(flat), 3), dtype=np.float32)
             for i, wi in zip(keep, wk.astype(np.float32)):
                 ti = tex[i] if at is None else gather_rows(tex[i], at)     # only the examples with weight
-                wv = (vis[i] if at is None else vis[i][at]) * wi
+                wv = (vis[i] if at is None else np.take(vis[i], at)) * wi
                 np.multiply(wv[:, None], ti, out=tmp)
                 num += tmp
                 den += wv
@@ -544,11 +562,26 @@ class Synthesizer:
             scatter_rows(out[piece], flat, num)
         return out
 
-    def standard_image(self, comp):
-        """The composite pasted into the standard image, ``(H*W, 3) float32``."""
-        img = self.base.copy()
+    def standard_image(self, comp, out=None):
+        """The composite pasted into the standard image, ``(H*W, 3) float32``.
+
+        ``out`` is a buffer that already holds ``base`` outside the face pixels (one this method filled
+        before): only the face pixels are written into it.
+        """
+        img = self.base.copy() if out is None else out
         scatter_rows(img, self.flat, comp)
         return img
+
+    def _standard_buffer(self):
+        """The calling thread's standard image buffer (base outside the face), made on its first frame.
+
+        A thread runs one frame at a time, and a frame is done with the buffer when :meth:`synthesize`
+        returns, so each thread's frames can write into the same one.
+        """
+        buf = getattr(self._frame, "standard", None)
+        if buf is None:
+            buf = self._frame.standard = self.base.copy()
+        return buf
 
     def warp_to(self, std_image, points, src_points=None, labels=False, layer_image=None):
         """Warp a standard-shape image (flat ``(H*W, 3)``) to ``points``; paste onto the neutral photo.
@@ -569,8 +602,8 @@ class Synthesizer:
         src = self.std_m if src_points is None else src_points
         warp = Warp(dst, self.triangles, (w, h))
         covered = warp.covered
-        # the surround depends on the geometry only: made on the worker thread (after any composite queued there)
-        moved = _compositor().submit(self._surround, warp, dst) if self.surround > 0 else None
+        # the surround depends on the geometry only: made on its own worker thread, beside the composite
+        moved = _worker("surround").submit(self._surround, warp, dst) if self.surround > 0 else None
 
         def image():
             return np.asarray(std_image() if callable(std_image) else std_image).reshape(h, w, 3)
@@ -675,24 +708,33 @@ class Synthesizer:
                 return None
             free, dist, sq = free[keep], dist[keep], sq[keep]
         tr, tc = np.divmod(free, x1 - x0)
-        target = (tr + y0) * w + (tc + x0)
-        xy = pixel_centres(target, w)
+        tr += y0
+        tc += x0
+        target = tr * w + tc
+        xy = np.empty((len(target), 2))                        # the pixel centres
+        np.add(tc, 0.5, out=xy[:, 0])
+        np.add(tr, 0.5, out=xy[:, 1])
         # the head's motion (the stable points' similarity to the neutral) fades over the whole reach, the
         # expression's own displacement at the margin (a dropped jaw) much sooner
         head = xy - apply_similarity(similarity(dst[self.stable], self.neutral_points[self.stable]), xy)
         u = dist / reach
         slow = 1.0 - u * u * (3.0 - 2.0 * u)
-        v = np.minimum(u * tolerances.SURROUND_EXPRESSION_RATIO, 1.0)
+        # src = xy - slow head - fast (shift - head): fast = 1 - v^2 (3 - 2 v), v = min(u ratio, 1), is 0 where
+        # v is 1, and the nearest warped pixel (shift) matters only where fast > 0 (a band along the face)
+        src = xy - slow[:, None] * head
+        v = u * tolerances.SURROUND_EXPRESSION_RATIO
+        near = np.flatnonzero(v < 1.0)
+        v = v[near]
         fast = 1.0 - v * v * (3.0 - 2.0 * v)
-        # the nearest warped pixel matters only where the expression's displacement has not yet faded
-        # (fast > 0); elsewhere shift - head is taken as 0, and fast * 0 adds nothing
-        shift = head.copy()
-        band = np.flatnonzero(fast != 0.0)
+        band = near[fast != 0.0]
         if len(band):
-            nr, nc = nearest_features(sub, tr[band], tc[band], sq[band])
+            fast = fast[fast != 0.0]
+            nr, nc = nearest_features(sub, tr[band] - y0, tc[band] - x0, sq[band])
             uniq, inv = np.unique((nr + y0) * w + (nc + x0), return_inverse=True)
-            shift[band] = (pixel_centres(uniq, w) - warp.positions_at(self.neutral_m, uniq))[inv]
-        src = xy - slow[:, None] * head - fast[:, None] * (shift - head)
+            shift = (pixel_centres(uniq, w) - warp.positions_at(self.neutral_m, uniq))[inv]
+            shift -= head[band]
+            shift *= fast[:, None]
+            src[band] -= shift
         # beyond the photo's edge, its mirror image (hair and collar), not its edge pixels drawn out in streaks
         for d, size in ((0, w), (1, h)):
             src[:, d] = np.abs(src[:, d])
@@ -740,7 +782,10 @@ class Synthesizer:
             ids, _ = raster_ids((dst - (x0, y0)) * ss, tris[near], bw * ss, bh * ss)
             mine = np.zeros(len(near) + 1, dtype=bool)           # id -1 (uncovered) maps to the last slot
             mine[:-1] = tri_in[near]
-            cover = mine[ids].reshape(bh, ss, bw, ss).mean(axis=(1, 3), dtype=np.float32)
+            # the opening's share of each pixel's ss x ss samples: their count (exact in uint8) / ss^2
+            inner = np.take(mine.view(np.uint8), ids, mode="wrap").reshape(bh * ss, bw, ss)
+            count = inner.sum(axis=2, dtype=np.uint8).reshape(bh, ss, bw).sum(axis=1, dtype=np.uint8)
+            cover = count.astype(np.float32) / np.float32(ss * ss)
             rows, cols = np.nonzero((cover > 0) & (cover < 1))
             if not len(rows):
                 continue
@@ -763,8 +808,11 @@ class Synthesizer:
         """
         xy = pixel_centres(flat, self.width)
         side = layer_pieces(self.regions[k], dst, xy)
+        pieces = np.unique(side)
+        if len(pieces) == 1:                                     # every pixel on one piece (an eye)
+            return side, apply_affine(piece_map(k, int(pieces[0])), xy)
         pos = np.empty((len(flat), 2))
-        for piece in np.unique(side):
+        for piece in pieces:
             at = side == piece
             pos[at] = apply_affine(piece_map(k, int(piece)), xy[at])
         return side, pos
@@ -882,11 +930,12 @@ class Synthesizer:
             t1 = time.perf_counter()
             tm["weights"] = t1 - t0
             tm["layers"] = 0.0
+            buffer = self._standard_buffer()
 
             def standard():
                 comp, (tc, tb) = self.composite(W)
                 tm["composite"], tm["blend"] = tc, tb
-                return self.standard_image(comp)
+                return self.standard_image(comp, out=buffer)
 
             def layers(needed):
                 t = time.perf_counter()
@@ -896,7 +945,7 @@ class Synthesizer:
 
             # the composite runs on a worker thread while the warp's geometry and maps are made
             t2 = time.perf_counter()
-            pending = _compositor().submit(standard)
+            pending = _worker("composite").submit(standard)
             img, covered, lab = self.warp_to(pending.result, pts, labels=labels,
                                              layer_image=layers if self.layers else None)
             std = pending.result()
@@ -906,5 +955,6 @@ class Synthesizer:
         return SynthesisResult(
             image=img, weights=weights, example_names=list(self.example_names), similarity=sim,
             covered=covered, timings=tm,
-            standard_image=None if (std is None or not keep_standard) else std.reshape(self.height, self.width, 3),
+            standard_image=(None if (std is None or not keep_standard)
+                            else std.reshape(self.height, self.width, 3).copy()),     # the buffer is reused
             labels=lab)

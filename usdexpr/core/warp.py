@@ -116,7 +116,7 @@ def raster_ids(points, triangles, width, height):
     the row's centre line with the triangle's edges. A shared edge's crossing
     is computed from the same endpoints in the same order in both triangles, so
     centres on the edge belong to both (the later triangle wins) and there are
-    no cracks.
+    no cracks. The runs are laid into the raster in one pass (:func:`_fill_runs`).
 
     Parameters
     ----------
@@ -139,7 +139,6 @@ def raster_ids(points, triangles, width, height):
     tris = np.asarray(triangles, dtype=np.int64)
     pts = np.asarray(points, dtype=np.float64)
     coef, ok = _triangle_coefficients(pts, tris)
-    ids = np.full(height * width, -1, dtype=np.int32)
     p = pts[tris]                                             # (t, 3, 2)
     r0 = np.clip(np.ceil(p[:, :, 1].min(axis=1) - 0.5), 0, height).astype(np.int64)
     r1 = np.clip(np.floor(p[:, :, 1].max(axis=1) - 0.5) + 1, 0, height).astype(np.int64)
@@ -147,7 +146,7 @@ def raster_ids(points, triangles, width, height):
     nrows = r1 - r0
     total_rows = int(nrows.sum())
     if total_rows == 0:
-        return ids, coef
+        return np.full(height * width, -1, dtype=np.int32), coef
     tri_of_row = np.repeat(np.arange(len(tris)), nrows)
     first = np.cumsum(nrows) - nrows
     rows = np.arange(total_rows) - np.repeat(first - r0, nrows)
@@ -159,30 +158,64 @@ def raster_ids(points, triangles, width, height):
         swap = vi > vj                                        # canonical endpoint order
         lo_v = np.where(swap, vj, vi)
         hi_v = np.where(swap, vi, vj)
-        e0 = pts[lo_v][tri_of_row]
-        e1 = pts[hi_v][tri_of_row]
-        dy = e1[:, 1] - e0[:, 1]
-        ymin = np.minimum(e0[:, 1], e1[:, 1])
-        ymax = np.maximum(e0[:, 1], e1[:, 1])
-        hit = (dy != 0) & (yc >= ymin) & (yc <= ymax)
+        # per triangle first, then per row: gathers of (t,) columns instead of (rows, 2) rows
+        x0, y0 = pts[lo_v, 0][tri_of_row], pts[lo_v, 1][tri_of_row]
+        x1, y1 = pts[hi_v, 0][tri_of_row], pts[hi_v, 1][tri_of_row]
+        dy = y1 - y0
+        hit = (dy != 0) & (yc >= np.minimum(y0, y1)) & (yc <= np.maximum(y0, y1))
         with np.errstate(divide="ignore", invalid="ignore"):
-            x = e0[:, 0] + (yc - e0[:, 1]) * ((e1[:, 0] - e0[:, 0]) / dy)
-        x = np.clip(x, np.minimum(e0[:, 0], e1[:, 0]), np.maximum(e0[:, 0], e1[:, 0]))
+            x = x0 + (yc - y0) * ((x1 - x0) / dy)
+        x = np.clip(x, np.minimum(x0, x1), np.maximum(x0, x1))
         xl = np.where(hit, np.minimum(xl, x), xl)
         xr = np.where(hit, np.maximum(xr, x), xr)
     valid = xl <= xr
     c0 = np.clip(np.ceil(np.where(valid, xl, 0.0) - 0.5), 0, width).astype(np.int64)
     c1 = np.clip(np.floor(np.where(valid, xr, -1.0) - 0.5) + 1, 0, width).astype(np.int64)
     run = np.where(valid, np.maximum(c1 - c0, 0), 0)
-    total = int(run.sum())
-    if total == 0:
-        return ids, coef
-    starts = rows * width + c0
-    offs = np.cumsum(run) - run
-    flat = np.arange(total, dtype=np.int64) + np.repeat(starts - offs, run)
-    # ascending triangle order: where runs overlap, the later (higher) id is assigned last and wins
-    ids[flat] = np.repeat(tri_of_row.astype(np.int32), run)
-    return ids, coef
+    some = np.flatnonzero(run > 0)
+    if not len(some):
+        return np.full(height * width, -1, dtype=np.int32), coef
+    starts = rows[some] * width + c0[some]
+    run, tid = run[some], tri_of_row[some].astype(np.int32)
+    return _fill_runs(height * width, starts, run, tid), coef
+
+
+def _fill_runs(size, starts, run, tid):
+    """A flat ``(size,) int32`` raster, -1 but in each run ``[starts, starts + run)``: ``tid``, the highest id winning.
+
+    The runs that overlap no other run are laid down in one :func:`numpy.repeat`
+    of runs and the gaps between them; the few that overlap another (centres on
+    a shared edge, folded triangles) are then written in ascending id order,
+    as if every run had been written in that order. ``tid`` is ascending.
+    """
+    order = np.argsort(starts, kind="stable")
+    s, e = starts[order], starts[order] + run[order]
+    # a run overlaps an earlier one (in start order) when some earlier end passes its start, a later one when
+    # the next start comes before its end
+    clash = np.zeros(len(s), dtype=bool)
+    if len(s) > 1:
+        clash[1:] = np.maximum.accumulate(e[:-1]) > s[1:]
+        clash[:-1] |= s[1:] < e[:-1]
+    clean = np.flatnonzero(~clash)
+    cs, ce = s[clean], e[clean]
+    gaps = np.empty(len(clean) + 1, dtype=np.int64)
+    gaps[0] = cs[0] if len(clean) else size
+    if len(clean):
+        gaps[1:-1] = cs[1:] - ce[:-1]
+        gaps[-1] = size - ce[-1]
+    vals = np.full(2 * len(clean) + 1, -1, dtype=np.int32)
+    vals[1::2] = tid[order[clean]]
+    lens = np.empty(2 * len(clean) + 1, dtype=np.int64)
+    lens[0::2] = gaps
+    lens[1::2] = ce - cs
+    out = np.repeat(vals, lens)
+    dirty = np.sort(order[clash])                         # back in ascending id order
+    if len(dirty):
+        r = run[dirty]
+        offs = np.cumsum(r) - r
+        flat = np.arange(int(r.sum()), dtype=np.int64) + np.repeat(starts[dirty] - offs, r)
+        out[flat] = np.repeat(tid[dirty], r)
+    return out
 
 
 def _bary_at(k, x, y):
@@ -428,14 +461,13 @@ def remap_footprint(xy, width, height, cubic=True):
     bx0, by0 = max(int(i0.min()) + taps[0], 0), max(int(j0.min()) + taps[0], 0)
     bx1, by1 = min(int(i0.max()) + taps[-1] + 1, width), min(int(j0.max()) + taps[-1] + 1, height)
     bw, bh = bx1 - bx0, by1 - by0
-    cell = np.zeros((bh, bw), dtype=bool)
-    cell[j0 - by0, i0 - bx0] = True
-    # taps beyond the border are clamped onto pixels already in the footprint
-    read = np.zeros_like(cell)
-    for b in taps:
-        for a in taps:
-            read[max(b, 0):bh + min(b, 0), max(a, 0):bw + min(a, 0)] |= \
-                cell[max(-b, 0):bh + min(-b, 0), max(-a, 0):bw + min(-a, 0)]
+    cell = np.zeros((bh, bw), dtype=np.uint8)
+    cell[j0 - by0, i0 - bx0] = 1
+    # read[r, c] = any cell[r - b, c - a] over the taps b, a: a dilation whose anchor is the last tap (taps
+    # beyond the border are clamped onto pixels already in the footprint)
+    k = len(taps)
+    read = cv2.dilate(cell, np.ones((k, k), dtype=np.uint8), anchor=(taps[-1], taps[-1]),
+                      borderType=cv2.BORDER_CONSTANT, borderValue=0)
     r, c = np.nonzero(read)
     return (r + by0) * width + (c + bx0)
 
@@ -626,11 +658,14 @@ class Warp:
         return self._maps_rows(self._map_table(src_points), r0, r1)
 
     def _map_table(self, src_points):
-        """Per triangle (and a last identity column for uncovered pixels), ``aff`` as ``(2, 3, t + 1) float64``."""
+        """Per triangle, ``aff`` as ``(2, 3, t + 1) float64``, after a first identity column for uncovered pixels.
+
+        Column ``id + 1`` is triangle ``id``'s, so ``ids + 1`` indexes it (-1 reads the identity).
+        """
         t = len(self.triangles)
         tab = np.zeros((2, 3, t + 1))
-        tab[:, :, :t] = self.affine(src_points).transpose(1, 2, 0)
-        tab[0, 0, t] = tab[1, 1, t] = 1.0
+        tab[:, :, 1:] = self.affine(src_points).transpose(1, 2, 0)
+        tab[0, 0, 0] = tab[1, 1, 0] = 1.0
         return tab
 
     def _maps_rows(self, tab, r0, r1):
@@ -642,19 +677,20 @@ class Warp:
         step = max(1, _MAP_BLOCK // max(w, 1))
         acc = np.empty((step, w))
         tmp = np.empty((step, w))
+        col = np.empty((step, w), dtype=np.intp)                 # the table column of each pixel, once per block
         for b0 in range(0, r1 - r0, step):
             b1 = min(b0 + step, r1 - r0)
-            idb = self.ids[r0 + b0:r0 + b1]                      # -1 wraps onto the identity column
-            a, b = acc[:b1 - b0], tmp[:b1 - b0]
+            a, b, c = acc[:b1 - b0], tmp[:b1 - b0], col[:b1 - b0]
+            np.add(self.ids[r0 + b0:r0 + b1], 1, out=c)
             yb = ys[b0:b1, None]
             for d in range(2):
                 # ((a x + b y) + c) - 0.5, as positions() and sample_remap() compute it
-                np.take(tab[d, 0], idb, out=a, mode="wrap")
+                np.take(tab[d, 0], c, out=a, mode="clip")
                 a *= xs
-                np.take(tab[d, 1], idb, out=b, mode="wrap")
+                np.take(tab[d, 1], c, out=b, mode="clip")
                 b *= yb
                 a += b
-                np.take(tab[d, 2], idb, out=b, mode="wrap")
+                np.take(tab[d, 2], c, out=b, mode="clip")
                 a += b
                 a -= 0.5
                 out[d, b0:b1] = a
