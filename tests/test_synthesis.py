@@ -269,6 +269,30 @@ def test_frames_from_several_threads_at_once_are_the_frames_one_at_a_time(teeth_
     assert got == want
 
 
+def test_one_thread_synthesizer_gives_the_same_frames_on_the_calling_thread(teeth_subject, monkeypatch):
+    """threads=1: every frame byte for byte as with worker threads, and no job reaches a worker pool
+    (from several threads at once too, as map's frame threads call it); other values are refused."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from usdexpr.core import synthesis, warp
+
+    rng = np.random.default_rng(13)
+    jobs = [(GRID + rng.normal(0, 2.0, GRID.shape), ("usdexpr", "global", "warp_only")[k % 3]) for k in range(6)]
+    want = [Synthesizer(teeth_subject).synthesize(p, method=m).image.tobytes() for p, m in jobs]
+
+    def no_pool(*args):
+        raise AssertionError("a worker pool was asked for")
+
+    monkeypatch.setattr(synthesis, "_worker", no_pool)
+    monkeypatch.setattr(warp, "_pool", no_pool)
+    one = Synthesizer(teeth_subject, threads=1)
+    assert [one.synthesize(p, method=m).image.tobytes() for p, m in jobs] == want
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        assert list(pool.map(lambda job: one.synthesize(job[0], method=job[1]).image.tobytes(), jobs)) == want
+    with pytest.raises(InputError, match="threads=2"):
+        Synthesizer(teeth_subject, threads=2)
+
+
 def test_weights_from_another_geometry(teeth_subject):
     """weights_from: the weights of one geometry, the image placed at another."""
     syn = Synthesizer(teeth_subject)

@@ -49,7 +49,7 @@ traditional expression mapping).
 import os
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -88,6 +88,22 @@ def _worker(name):
     if name not in _WORKERS:
         _WORKERS[name] = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"usdexpr-{name}")
     return _WORKERS[name]
+
+
+class _Inline:
+    """An executor that runs each job at once, on the calling thread (``Synthesizer(threads=1)``)."""
+
+    @staticmethod
+    def submit(fn, *args, **kwargs):
+        done = Future()
+        try:
+            done.set_result(fn(*args, **kwargs))
+        except BaseException as exc:           # handed to whoever asks for the result, as a pool would
+            done.set_exception(exc)
+        return done
+
+
+_INLINE = _Inline()
 
 
 @dataclass
@@ -172,6 +188,11 @@ class Synthesizer:
     prepared : dict or None
         The per-subject arrays :meth:`prepared` returned for this subject (e.g. from the
         subject cache); None makes them.
+    threads : int or None
+        None: a frame's composite and surround run on worker threads beside the warp, and the
+        remap in ``cv2.getNumThreads()`` row bands. 1: all of a frame's work on the calling
+        thread, for callers that run frames on threads of their own (``usdexpr map``), where
+        the hand-offs cost more CPU than they save. The pixels are the same either way.
 
     Examples
     --------
@@ -181,7 +202,10 @@ class Synthesizer:
     """
 
     def __init__(self, subject, teeth_from="all", locality=tolerances.QP_LOCALITY, antialias=True,
-                 interpolation="cubic", surround=tolerances.SURROUND_FADE, prepared=None):
+                 interpolation="cubic", surround=tolerances.SURROUND_FADE, prepared=None, threads=None):
+        if threads not in (None, 1):
+            raise InputError(f"threads={threads!r}; valid: None (worker threads) or 1 (the calling thread)")
+        self.threads = threads
         self.subject = subject
         lay = subject.layout
         self.layout = lay
@@ -572,6 +596,10 @@ class Synthesizer:
         scatter_rows(img, self.flat, comp)
         return img
 
+    def _worker(self, name):
+        """Where a frame's ``name`` job runs: the process-wide worker :func:`_worker`, or inline (``threads=1``)."""
+        return _INLINE if self.threads == 1 else _worker(name)
+
     def _standard_buffer(self):
         """The calling thread's standard image buffer (base outside the face), made on its first frame.
 
@@ -603,13 +631,13 @@ class Synthesizer:
         warp = Warp(dst, self.triangles, (w, h))
         covered = warp.covered
         # the surround depends on the geometry only: made on its own worker thread, beside the composite
-        moved = _worker("surround").submit(self._surround, warp, dst) if self.surround > 0 else None
+        moved = self._worker("surround").submit(self._surround, warp, dst) if self.surround > 0 else None
 
         def image():
             return np.asarray(std_image() if callable(std_image) else std_image).reshape(h, w, 3)
 
         # the remap's bands make their maps (the geometry's alone) while the composite may still be running
-        remapped = warp.remap_start(image, src, cubic=self.interpolation == "cubic")
+        remapped = warp.remap_start(image, src, cubic=self.interpolation == "cubic", threads=self.threads)
         lab = self._carry_mask(warp, warp.positions(src)) if labels else None
         pieces = []                                   # (piece, flat pixel indices, layer-image positions)
         centre = None                                 # (H*W,) int16: the layered region (k + 1) drawing each pixel
@@ -945,7 +973,7 @@ class Synthesizer:
 
             # the composite runs on a worker thread while the warp's geometry and maps are made
             t2 = time.perf_counter()
-            pending = _worker("composite").submit(standard)
+            pending = self._worker("composite").submit(standard)
             img, covered, lab = self.warp_to(pending.result, pts, labels=labels,
                                              layer_image=layers if self.layers else None)
             std = pending.result()

@@ -769,6 +769,9 @@ class Warp:
             if not np.shares_memory(res, rows):                  # OpenCV made its own array after all
                 rows[...] = res.reshape(rows.shape)
 
+        if n == 1:                                # one band: on the calling thread, no hand-off
+            band(0)
+            return lambda: out[0]
         futures = [_pool(n).submit(band, i) for i in range(n)]
 
         def join():

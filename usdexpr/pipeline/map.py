@@ -457,7 +457,8 @@ def map_shot(subject, track, out, settings=DEFAULTS, frames=None, smooth=0.0, te
     if not mapping.full_set:
         completer = Completer(subject, settings, source=subject_path or "the subject")
         completer.prepare()
-    syn = subject_synthesizer(subject, settings)
+    # frames on threads of their own: each frame's work on its thread (fewer hand-offs, the same pixels)
+    syn = subject_synthesizer(subject, settings, threads=1 if workers > 1 else None)
     face_mesh, camera = subject_mesh(subject)
     synth3d = shapes = None
     if mesh:

@@ -139,13 +139,15 @@ class SynthesisSettings:
         """A copy with ``changes`` applied (and validated)."""
         return replace(self, **changes)
 
-    def synthesizer(self, subject, prepared=None):
+    def synthesizer(self, subject, prepared=None, threads=None):
         """The :class:`usdexpr.core.synthesis.Synthesizer` of ``subject`` with these settings (``prepared``:
-        its per-subject arrays, :meth:`usdexpr.core.synthesis.Synthesizer.prepared`, when known)."""
+        its per-subject arrays, :meth:`usdexpr.core.synthesis.Synthesizer.prepared`, when known;
+        ``threads``: the synthesizer's, None or 1)."""
         from ..core.synthesis import Synthesizer
 
         return Synthesizer(subject, teeth_from=self.teeth_from, locality=self.locality,
-                           interpolation=self.interpolation, prepared=prepared)
+                           interpolation=self.interpolation, prepared=prepared,
+                           threads=threads)
 
     def to_dict(self):
         """The settings as JSON-ready values (recorded beside what they made)."""

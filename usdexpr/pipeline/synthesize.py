@@ -41,8 +41,8 @@ class Synthesis:
     inference: str
 
 
-def subject_synthesizer(subject, settings=DEFAULTS):
-    """``settings.synthesizer(subject)``, its per-subject arrays kept in the subject cache.
+def subject_synthesizer(subject, settings=DEFAULTS, threads=None):
+    """``settings.synthesizer(subject, threads=threads)``, its per-subject arrays kept in the subject cache.
 
     For a subject from its cache (:func:`usdexpr.io.checks.open_subject`), the arrays the
     synthesizer's set-up gathers from the textures and layers
@@ -65,10 +65,10 @@ def subject_synthesizer(subject, settings=DEFAULTS):
     prepared = load_derived(subject, PREPARED, code)
     if prepared is not None:
         try:
-            return settings.synthesizer(subject, prepared=prepared)
+            return settings.synthesizer(subject, prepared=prepared, threads=threads)
         except InputError:
             pass    # arrays that do not fit (a foreign cache): made again below
-    syn = settings.synthesizer(subject)
+    syn = settings.synthesizer(subject, threads=threads)
     store_derived(subject, PREPARED, code, syn.prepared())
     return syn
 
