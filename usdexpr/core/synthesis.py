@@ -90,6 +90,13 @@ def _worker(name):
     return _WORKERS[name]
 
 
+def _distinct(values):
+    """The distinct values of a 1-D array, sorted: ``np.unique(values)`` without its first call's import
+    of ``numpy.ma`` (milliseconds of a one-frame process)."""
+    s = np.sort(np.asarray(values).reshape(-1))
+    return s[np.concatenate(([True], s[1:] != s[:-1]))] if len(s) else s
+
+
 class _Inline:
     """An executor that runs each job at once, on the calling thread (``Synthesizer(threads=1)``)."""
 
@@ -409,12 +416,12 @@ class Synthesizer:
         # region slices (0-based region index k = id - 1)
         hp = home[order_pure]
         self.pure_slices = []
-        for rid in np.unique(hp):
+        for rid in _distinct(hp):
             lo, hi = np.searchsorted(hp, [rid, rid + 1])
             self.pure_slices.append((int(rid) - 1, int(lo), int(hi)))
         self.blend_slices = []
         kb = a[bl] * (nreg + 1) + b[bl]
-        for k in np.unique(kb):
+        for k in _distinct(kb):
             lo, hi = np.searchsorted(kb, [k, k + 1])
             ra, rb = divmod(int(k), nreg + 1)
             rr = r[bl[lo:hi]].astype(np.float32)[:, None]
@@ -557,7 +564,7 @@ class Synthesizer:
             if needed is not None:
                 if piece not in wanted:
                     want = np.asarray(needed.get(piece, ()), dtype=np.int64).reshape(-1)
-                    wanted[piece] = want if (np.diff(want) > 0).all() else np.unique(want)
+                    wanted[piece] = want if (np.diff(want) > 0).all() else _distinct(want)
                 # the domain pixels (flat, ascending) among them, in ascending order
                 want = wanted[piece]
                 pos = np.minimum(np.searchsorted(flat, want), max(len(flat) - 1, 0))
@@ -657,7 +664,7 @@ class Synthesizer:
                     continue
                 centre[sel] = k + 1
                 side, lpos = self._layer_positions(k, dst, sel, piece_map)
-                pieces += [(int(piece), sel[side == piece], lpos[side == piece]) for piece in np.unique(side)]
+                pieces += [(int(piece), sel[side == piece], lpos[side == piece]) for piece in _distinct(side)]
             if self.antialias:
                 edge = self._opening_edges(dst, centre, piece_map)
         # while the remap runs on the worker threads: every sample that does not read its output
@@ -666,7 +673,7 @@ class Synthesizer:
             for q, _, at in pieces:
                 want.setdefault(q, []).append(at)
             if edge is not None:
-                for q in np.unique(edge["piece"]):
+                for q in _distinct(edge["piece"]):
                     want.setdefault(int(q), []).append(edge["pos"][edge["piece"] == q])
             layer_image = layer_image({p: self._footprint(np.concatenate(v), w, h) for p, v in want.items()})
         # Margin triangles can reach beyond the standard image (the neck below a
@@ -836,7 +843,7 @@ class Synthesizer:
         """
         xy = pixel_centres(flat, self.width)
         side = layer_pieces(self.regions[k], dst, xy)
-        pieces = np.unique(side)
+        pieces = _distinct(side)
         if len(pieces) == 1:                                     # every pixel on one piece (an eye)
             return side, apply_affine(piece_map(k, int(pieces[0])), xy)
         pos = np.empty((len(flat), 2))
@@ -850,7 +857,7 @@ class Synthesizer:
         w, h = self.width, self.height
         flat, cover, inside = edge["flat"], edge["cover"][:, None], edge["inside"]
         layer = np.empty((len(flat), 3), dtype=np.float32)
-        for piece in np.unique(edge["piece"]):
+        for piece in _distinct(edge["piece"]):
             at = edge["piece"] == piece
             layer[at] = self._sample(layer_image[piece].reshape(h, w, 3), edge["pos"][at])
         layer[inside] = out[flat[inside]]
