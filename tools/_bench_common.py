@@ -1,4 +1,4 @@
-"""Shared helpers of tools/bench_render.py and tools/bench_map.py: a baseline tree and timed CLI runs.
+"""Shared helpers of the tools/bench_*.py scripts: a baseline tree, its modules beside ours, timed CLI runs.
 
 The baseline is a tree of the package at a git revision (``git archive REV
 usdexpr schemas``, read-only on the repository: nothing in its index or
@@ -30,6 +30,23 @@ def baseline_tree(rev="HEAD", into=None):
         if (REPO / name).exists() and not (into / name).exists():
             (into / name).symlink_to(REPO / name)
     return into
+
+
+def import_baseline(tree, *modules):
+    """Import ``modules`` (e.g. ``"core.synthesis"``) of the package in ``tree/usdexpr`` as
+    ``usdexpr_baseline.MODULE``, beside this process's own ``usdexpr`` (its modules import each other
+    relatively); returns the module objects in order."""
+    import importlib
+    import shutil
+
+    with tempfile.TemporaryDirectory() as tmp:
+        shutil.copytree(Path(tree) / "usdexpr", Path(tmp) / "usdexpr_baseline",
+                        ignore=shutil.ignore_patterns("__pycache__"))
+        sys.path.insert(0, tmp)
+        try:
+            return [importlib.import_module(f"usdexpr_baseline.{m}") for m in modules]
+        finally:
+            sys.path.remove(tmp)
 
 
 def run_cli(src, argv, cwd):

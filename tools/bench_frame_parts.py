@@ -10,10 +10,7 @@ pasted into the standard image, the surround, the openings' contour pixels and t
 """
 
 import argparse
-import importlib
-import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -30,6 +27,7 @@ def main(argv=None):
     import cv2
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _bench_common import import_baseline
     from bench_synthesis import default_points
 
     import usdexpr.core.synthesis as S1
@@ -37,15 +35,7 @@ def main(argv=None):
     from usdexpr.core.layers import layer_map
     from usdexpr.io.subject import read_subject
 
-    with tempfile.TemporaryDirectory() as tmp:
-        shutil.copytree(Path(args.baseline_tree) / "usdexpr", Path(tmp) / "usdexpr_baseline",
-                        ignore=shutil.ignore_patterns("__pycache__"))
-        sys.path.insert(0, tmp)
-        try:
-            S0 = importlib.import_module("usdexpr_baseline.core.synthesis")
-            W0 = importlib.import_module("usdexpr_baseline.core.warp")
-        finally:
-            sys.path.remove(tmp)
+    S0, W0 = import_baseline(args.baseline_tree, "core.synthesis", "core.warp")
     cv2.setNumThreads(1)
     s = read_subject(args.subject)
     syn0, syn1 = S0.Synthesizer(s), S1.Synthesizer(s)

@@ -377,10 +377,7 @@ def interleave(args):
     frame: a machine shared with other processes slows both alike. Prints the per-frame wall and CPU
     medians and minima of both, their ratios, and the largest difference between their frames.
     """
-    import importlib
     import os
-    import shutil
-    import tempfile
     from pathlib import Path
 
     from usdexpr.core.synthesis import Synthesizer
@@ -389,14 +386,10 @@ def interleave(args):
 
     subject = read_subject(args.subject)
     pts = read_points(args.points)[0][:, :2] if args.points else default_points(subject)
-    with tempfile.TemporaryDirectory() as tmp:
-        shutil.copytree(Path(args.baseline_tree) / "usdexpr", Path(tmp) / "usdexpr_baseline",
-                        ignore=shutil.ignore_patterns("__pycache__"))
-        sys.path.insert(0, tmp)
-        try:
-            base_module = importlib.import_module("usdexpr_baseline.core.synthesis")
-        finally:
-            sys.path.remove(tmp)
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _bench_common import import_baseline
+
+    base_module, = import_baseline(args.baseline_tree, "core.synthesis")
     syns = {"baseline": base_module.Synthesizer(subject, interpolation=args.interpolation),
             "current": Synthesizer(subject, interpolation=args.interpolation)}
     images = {k: s.synthesize(pts).image for k, s in syns.items()}
