@@ -315,6 +315,21 @@ def test_derived_arrays_go_with_the_cached_data_and_its_code(asset):
     assert cache.source_hash(cache) == cache.source_hash(cache) != cache.source_hash(np)
 
 
+def test_the_code_keys_are_sha256_of_the_sources():
+    """The code key is the SHA-256 of the format, the numpy version and each module's path and source."""
+    import hashlib
+
+    from usdexpr import core
+
+    h = hashlib.sha256(f"format {cache.FORMAT} numpy {np.__version__}".encode())
+    root = Path(core.__file__).parent
+    for f in sorted(root.rglob("*.py")):
+        h.update(f"usdexpr.core/{f.relative_to(root).as_posix()}\n".encode())
+        h.update(f.read_bytes())
+    h.update(f"numpy {np.__version__}\n".encode())
+    assert cache.source_hash(core, np) == h.hexdigest()
+
+
 def test_a_synthesizer_from_cached_arrays_synthesizes_the_same_pixels(asset):
     from usdexpr.core.synthesis import Synthesizer
     from usdexpr.pipeline.synthesize import subject_synthesizer
@@ -330,12 +345,24 @@ def test_a_synthesizer_from_cached_arrays_synthesizes_the_same_pixels(asset):
     while isinstance(base, np.ndarray) and base.base is not None:
         base = base.base
     assert isinstance(base, memoryview)                                 # mapped from the cache, not made
+    geometry = kept.face_solver.geometries[0]                           # the solvers' aligned examples too
+    while isinstance(geometry, np.ndarray) and geometry.base is not None:
+        geometry = geometry.base
+    assert isinstance(geometry, memoryview)
     assert_same(kept.prepared(), plain.prepared(), "prepared")
     for syn in (made, kept):
         for method in ("usdexpr", "global", "warp_only"):
-            assert np.array_equal(syn.synthesize(points, method=method).image,
-                                  plain.synthesize(points, method=method).image), method
+            a, b = syn.synthesize(points, method=method), plain.synthesize(points, method=method)
+            assert np.array_equal(a.image, b.image), method
+            assert sorted(a.weights) == sorted(b.weights)
+            assert all(np.array_equal(a.weights[k], b.weights[k]) for k in a.weights), method
+    # the teeth examples of another teeth_from: their geometries are made, not taken
+    teeth = Synthesizer(s, teeth_from="teeth", prepared=kept.prepared())
+    assert np.array_equal(teeth.synthesize(points).image, Synthesizer(s, teeth_from="teeth").synthesize(points).image)
     from usdexpr.errors import InputError
 
     with pytest.raises(InputError, match="do not fit the subject"):
         Synthesizer(s, prepared={**plain.prepared(), "textures": plain.textures[:1]})
+    wrong = {**plain.prepared()["solver_geometries"], "face": [np.zeros((1, 2))]}
+    with pytest.raises(InputError, match="do not fit the subject"):
+        Synthesizer(s, prepared={**plain.prepared(), "solver_geometries": wrong})

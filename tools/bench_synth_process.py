@@ -25,7 +25,8 @@ The split of a ``cached`` run: the interpreter's start (``python -c pass``), the
 the command needs (``python -c 'import ...'``, the same modules, with the garbage collector paused and
 then frozen as the command does), the synthesis itself (the
 milliseconds ``usdexpr synth`` reports on stderr) and the rest (reading the points, opening
-the cache, the Synthesizer's set-up, writing the PNG). Wall and CPU times are medians;
+the cache, the Synthesizer's set-up, writing the PNG). Wall and CPU times are medians (beside the
+fastest run, and the median of each round's difference from the baseline-cached run of the same round);
 peak memory is the child's ``ru_maxrss``.
 
     python tools/bench_synth_process.py /tmp/t23a/subject/subject.usda /tmp/t23a/S/heldout/h01_grimace.json \\
@@ -139,7 +140,9 @@ def main(argv=None):
                 res[kind].append(synth(kind, f"{kind}{i}"))
             start.append(run([py, "-c", "pass"], env)[:3])
             # as the command imports them: the collector paused, then frozen (usdexpr.cli.main.main, process=True)
-            imports.append(run([py, "-c", f"import gc; gc.disable(); {IMPORTS}; gc.freeze()"], env)[:3])
+            # with OpenBLAS on one thread unless the environment says otherwise, as usdexpr.cli.main.run sets it
+            imports.append(run([py, "-c", "import os; os.environ.setdefault('OPENBLAS_NUM_THREADS', '1'); "
+                                f"import gc; gc.disable(); {IMPORTS}; gc.freeze()"], env)[:3])
         same = outputs["cached"] == outputs.get("no-cache", outputs["cached"])
         same_as_baseline = (outputs.get("baseline", outputs.get("baseline-cached")) == outputs["cached"]
                             if args.baseline_tree else None)
@@ -167,7 +170,11 @@ def main(argv=None):
     for kind in res:
         o = out[kind]
         ratio = f"  x{o['wall_s'] / ref['wall_s']:.3f} of baseline-cached" if ref is not None else ""
-        print(f"{kind:9s} wall {o['wall_s'] * 1e3:.0f} ms  cpu {o['cpu_s'] * 1e3:.0f} ms  "
+        if ref is not None and kind != "baseline-cached":   # run by run: the two kinds ran one after the other
+            o["paired_diff_ms"] = 1e3 * float(np.median(np.subtract(o["wall_all"], ref["wall_all"])))
+            ratio += f" (paired difference median {o['paired_diff_ms']:+.1f} ms)"
+        print(f"{kind:9s} wall {o['wall_s'] * 1e3:.0f} ms (min {min(o['wall_all']) * 1e3:.0f})  "
+              f"cpu {o['cpu_s'] * 1e3:.0f} ms  "
               f"peak {o['peak_mib']:.0f} MiB  (synthesis {o['synthesis_ms']:.0f} ms, "
               f"beyond it {o['wall_s'] * 1e3 - o['synthesis_ms']:.0f} ms){ratio}")
     o = out["cold"]

@@ -94,7 +94,9 @@ def main(args):
     if raw.shape[1] == 3:
         return _synth_mesh(args, subject, raw)
     idx, pts = read_known_points(args.points, subject.layout)
-    syn = synthesize_points(subject, idx, pts, settings, source=args.points, subject_source=args.subject)
+    # one frame: on this thread (threads=1), no worker pools to start for it and to join at exit
+    syn = synthesize_points(subject, idx, pts, settings, source=args.points, subject_source=args.subject,
+                            threads=1)
     write_outputs(args, lambda: write_image(args.out, syn.result.image),
                   weights_record(syn, args.subject, args.points) if args.weights_out else None)
     note = f" ({subject.layout.n - len(idx)} points inferred from {len(idx)})" if syn.completion is not None else ""

@@ -326,9 +326,18 @@ class RegionSolver:
         With a reference geometry, each region's points (examples' and
         queries') are first aligned onto the reference's points of that region
         by their own similarity (module docstring, region alignment); 2D only.
+    geometries : list of (m, d_r) float64 or None
+        The examples' region geometries, one array per region, as :meth:`region_geometry` makes them
+        from ``example_points`` (e.g. kept from an earlier solver, :attr:`geometries`); None makes them.
+        The solver is the same either way.
+
+    Attributes
+    ----------
+    geometries : list of (m, d_r) float64
+        Each region's example geometries, one row per example (eq. 2's matrix before centring).
     """
 
-    def __init__(self, example_points, region_points, locality=0.0, reference=None):
+    def __init__(self, example_points, region_points, locality=0.0, reference=None, geometries=None):
         ex = np.asarray(example_points, dtype=np.float64)
         if ex.ndim != 3 or ex.shape[2] not in (2, 3):
             raise SolverError(f"example points must be (m, n, 2|3), got shape {ex.shape}")
@@ -345,8 +354,14 @@ class RegionSolver:
                                   f"examples, got shape {ref.shape} for examples of shape {ex.shape}")
             self.reference = ref
         self.locality = check_locality(locality)
-        self.projectors = [ConvexProjector(np.stack([self.region_geometry(e, r) for e in ex]), self.locality)
-                           for r in range(len(self.region_points))]
+        if geometries is None:
+            geometries = [np.stack([self.region_geometry(e, r) for e in ex]) for r in range(len(self.region_points))]
+        elif len(geometries) != len(self.region_points) or any(
+                np.shape(g) != (self.m, len(p) * ex.shape[2]) for g, p in zip(geometries, self.region_points)):
+            raise SolverError(f"region geometries must be one (m, d) = ({self.m}, 2|3 x points) array per region, "
+                              f"got shapes {[np.shape(g) for g in geometries]}")
+        self.geometries = [np.asarray(g, dtype=np.float64) for g in geometries]
+        self.projectors = [ConvexProjector(g, self.locality) for g in self.geometries]
 
     def region_geometry(self, points, r):
         """Region ``r``'s points of one geometry as eq. 2's ``(d,)`` vector, aligned onto the reference's if any."""

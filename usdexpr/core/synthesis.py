@@ -49,13 +49,12 @@ traditional expression mapping).
 import os
 import threading
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .. import tolerances
-from ..errors import GeometryError, InputError
+from ..errors import GeometryError, InputError, SolverError
 from .layers import (PIECES, apply_affine, layer_domains, layer_map, layer_pieces, layer_triangles, paint_order,
                      piece_anchors, pixel_centres)
 from .qp import RegionSolver, kept_weights
@@ -86,6 +85,9 @@ def _worker(name):
     A frame's composite and its surround run on two of them, beside the caller's thread and the remap's.
     """
     if name not in _WORKERS:
+        # imported here: a synthesizer with threads=1 needs no pool (nor concurrent.futures and logging)
+        from concurrent.futures import ThreadPoolExecutor
+
         _WORKERS[name] = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"usdexpr-{name}")
     return _WORKERS[name]
 
@@ -97,17 +99,30 @@ def _distinct(values):
     return s[np.concatenate(([True], s[1:] != s[:-1]))] if len(s) else s
 
 
+class _Done:
+    """A job :class:`_Inline` ran: :meth:`result` gives its value or raises its exception, as a finished
+    ``concurrent.futures.Future`` does."""
+
+    __slots__ = ("_value", "_error")
+
+    def __init__(self, value, error):
+        self._value, self._error = value, error
+
+    def result(self):
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
 class _Inline:
     """An executor that runs each job at once, on the calling thread (``Synthesizer(threads=1)``)."""
 
     @staticmethod
     def submit(fn, *args, **kwargs):
-        done = Future()
         try:
-            done.set_result(fn(*args, **kwargs))
+            return _Done(fn(*args, **kwargs), None)
         except BaseException as exc:           # handed to whoever asks for the result, as a pool would
-            done.set_exception(exc)
-        return done
+            return _Done(None, exc)
 
 
 _INLINE = _Inline()
@@ -255,14 +270,27 @@ class Synthesizer:
             self.teeth_examples = np.concatenate([self.face_idx, self.teeth_idx])
         else:
             self.teeth_examples = self.teeth_idx
-        # every convex projection aligns the points it solves over onto the standard's (core.qp, region alignment)
+        # every convex projection aligns the points it solves over onto the standard's (core.qp, region alignment);
+        # the aligned example geometries (most of set-up) come from prepared() when it has them for these examples
         std = self.standard
-        self.face_solver = RegionSolver(norm[self.face_idx], [self.regions[k].points for k in self.face_regions],
-                                        locality, std)
-        self.teeth_solver = (RegionSolver(norm[self.teeth_examples],
-                                          [self.regions[k].points for k in self.teeth_regions], locality, std)
-                             if self.teeth_regions else None)
-        self.global_solver = RegionSolver(norm[self.face_idx], [np.arange(lay.n)], locality, std)
+        kept = prepared.get("solver_geometries") if isinstance(prepared, dict) else None
+        kept = kept if isinstance(kept, dict) else {}
+        teeth_kept = (kept.get("teeth") if isinstance(kept.get("teeth_examples"), np.ndarray)
+                      and np.array_equal(kept["teeth_examples"], self.teeth_examples) else None)
+        try:
+            self.face_solver = RegionSolver(norm[self.face_idx], [self.regions[k].points for k in self.face_regions],
+                                            locality, std, geometries=kept.get("face"))
+            self.teeth_solver = (RegionSolver(norm[self.teeth_examples],
+                                              [self.regions[k].points for k in self.teeth_regions], locality, std,
+                                              geometries=teeth_kept)
+                                 if self.teeth_regions else None)
+            self.global_solver = RegionSolver(norm[self.face_idx], [np.arange(lay.n)], locality, std,
+                                              geometries=kept.get("global"))
+        except SolverError:
+            if not kept:
+                raise
+            raise InputError("prepared synthesizer arrays do not fit the subject; prepare them from this subject") \
+                from None
         self.locality = self.face_solver.locality
         self.antialias = antialias
         self.surround = float(surround)
@@ -277,6 +305,11 @@ class Synthesizer:
             self._restore(prepared)
         else:
             made = set(vars(self))
+            # the solvers' example geometries, each a list of (m, d) float64 per region (core.qp.RegionSolver)
+            self.solver_geometries = {
+                "face": self.face_solver.geometries, "global": self.global_solver.geometries,
+                "teeth": None if self.teeth_solver is None else self.teeth_solver.geometries,
+                "teeth_examples": self.teeth_examples}
             self._prepare_pixels()
             self._prepare_layers()
             # textures restricted to the face pixels, in slice order: (m, P, 3) float32
@@ -309,7 +342,10 @@ class Synthesizer:
         dict
             Every attribute the set-up's preparation sets, by name, as it holds it (not copies):
             among them ``flat`` (P,) int64, the pure and blend slices, ``layers`` (see
-            :meth:`_prepare_layers`), ``textures`` (m, P, 3) float32 and ``base`` (H*W, 3) float32.
+            :meth:`_prepare_layers`), ``textures`` (m, P, 3) float32, ``base`` (H*W, 3) float32 and
+            ``solver_geometries`` (the QP solvers' aligned example geometries,
+            :attr:`usdexpr.core.qp.RegionSolver.geometries`; the teeth solver's are used again only for
+            the same teeth examples, ``teeth_examples``, i.e. the same ``teeth_from``).
         """
         return {k: getattr(self, k) for k in self._prepared_names}
 

@@ -28,7 +28,6 @@ True
 
 import os
 import threading
-from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
@@ -822,6 +821,8 @@ os.register_at_fork(after_in_child=_POOLS.clear)
 def _pool(n):
     """A process-wide thread pool of ``n`` workers (made on first use)."""
     if n not in _POOLS:
+        from concurrent.futures import ThreadPoolExecutor   # imported here: a one-band remap needs no pool
+
         _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="usdexpr-warp")
     return _POOLS[n]
 

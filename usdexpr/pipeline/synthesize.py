@@ -73,12 +73,17 @@ def subject_synthesizer(subject, settings=DEFAULTS, threads=None):
     return syn
 
 
-def synthesize_points(subject, idx, pts, settings=DEFAULTS, source="points", subject_source="the subject"):
-    """Complete known points ``(idx (k,) int64, pts (k, 2) float64)`` and synthesize the subject's image there."""
+def synthesize_points(subject, idx, pts, settings=DEFAULTS, source="points", subject_source="the subject",
+                      threads=None):
+    """Complete known points ``(idx (k,) int64, pts (k, 2) float64)`` and synthesize the subject's image there.
+
+    ``threads``: the synthesizer's (:class:`usdexpr.core.synthesis.Synthesizer`): None (worker threads)
+    or 1 (the frame on the calling thread, for a process that synthesizes one frame: no pools to start
+    and join, less CPU, the same wall time on two cores). The pixels are the same either way."""
     completer = Completer(subject, settings, source=subject_source)
     try:
         full, completion = completer.points(idx, pts, source=source)
-        result = subject_synthesizer(subject, settings).synthesize(full, method=settings.method)
+        result = subject_synthesizer(subject, settings, threads=threads).synthesize(full, method=settings.method)
     except GeometryError as e:   # degenerate geometry: name the points file it came from
         raise GeometryError(f"{source}: {e}") from None
     return Synthesis(result=result, points=full, completion=completion, known=int(len(idx)), settings=settings,
