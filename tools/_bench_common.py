@@ -49,6 +49,22 @@ def import_baseline(tree, *modules):
             sys.path.remove(tmp)
 
 
+def alternate_runs(script, baseline_tree, rounds, argv, tmp, quiet=False):
+    """Run ``python SCRIPT *argv(kind, round, out)`` with the baseline tree first on ``PYTHONPATH``
+    (``kind`` ``"baseline"``) and with this tree (``"current"``), alternately, ``rounds`` times; each
+    run writes its JSON result to ``out`` (a path in ``tmp``). Returns ``{kind: [result, ...]}``."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    trees = {"baseline": dict(env, PYTHONPATH=str(Path(baseline_tree).resolve())), "current": env}
+    runs = {k: [] for k in trees}
+    for i in range(rounds):
+        for kind, e in trees.items():
+            out = Path(tmp) / f"{kind}{i}.json"
+            subprocess.run([sys.executable, str(script), *map(str, argv(kind, i, out))], env=e, check=True,
+                           stdout=subprocess.DEVNULL if quiet else None)
+            runs[kind].append(json.loads(out.read_text()))
+    return runs
+
+
 def run_cli(src, argv, cwd):
     """Run ``python -m usdexpr ARGV`` with ``src`` first on the path; return (wall s, progress lines, json)."""
     env = dict(os.environ, PYTHONPATH=str(src), PYOPENGL_PLATFORM=os.environ.get("PYOPENGL_PLATFORM", "egl"))

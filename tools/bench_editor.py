@@ -20,7 +20,6 @@ differs, so the per-session frame cache never answers.
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -138,18 +137,14 @@ def report(res, label=""):
 
 def compare(args):
     """Run this script on the baseline tree and on this one, alternately, in child processes."""
-    here = Path(__file__).resolve()
-    base_env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    trees = {"baseline": dict(base_env, PYTHONPATH=str(Path(args.baseline_tree).resolve())), "current": base_env}
-    runs = {k: [] for k in trees}
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _bench_common import alternate_runs
+
+    def argv(kind, i, out):
+        return [args.subject, "--steps", args.steps, "--point", args.point, "--radius", args.radius, "--json", out]
+
     with tempfile.TemporaryDirectory() as tmp:
-        for i in range(args.rounds):
-            for kind, env in trees.items():
-                out = Path(tmp) / f"{kind}{i}.json"
-                cmd = [sys.executable, str(here), args.subject, "--steps", str(args.steps), "--point", str(args.point),
-                       "--radius", str(args.radius), "--json", str(out)]
-                subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
-                runs[kind].append(json.loads(out.read_text()))
+        runs = alternate_runs(Path(__file__).resolve(), args.baseline_tree, args.rounds, argv, tmp, quiet=True)
     merged = {}
     for kind, rs in runs.items():
         res = dict(rs[-1])

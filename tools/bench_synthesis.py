@@ -420,28 +420,25 @@ def interleave(args):
 
 def compare(args):
     """Time usdexpr's frame on ``--baseline-tree`` and on this tree, alternately, in child processes."""
-    import json
     import os
-    import subprocess
     import tempfile
     from pathlib import Path
 
-    here = Path(__file__).resolve()
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    trees = {"baseline": dict(env, PYTHONPATH=str(Path(args.baseline_tree).resolve())), "current": env}
-    runs = {k: [] for k in trees}
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _bench_common import alternate_runs
+
+    def argv(kind, i, out):
+        cmd = [args.subject, "--repeat", args.repeat, "--interpolation", args.interpolation, "--child", out]
+        if args.points:
+            cmd += ["--points", args.points]
+        if args.check and i == 0:
+            cmd += ["--check", args.check]
+        if args.serial:
+            cmd += ["--serial"]
+        return cmd
+
     with tempfile.TemporaryDirectory() as tmp:
-        for i in range(args.rounds):
-            for kind, e in trees.items():
-                out = str(Path(tmp) / f"{kind}{i}.json")
-                cmd = [sys.executable, str(here), args.subject, "--repeat", str(args.repeat), "--interpolation",
-                       args.interpolation, "--child", out] + (["--points", args.points] if args.points else [])
-                if args.check and i == 0:
-                    cmd += ["--check", args.check]
-                if args.serial:
-                    cmd += ["--serial"]
-                subprocess.run(cmd, env=e, check=True)
-                runs[kind].append(json.loads(Path(out).read_text()))
+        runs = alternate_runs(Path(__file__).resolve(), args.baseline_tree, args.rounds, argv, tmp)
         diff = float(np.abs(np.load(str(Path(tmp) / "baseline0.json.npy"))
                             - np.load(str(Path(tmp) / "current0.json.npy"))).max())
         checked = sorted(Path(tmp).glob("baseline0.json.*.*.npy"))
